@@ -1,0 +1,30 @@
+# DeepMatchVO geometric preprocessing and training workflow.
+#   snakemake --cores 2 all                               # the embedded default dataset
+#   snakemake --cores 2 all --config manifest=PATH        # another data manifest
+# Rules live in workflow/rules/*.smk; settings in workflow/config.yaml (schema in workflow/schemas/).
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "workflow/config.yaml"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/data.smk"
+include: "workflow/rules/geometry.smk"
+
+
+localrules:
+    all,
+
+
+rule all:
+    default_target: True
+    input:
+        synthetic_previews(),
+        [results(d, s, "sequence.json") for d, s in SEQUENCES],
+        [results(d, s, "features.h5") for d, s in SEQUENCES],
+        [results(d, s, "matches.h5") for d, s in SEQUENCES],
+        [results(d, s, "matches_summary.tsv") for d, s in SEQUENCES],
+        [results(d, s, "matches_summary.png") for d, s in SEQUENCES],

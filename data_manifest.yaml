@@ -1,0 +1,47 @@
+# Datasets the workflow reads (schema: workflow/schemas/manifest.schema.yaml). Relative roots are resolved
+# against this file's folder. Select another manifest with: snakemake ... --config manifest=PATH
+datasets:
+  synthetic:
+    # The embedded default: KITTI-like driving sequences rendered by the workflow itself (rule generate_synthetic).
+    format: synthetic
+    root: resources/synthetic
+    sequences: ["00", "01", "02", "03"]
+    camera: image_2
+    stereo_camera: image_3
+    splits:
+      train: ["00", "01"]
+      val: ["02"]
+      test: ["03"]
+    synthetic:
+      seed: 0
+      width: 832
+      height: 256
+      num_frames: 100
+      speed: 1.0
+      exposure_changes: true
+      vignetting: true
+      specular: true
+      moving_objects: true
+      occlusions: true
+      noise_std: 0.004
+
+# Real KITTI, for example (uncomment and set the roots):
+#  kitti_odom:
+#    format: kitti_odometry
+#    root: /data/kitti/odometry/dataset      # holds sequences/ and poses/
+#    sequences: ["00", "01", "02", "03", "04", "05", "06", "07", "08", "09", "10"]
+#    camera: image_2
+#    stereo_camera: image_3
+#    splits:
+#      train: ["00", "01", "02", "03", "04", "05", "06", "07", "08"]
+#      test: ["09", "10"]
+#  kitti_raw:
+#    format: kitti_raw
+#    root: /data/kitti/raw                   # holds 2011_09_26/ ...
+#    sequences: ["2011_09_26_drive_0001_sync"]
+#    camera: image_02
+#    stereo_camera: image_03
+#    splits:
+#      train: ["2011_09_26_drive_0001_sync"]
+#    split_files:
+#      test: /data/kitti/splits/test_files_eigen.txt

@@ -1,0 +1,42 @@
+"""One error type for bad input, and a CLI wrapper that prints it without a traceback."""
+
+from __future__ import annotations
+
+import functools
+import logging
+import sys
+
+
+class DataError(Exception):
+    """Bad input data or configuration. The message names the file (or key) and the problem."""
+
+    def __init__(self, path, problem: str):
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+def cli_entry(func):
+    """Run ``func`` (a CLI main); a DataError becomes one line on stderr and exit status 2."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except DataError as err:
+            print(f"error: {err}", file=sys.stderr)
+            sys.exit(2)
+
+    return wrapper
+
+
+def get_logger(name: str = "preprocess") -> logging.Logger:
+    """The package logger: one handler on stderr, ``[time name level] message``."""
+    logger = logging.getLogger(name)
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("[%(asctime)s %(name)s %(levelname)s] %(message)s", "%H:%M:%S"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+        logger.propagate = False
+    return logger

@@ -1,0 +1,89 @@
+"""Two-view geometry in numpy (float64).
+
+Conventions: points are pixels (x, y) unless a name says ``normalized``; a relative pose ``T_j_i`` (4x4)
+maps points from camera i to camera j: X_j = R X_i + t. The fundamental matrix of (i, j) satisfies
+x_j^T F x_i = 0 for homogeneous pixels x_i in image i and x_j in image j.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(t) -> np.ndarray:
+    """[t]_x, so that skew(t) @ v = cross(t, v)."""
+    t = np.asarray(t, dtype=np.float64).reshape(3)
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def homogeneous(x) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    return np.concatenate([x, np.ones(x.shape[:-1] + (1,))], -1)
+
+
+def essential_from_pose(R, t) -> np.ndarray:
+    """E = [t]_x R for X_j = R X_i + t (normalized coordinates: x_j^T E x_i = 0)."""
+    return skew(t) @ np.asarray(R, dtype=np.float64)
+
+
+def fundamental_from_pose(R, t, K_i, K_j=None) -> np.ndarray:
+    """F = K_j^-T [t]_x R K_i^-1 for X_j = R X_i + t; x_j^T F x_i = 0 in pixels."""
+    K_j = K_i if K_j is None else K_j
+    return np.linalg.inv(K_j).T @ essential_from_pose(R, t) @ np.linalg.inv(K_i)
+
+
+def essential_from_fundamental(F, K_i, K_j=None) -> np.ndarray:
+    """E = K_j^T F K_i."""
+    K_j = K_i if K_j is None else K_j
+    return K_j.T @ F @ K_i
+
+
+def epipolar_distance(F, x_i, x_j) -> np.ndarray:
+    """Distance in pixels from x_j to the epipolar line F x_i in image j (the paper's L_geo term)."""
+    l = homogeneous(x_i) @ np.asarray(F).T
+    return np.abs(np.sum(l * homogeneous(x_j), -1)) / np.sqrt(l[..., 0] ** 2 + l[..., 1] ** 2)
+
+
+def sampson_distance(F, x_i, x_j) -> np.ndarray:
+    """First-order geometric (Sampson) distance in pixels of the correspondences x_i <-> x_j under F.
+
+    F may be (3, 3) -> (N,) or a batch (H, 3, 3) -> (H, N)."""
+    F = np.asarray(F, dtype=np.float64)
+    xi, xj = homogeneous(x_i), homogeneous(x_j)
+    single = F.ndim == 2
+    Fb = F[None] if single else F
+    H = len(Fb)
+    Fx = (Fb.reshape(3 * H, 3) @ xi.T).reshape(H, 3, -1)  # F x_i, (H, 3, N); one GEMM for all hypotheses
+    Ftx = (Fb.transpose(0, 2, 1).reshape(3 * H, 3) @ xj.T).reshape(H, 3, -1)  # F^T x_j
+    num = np.einsum("hkn,nk->hn", Fx, xj)
+    den = Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2
+    d = np.abs(num) / np.sqrt(np.maximum(den, 1e-300))
+    return d[0] if single else d
+
+
+def rotation_angle_deg(R) -> float:
+    """Angle of a rotation matrix, degrees."""
+    c = (np.trace(R) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def angle_between_deg(a, b) -> float:
+    a, b = np.asarray(a, float).reshape(3), np.asarray(b, float).reshape(3)
+    c = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b) + 1e-300)
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def relative_pose(T_w_i, T_w_j) -> np.ndarray:
+    """T_j_i = inv(T_w_j) @ T_w_i from two camera-to-world poses: maps camera-i points into camera j."""
+    return np.linalg.inv(T_w_j) @ T_w_i
+
+
+def pose_from_essential(E, x_i, x_j, K_i, K_j=None):
+    """R, t (unit) of X_j = R X_i + t from E and pixel correspondences (cheirality test by cv2.recoverPose)."""
+    import cv2
+
+    K_j = K_i if K_j is None else K_j
+    ni = cv2.undistortPoints(np.asarray(x_i, np.float64).reshape(-1, 1, 2), K_i, None).reshape(-1, 2)
+    nj = cv2.undistortPoints(np.asarray(x_j, np.float64).reshape(-1, 1, 2), K_j, None).reshape(-1, 2)
+    _, R, t, _ = cv2.recoverPose(np.asarray(E, np.float64), ni, nj, np.eye(3))
+    return R, t.reshape(3)

@@ -1,0 +1,179 @@
+"""The one module that reads and writes the HDF5 caches (features.h5, matches.h5).
+
+features.h5: a group per frame id (``000042``) with ``keypoints`` (N x 2 float32, pixel x, y in the original
+image; (0, 0) is the centre of the top-left pixel, OpenCV's convention), ``scales`` (N float32, SIFT
+keypoint diameter in pixels), ``orientations`` (N float32, degrees), ``responses`` (N float32),
+``descriptors`` (N x 128 uint8) and an ``image_size`` attribute (width, height).
+
+matches.h5: a group per pair named by ``pair_key(i, j)`` (``000041/000042``, lower id first) with
+``matches`` (M x 2 int32: keypoint index in the lower frame, in the higher frame; putative, after the ratio
+and mutual tests), ``inliers`` (M bool), ``F`` (3 x 3 float64, x_hi^T F x_lo = 0 in pixels of the original
+images), ``sampson`` (M float32, Sampson distance to F in pixels) and attributes: counts, verified, reason.
+
+Both files carry root attributes ``schema_version``, ``code_version``, ``settings`` (JSON) and
+``complete``; they are written under a temporary name and renamed when complete (``atomic_h5``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from .errors import DataError
+
+SCHEMA_VERSION = 1
+
+
+def _frame_order(frame_id: str):
+    return (0, int(frame_id), frame_id) if frame_id.isdigit() else (1, 0, frame_id)
+
+
+def pair_key(i: str, j: str) -> str:
+    """HDF5 group name of the pair of frames i and j: ``lower/higher`` (numeric order for numeric ids)."""
+    i, j = str(i), str(j)
+    if i == j:
+        raise ValueError(f"a pair needs two different frames, got {i!r} twice")
+    lo, hi = sorted((i, j), key=_frame_order)
+    return f"{lo}/{hi}"
+
+
+def snippet_pairs(frame_ids, snippet_length: int) -> list[tuple[str, str]]:
+    """The unordered frame pairs a training snippet needs: each frame with the frames up to
+    (snippet_length - 1) / 2 ahead (3 -> t+1, 5 -> t+1 and t+2), each pair once, in sequence order."""
+    if snippet_length < 2 or snippet_length % 2 == 0:
+        raise ValueError(f"snippet length must be odd and at least 3, got {snippet_length}")
+    reach = (snippet_length - 1) // 2
+    ids = list(frame_ids)
+    return [(ids[t], ids[t + d]) for t in range(len(ids)) for d in range(1, reach + 1) if t + d < len(ids)]
+
+
+def code_version(*modules) -> str:
+    """Short hash of the given source files (the code that produced a cache)."""
+    h = hashlib.sha256()
+    for m in modules:
+        h.update(Path(m.__file__).read_bytes())
+    return h.hexdigest()[:16]
+
+
+@contextlib.contextmanager
+def atomic_h5(path, settings: dict, code: str, kind: str):
+    """Open ``path`` + ``.tmp`` for writing; on success mark it complete and rename it to ``path``.
+    On any error the temporary file is removed and an existing ``path`` is left as it was."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    if tmp.exists():
+        tmp.unlink()
+    try:
+        with h5py.File(tmp, "w", libver="latest") as f:
+            f.attrs["kind"] = kind
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            f.attrs["code_version"] = code
+            f.attrs["settings"] = json.dumps(settings, sort_keys=True)
+            f.attrs["complete"] = False
+            yield f
+            f.attrs["complete"] = True
+        os.replace(tmp, path)
+    except BaseException:
+        if tmp.exists():
+            tmp.unlink()
+        raise
+
+
+def open_cache(path, kind: str) -> h5py.File:
+    """Open a finished cache read-only; a missing, truncated, unfinished or wrong-schema file raises DataError."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, f"{kind} cache not found")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as err:
+        raise DataError(path, f"not a readable HDF5 file (truncated or corrupt?): {err}") from None
+    problem = None
+    if f.attrs.get("kind") != kind:
+        problem = f"is a {f.attrs.get('kind')!r} file, expected {kind!r}"
+    elif int(f.attrs.get("schema_version", -1)) != SCHEMA_VERSION:
+        problem = f"schema version {f.attrs.get('schema_version')} (this code reads {SCHEMA_VERSION}); rebuild it"
+    elif not bool(f.attrs.get("complete", False)):
+        problem = "was not completely written (interrupted run?); rebuild it"
+    if problem:
+        f.close()
+        raise DataError(path, problem)
+    return f
+
+
+def settings_of(f: h5py.File) -> dict:
+    return json.loads(f.attrs["settings"])
+
+
+# ------------------------------------------------------------------------------------------------ features
+def write_frame_features(f: h5py.File, frame_id: str, feats: dict, image_size) -> None:
+    g = f.create_group(frame_id)
+    g.create_dataset("keypoints", data=np.asarray(feats["keypoints"], np.float32).reshape(-1, 2))
+    for k in ("scales", "orientations", "responses"):
+        g.create_dataset(k, data=np.asarray(feats[k], np.float32).reshape(-1))
+    g.create_dataset("descriptors", data=np.asarray(feats["descriptors"], np.uint8).reshape(-1, 128))
+    g.attrs["image_size"] = np.asarray(image_size, np.int64)
+
+
+def read_frame_features(f: h5py.File, frame_id: str) -> dict:
+    if frame_id not in f:
+        raise DataError(f.filename, f"no features for frame {frame_id}")
+    g = f[frame_id]
+    out = {k: g[k][()] for k in ("keypoints", "scales", "orientations", "responses", "descriptors")}
+    out["image_size"] = tuple(int(v) for v in g.attrs["image_size"])
+    return out
+
+
+def frame_ids(f: h5py.File) -> list[str]:
+    return sorted(f.keys(), key=_frame_order)
+
+
+# ------------------------------------------------------------------------------------------------- matches
+def write_pair(f: h5py.File, i: str, j: str, result: dict) -> None:
+    """Write one verified pair. ``result`` holds matches (M x 2, indices into i then j), inliers, F (x_j^T F x_i = 0),
+    sampson, verified, reason; if i is the higher frame the pair is flipped to the stored orientation."""
+    key = pair_key(i, j)
+    matches = np.asarray(result["matches"], np.int32).reshape(-1, 2)
+    F = np.asarray(result["F"], np.float64)
+    if key != f"{i}/{j}":
+        matches = matches[:, ::-1]
+        F = F.T
+    g = f.create_group(key)
+    g.create_dataset("matches", data=matches)
+    g.create_dataset("inliers", data=np.asarray(result["inliers"], bool).reshape(-1))
+    g.create_dataset("F", data=F)
+    g.create_dataset("sampson", data=np.asarray(result["sampson"], np.float32).reshape(-1))
+    g.attrs["num_putative"] = len(matches)
+    g.attrs["num_inliers"] = int(np.count_nonzero(result["inliers"]))
+    g.attrs["verified"] = bool(result["verified"])
+    g.attrs["reason"] = str(result.get("reason", ""))
+    g.attrs["iterations"] = int(result.get("iterations", 0))
+
+
+def read_pair(f: h5py.File, i: str, j: str) -> dict:
+    """Read a pair in the order asked: matches[:, 0] indexes frame i, and x_j^T F x_i = 0."""
+    key = pair_key(i, j)
+    if key not in f:
+        raise DataError(f.filename, f"no pair {key} (was it matched with another snippet length?)")
+    g = f[key]
+    out = dict(matches=g["matches"][()], inliers=g["inliers"][()], F=g["F"][()], sampson=g["sampson"][()])
+    out.update({k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()})
+    if key != f"{i}/{j}":
+        out["matches"] = out["matches"][:, ::-1].copy()
+        out["F"] = out["F"].T.copy()
+    return out
+
+
+def pair_keys(f: h5py.File) -> list[tuple[str, str]]:
+    out = []
+    for lo in f.keys():
+        for hi in f[lo].keys():
+            out.append((lo, hi))
+    return sorted(out, key=lambda p: (_frame_order(p[0]), _frame_order(p[1])))

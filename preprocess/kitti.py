@@ -1,0 +1,196 @@
+"""KITTI file formats: calibration, pose files, timestamps, velodyne scans, OXTS.
+
+Conventions: poses are camera-to-world 4x4 (KITTI odometry ``poses/SS.txt`` rows are row-major 3x4
+camera-to-world matrices of cam0, metres). Pixels follow OpenCV: (0, 0) is the centre of the top-left pixel.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DataError
+
+
+def read_calib_file(path, required=()) -> dict[str, np.ndarray]:
+    """Parse a ``key: numbers`` calibration file into float64 arrays (lines without numbers are kept out).
+
+    ``required`` maps a key to its number count, e.g. ``{"P2": 12}``; a missing key or a wrong count
+    raises DataError naming the file and the key.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "calibration file not found")
+    out: dict[str, np.ndarray] = {}
+    with open(path) as f:
+        for lineno, line in enumerate(f, 1):
+            if ":" not in line:
+                if line.strip():
+                    raise DataError(path, f"line {lineno}: expected 'KEY: numbers', got {line.strip()[:40]!r}")
+                continue
+            key, value = line.split(":", 1)
+            key = key.strip()
+            try:
+                out[key] = np.array([float(v) for v in value.split()], dtype=np.float64)
+            except ValueError:
+                out[key] = None  # non-numeric entries (calib_time: ...) are allowed unless required
+    for key, count in dict(required).items():
+        if key not in out:
+            raise DataError(path, f"missing '{key}:' line")
+        if out[key] is None or out[key].size != count:
+            n = "non-numeric values" if out[key] is None else f"{out[key].size} numbers"
+            raise DataError(path, f"malformed '{key}:' line: expected {count} numbers, got {n}")
+        if not np.all(np.isfinite(out[key])):
+            raise DataError(path, f"malformed '{key}:' line: non-finite numbers")
+    return out
+
+
+def split_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split a rectified 3x4 projection P = K [I | t] into K (3x3) and t (3,), the offset of this camera from
+    the reference (rectified cam0) frame: x_cam = x_cam0 + t."""
+    P = np.asarray(P, dtype=np.float64).reshape(3, 4)
+    K = P[:, :3].copy()
+    t = np.linalg.solve(K, P[:, 3])
+    return K, t
+
+
+def read_poses_file(path, expected: int | None = None) -> np.ndarray:
+    """Read a KITTI pose file: N lines of 12 numbers (row-major 3x4 camera-to-world) -> (N, 4, 4) float64."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "pose file not found")
+    rows = []
+    with open(path) as f:
+        for lineno, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                vals = [float(v) for v in line.split()]
+            except ValueError:
+                raise DataError(path, f"line {lineno}: not a list of numbers") from None
+            if len(vals) != 12:
+                raise DataError(path, f"line {lineno}: expected 12 numbers, got {len(vals)}")
+            rows.append(vals)
+    arr = np.array(rows, dtype=np.float64).reshape(-1, 3, 4)
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argmax(~np.isfinite(arr).reshape(len(arr), -1).all(1))) + 1
+        raise DataError(path, f"pose {bad} has non-finite numbers")
+    if expected is not None and len(arr) != expected:
+        raise DataError(path, f"{len(arr)} poses for {expected} frames: the line count must equal the frame count")
+    poses = np.tile(np.eye(4), (len(arr), 1, 1))
+    poses[:, :3, :] = arr
+    return poses
+
+
+def write_poses_file(path, poses: np.ndarray) -> None:
+    """Write (N, 4, 4) camera-to-world poses in the KITTI format (12 numbers per line)."""
+    poses = np.asarray(poses)
+    with open(path, "w") as f:
+        for T in poses:
+            f.write(" ".join(f"{v:.9e}" for v in T[:3, :].reshape(-1)) + "\n")
+
+
+def read_times_file(path, expected: int | None = None) -> np.ndarray:
+    """Odometry ``times.txt``: one float (seconds) per line."""
+    path = Path(path)
+    try:
+        t = np.loadtxt(path, dtype=np.float64, ndmin=1)
+    except ValueError as err:
+        raise DataError(path, f"not a column of numbers ({err})") from None
+    if expected is not None and len(t) != expected:
+        raise DataError(path, f"{len(t)} timestamps for {expected} frames")
+    return t
+
+
+def read_raw_timestamps(path) -> np.ndarray:
+    """KITTI raw ``timestamps.txt`` (``2011-09-26 13:02:25.594360375``) -> seconds since the first line."""
+    path = Path(path)
+    secs = []
+    with open(path) as f:
+        for lineno, line in enumerate(f, 1):
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                _, clock = line.split(" ")
+                h, m, s = clock.split(":")
+                secs.append(int(h) * 3600 + int(m) * 60 + float(s))
+            except ValueError:
+                raise DataError(path, f"line {lineno}: expected 'YYYY-MM-DD HH:MM:SS.fff', got {line[:40]!r}") from None
+    secs = np.array(secs)
+    return secs - secs[0] if len(secs) else secs
+
+
+def read_velodyne(path) -> np.ndarray:
+    """A velodyne scan (.bin, float32 x, y, z, reflectance; velodyne frame, metres) -> (N, 4)."""
+    path = Path(path)
+    data = np.fromfile(path, dtype=np.float32)
+    if data.size % 4:
+        raise DataError(path, f"velodyne file size {data.size * 4} bytes is not a multiple of 16")
+    return data.reshape(-1, 4)
+
+
+def project_points_to_depth(points_cam: np.ndarray, P: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Sparse depth map (H, W) float32 in metres from 3D points in the rectified reference frame.
+
+    ``P`` is the 3x4 rectified projection of the target camera. A point lands on the pixel nearest to its
+    projection; where several land on one pixel the nearest is kept; 0 means no depth.
+    """
+    pts = np.asarray(points_cam, dtype=np.float64)
+    hom = np.hstack([pts[:, :3], np.ones((len(pts), 1))]) @ np.asarray(P).reshape(3, 4).T
+    z = hom[:, 2]
+    front = z > 1e-3
+    hom, z = hom[front], z[front]
+    u = np.round(hom[:, 0] / z).astype(np.int64)
+    v = np.round(hom[:, 1] / z).astype(np.int64)
+    inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    u, v, z = u[inside], v[inside], z[inside]
+    depth = np.full(height * width, np.inf)
+    np.minimum.at(depth, v * width + u, z)
+    depth[~np.isfinite(depth)] = 0.0
+    return depth.reshape(height, width).astype(np.float32)
+
+
+def velodyne_to_rect_cam0(points_velo: np.ndarray, T_cam0_velo: np.ndarray, R_rect: np.ndarray | None = None) -> np.ndarray:
+    """Velodyne points (N, >=3) -> the rectified cam0 frame (N, 3): x = R_rect @ T_cam0_velo @ X_velo."""
+    T = np.eye(4)
+    if R_rect is not None:
+        T[:3, :3] = np.asarray(R_rect).reshape(3, 3)
+    T = T @ np.asarray(T_cam0_velo).reshape(4, 4)
+    X = np.hstack([points_velo[:, :3].astype(np.float64), np.ones((len(points_velo), 1))])
+    return (X @ T.T)[:, :3]
+
+
+def rigid_from_calib(entry_R: np.ndarray, entry_T: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(entry_R).reshape(3, 3)
+    T[:3, 3] = np.asarray(entry_T).reshape(3)
+    return T
+
+
+EARTH_RADIUS = 6378137.0  # metres, as in the KITTI devkit
+
+
+def oxts_to_imu_poses(oxts: np.ndarray) -> np.ndarray:
+    """OXTS rows (lat, lon, alt, roll, pitch, yaw, ...) -> IMU-to-world poses (N, 4, 4), world = first IMU pose.
+
+    Mercator projection with the scale of the first latitude, as in the KITTI raw devkit.
+    """
+    oxts = np.asarray(oxts, dtype=np.float64)
+    scale = np.cos(np.deg2rad(oxts[0, 0]))
+    lat, lon, alt, roll, pitch, yaw = (oxts[:, k] for k in range(6))
+    tx = scale * np.deg2rad(lon) * EARTH_RADIUS
+    ty = scale * EARTH_RADIUS * np.log(np.tan(np.deg2rad(90.0 + lat) / 2.0))
+    poses = []
+    for i in range(len(oxts)):
+        cr, sr, cp, sp, cy, sy = np.cos(roll[i]), np.sin(roll[i]), np.cos(pitch[i]), np.sin(pitch[i]), np.cos(yaw[i]), np.sin(yaw[i])
+        Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+        Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+        Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+        T = np.eye(4)
+        T[:3, :3] = Rz @ Ry @ Rx
+        T[:3, 3] = [tx[i], ty[i], alt[i]]
+        poses.append(T)
+    poses = np.array(poses)
+    return np.linalg.inv(poses[0]) @ poses

@@ -1,0 +1,103 @@
+"""Load and validate ``data_manifest.yaml`` (schema: ``workflow/schemas/manifest.schema.yaml``).
+
+Errors name the manifest file, the key path (``datasets.kitti.format``) and the problem.
+Relative ``root`` and ``split_files`` paths are resolved against the manifest's directory.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import jsonschema
+import yaml
+
+from .errors import DataError
+
+SCHEMA_PATH = Path(__file__).resolve().parent.parent / "workflow" / "schemas" / "manifest.schema.yaml"
+
+
+def _key_path(error: jsonschema.ValidationError) -> str:
+    parts = []
+    for p in error.absolute_path:
+        parts.append(f"[{p}]" if isinstance(p, int) else ("." if parts else "") + str(p))
+    return "".join(parts) or "(top level)"
+
+
+def _describe(error: jsonschema.ValidationError) -> str:
+    msg = error.message
+    if error.validator == "type" and isinstance(error.instance, int) and error.validator_value == "string":
+        msg += ' (quote sequence names in YAML, e.g. "07")'
+    return f"{_key_path(error)}: {msg}"
+
+
+def _fill_defaults(instance: dict, schema: dict) -> None:
+    for key, sub in schema.get("properties", {}).items():
+        if "default" in sub and key not in instance:
+            instance[key] = copy.deepcopy(sub["default"])
+
+
+def load_schema() -> dict:
+    with open(SCHEMA_PATH) as f:
+        return yaml.safe_load(f)
+
+
+def validate_manifest(data, path="manifest") -> dict:
+    """Validate a parsed manifest; return a copy with roots resolved and synthetic defaults filled in."""
+    schema = load_schema()
+    validator = jsonschema.Draft202012Validator(schema)
+    errors = sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path)))
+    if errors:
+        lines = "; ".join(_describe(e) for e in errors[:5])
+        more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""
+        raise DataError(path, f"invalid manifest: {lines}{more}")
+    base = Path(path).resolve().parent if Path(str(path)).exists() else Path.cwd()
+    out = copy.deepcopy(data)
+    for name, ds in out["datasets"].items():
+        where = f"datasets.{name}"
+        seqs = ds["sequences"]
+        if len(set(seqs)) != len(seqs):
+            raise DataError(path, f"invalid manifest: {where}.sequences: a sequence is listed twice")
+        for split, members in ds["splits"].items():
+            unknown = [s for s in members if s not in seqs]
+            if unknown:
+                raise DataError(path, f"invalid manifest: {where}.splits.{split}: {unknown} not in {where}.sequences")
+        if ds.get("frames") and ds["frames"][1] <= ds["frames"][0] + 1:
+            raise DataError(path, f"invalid manifest: {where}.frames: stop must exceed start by at least 2")
+        if ds["format"] == "synthetic":
+            ds.setdefault("synthetic", {})
+            _fill_defaults(ds["synthetic"], schema["$defs"]["synthetic"])
+        elif "synthetic" in ds:
+            raise DataError(path, f"invalid manifest: {where}.synthetic: only allowed with format synthetic")
+        if "split_files" in ds and ds["format"] != "kitti_raw":
+            raise DataError(path, f"invalid manifest: {where}.split_files: only allowed with format kitti_raw")
+        if ds.get("stereo_camera") == ds["camera"]:
+            raise DataError(path, f"invalid manifest: {where}.stereo_camera: must differ from camera")
+        ds["root"] = str((base / ds["root"]).resolve()) if not Path(ds["root"]).is_absolute() else ds["root"]
+        for split, f in ds.get("split_files", {}).items():
+            ds["split_files"][split] = str((base / f).resolve())
+        if ds["format"] != "synthetic" and not Path(ds["root"]).is_dir():
+            raise DataError(path, f"{where}.root: dataset root {ds['root']} does not exist or is not a folder")
+    return out
+
+
+def load_manifest(path) -> dict:
+    """Read, validate and resolve a manifest file."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "manifest file not found")
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except yaml.YAMLError as err:
+        raise DataError(path, f"not valid YAML: {err}".replace("\n", " ")) from None
+    if data is None:
+        raise DataError(path, "manifest is empty")
+    return validate_manifest(data, path)
+
+
+def dataset_sequences(manifest: dict):
+    """Yield (dataset name, sequence name) for every sequence in the manifest."""
+    for name, ds in manifest["datasets"].items():
+        for seq in ds["sequences"]:
+            yield name, seq

@@ -1,0 +1,104 @@
+"""Stage 2: match the frame pairs a training snippet needs and verify them by 8-point RANSAC -> matches.h5.
+
+For each pair (i, j) of ``snippet_pairs`` (i before j): exact mutual nearest neighbours with Lowe's ratio
+test (``matching``), then ``ransac_fundamental`` on the keypoint positions (pixels of the original images).
+Each pair's RANSAC seed is derived from the configured seed and the pair key, so results do not depend on
+the order in which pairs are processed.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Small batched linear algebra (3x3 SVDs) is many times slower with a multithreaded OpenBLAS; the matching
+# GEMM runs in torch, which has its own thread pool.
+os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from . import geometry, h5io, matching, ransac  # noqa: E402
+from .errors import cli_entry, get_logger  # noqa: E402
+
+DEFAULT_CONF = dict(snippet_length=3, matching=dict(matching.DEFAULT_CONF), ransac=dict(ransac.DEFAULT_CONF))
+
+
+def resolve_conf(conf: dict) -> dict:
+    return dict(snippet_length=int(conf.get("snippet_length", 3)),
+                matching={**matching.DEFAULT_CONF, **conf.get("matching", {})},
+                ransac={**ransac.DEFAULT_CONF, **conf.get("ransac", {})})
+
+
+def match_pair(fa: dict, fb: dict, key: str, conf: dict) -> dict:
+    """Match and verify one pair given the two frames' feature dicts; matches index (a, b)."""
+    mconf = conf["matching"]
+    matches, _ = matching.match_descriptors(fa["descriptors"], fb["descriptors"], ratio=mconf["ratio"],
+                                            mutual=mconf["mutual"], block_rows=mconf["block_rows"])
+    rconf = dict(conf["ransac"])
+    rconf["seed"] = ransac.pair_seed(rconf["seed"], key)
+    res = ransac.ransac_fundamental(fa["keypoints"][matches[:, 0]], fb["keypoints"][matches[:, 1]], **rconf)
+    res["matches"] = matches
+    return res
+
+
+def code_modules():
+    return [sys.modules[__name__], matching, ransac, geometry, h5io]
+
+
+def main(features_h5, out_h5, conf: dict, threads: int = 1) -> list[dict]:
+    from tqdm import tqdm
+
+    log = get_logger()
+    torch.set_num_threads(max(1, threads))
+    conf = resolve_conf(conf)
+    rows = []
+    with h5io.open_cache(features_h5, "features") as feats:
+        ids = h5io.frame_ids(feats)
+        pairs = h5io.snippet_pairs(ids, conf["snippet_length"])
+        code = h5io.code_version(*code_modules())
+        with h5io.atomic_h5(out_h5, conf, code, "matches") as out:
+            out.attrs["features_settings"] = feats.attrs["settings"]
+            cache: dict[str, dict] = {}
+            for i, j in tqdm(pairs, desc="match", disable=None, mininterval=2.0):
+                for fid in (i, j):
+                    if fid not in cache:
+                        cache[fid] = h5io.read_frame_features(feats, fid)
+                key = h5io.pair_key(i, j)
+                res = match_pair(cache[i], cache[j], key, conf)
+                h5io.write_pair(out, i, j, res)
+                rows.append(dict(pair=key, putative=len(res["matches"]), inliers=res["num_inliers"],
+                                 verified=res["verified"], reason=res["reason"]))
+                # keep only the frames later pairs still need (memory does not grow with the sequence)
+                keep = set(ids[max(0, ids.index(j) - conf["snippet_length"]):])
+                for fid in [f for f in cache if f not in keep]:
+                    del cache[fid]
+            out.attrs["num_pairs"] = len(rows)
+            out.attrs["num_unverified"] = sum(not r["verified"] for r in rows)
+    inl = [r["inliers"] for r in rows if r["verified"]]
+    bad = [r for r in rows if not r["verified"]]
+    log.info("%d pairs matched: putative mean %.0f, inliers mean %.0f (min %s), %d unverified -> %s", len(rows),
+             np.mean([r["putative"] for r in rows]) if rows else 0, np.mean(inl) if inl else 0,
+             min(inl) if inl else "-", len(bad), out_h5)
+    for r in bad:
+        log.warning("pair %s unverified: %s", r["pair"], r["reason"])
+    return rows
+
+
+@cli_entry
+def cli(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--features", type=Path, required=True, help="features.h5 of the sequence")
+    p.add_argument("--out", type=Path, required=True, help="matches.h5 to write")
+    p.add_argument("--conf", default="{}", help="settings as JSON: snippet_length, matching{...}, ransac{...}")
+    p.add_argument("--threads", type=int, default=1, help="torch threads for the descriptor GEMM")
+    a = p.parse_args(argv)
+    main(a.features, a.out, json.loads(a.conf), a.threads)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,195 @@
+"""Fundamental-matrix verification: normalized 8-point algorithm inside a vectorised RANSAC.
+
+Hypotheses come from minimal 8-point samples solved by the normalized 8-point algorithm (Hartley
+normalization, null vector by SVD, rank-2 enforcement), ``batch_size`` of them at once; all hypotheses are
+scored on all matches by the Sampson distance in pixels (one GEMM per batch), with MSAC scoring and an
+adaptive iteration count for the requested confidence. The best model is refit by least squares on all its
+inliers (optionally Sampson-weighted IRLS) and re-scored, until the inlier set stops changing.
+
+Convention: x_j^T F x_i = 0, x in pixels.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from .geometry import sampson_distance
+
+DEFAULT_CONF = dict(threshold=1.0, confidence=0.999, max_iterations=20000, batch_size=64, refit_iterations=3,
+                    irls_steps=3, min_inliers=15, min_parallax_px=0.5, seed=0)
+
+
+def hartley_normalization(x: np.ndarray) -> np.ndarray:
+    """T (3x3) that moves the centroid of x (N, 2) to the origin and scales the mean distance to sqrt(2)."""
+    c = x.mean(0)
+    d = np.sqrt(((x - c) ** 2).sum(1)).mean()
+    s = np.sqrt(2.0) / max(d, 1e-12)
+    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
+
+
+def _apply(T, x):
+    return x @ T[:2, :2].T + T[:2, 2]
+
+
+def design_matrix(x_i: np.ndarray, x_j: np.ndarray) -> np.ndarray:
+    """Rows of the linear system A f = 0 for x_j^T F x_i = 0 with f = F row-major; (..., N, 2) -> (..., N, 9)."""
+    xi, yi, xj, yj = x_i[..., 0], x_i[..., 1], x_j[..., 0], x_j[..., 1]
+    one = np.ones_like(xi)
+    return np.stack([xj * xi, xj * yi, xj, yj * xi, yj * yi, yj, xi, yi, one], -1)
+
+
+def enforce_rank2(F: np.ndarray) -> np.ndarray:
+    """Closest rank-2 matrix in Frobenius norm; works on (3, 3) or (H, 3, 3)."""
+    U, S, Vt = np.linalg.svd(F)
+    S = S.copy()
+    S[..., 2] = 0.0
+    return (U * S[..., None, :]) @ Vt
+
+
+def _unit(F):
+    n = np.linalg.norm(F, axis=(-2, -1), keepdims=True)
+    F = F / np.maximum(n, 1e-300)
+    # fix the sign for determinism: largest-magnitude entry positive
+    flat = F.reshape(F.shape[:-2] + (9,))
+    k = np.argmax(np.abs(flat), -1)
+    sign = np.sign(np.take_along_axis(flat, k[..., None], -1))[..., None]
+    return F * np.where(sign == 0, 1.0, sign)
+
+
+def eight_point(x_i: np.ndarray, x_j: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Normalized 8-point algorithm on N >= 8 correspondences (least squares for N > 8).
+
+    Returns F (3x3, unit Frobenius norm, rank 2) with x_j^T F x_i = 0 in pixels. ``weights`` scale the rows.
+    """
+    x_i, x_j = np.asarray(x_i, np.float64), np.asarray(x_j, np.float64)
+    if len(x_i) < 8:
+        raise ValueError(f"the 8-point algorithm needs at least 8 correspondences, got {len(x_i)}")
+    Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
+    A = design_matrix(_apply(Ti, x_i), _apply(Tj, x_j))
+    if weights is not None:
+        A = A * np.asarray(weights, np.float64)[:, None]
+    _, _, Vt = np.linalg.svd(A, full_matrices=len(A) < 9)
+    Fn = enforce_rank2(Vt[-1].reshape(3, 3))
+    return _unit(Tj.T @ Fn @ Ti)
+
+
+def _sample(rng, n: int, h: int, k: int = 8) -> np.ndarray:
+    """h rows of k distinct indices in [0, n)."""
+    if n <= 64:
+        return np.argsort(rng.random((h, n)), axis=1)[:, :k]
+    idx = rng.integers(0, n, size=(h, k))
+    while True:
+        s = np.sort(idx, 1)
+        dup = (s[:, 1:] == s[:, :-1]).any(1)
+        if not dup.any():
+            return idx
+        idx[dup] = rng.integers(0, n, size=(int(dup.sum()), k))
+
+
+def _needed_iterations(inlier_ratio: float, confidence: float, sample_size: int = 8) -> float:
+    p = inlier_ratio ** sample_size
+    if p >= 1.0 - 1e-12:
+        return 1.0
+    if p <= 0.0:
+        return np.inf
+    return np.log(1.0 - confidence) / np.log(1.0 - p)
+
+
+def pair_seed(seed: int, key: str) -> int:
+    """Seed of one pair's RANSAC, from the configured seed and the pair key (order-independent, stable)."""
+    return int.from_bytes(hashlib.sha256(f"{seed}:{key}".encode()).digest()[:8], "little")
+
+
+def _unverified(n: int, reason: str, iterations: int = 0) -> dict:
+    return dict(F=np.zeros((3, 3)), inliers=np.zeros(n, bool), sampson=np.full(n, np.float32(-1)), verified=False,
+                reason=reason, iterations=iterations, num_inliers=0)
+
+
+def degeneracy(x_i: np.ndarray, x_j: np.ndarray, min_parallax_px: float = 0.5) -> str | None:
+    """Why these correspondences cannot give a fundamental matrix, or None."""
+    n = len(x_i)
+    if n < 8:
+        return f"fewer than 8 matches ({n})"
+    for name, x in (("first", x_i), ("second", x_j)):
+        s = np.linalg.svd(x - x.mean(0), compute_uv=False)
+        if s[0] < 1e-9 or s[1] / s[0] < 1e-3:
+            return f"matched points of the {name} image are (nearly) collinear"
+    disp = np.median(np.linalg.norm(x_j - x_i, axis=1))
+    if disp < min_parallax_px:
+        return f"no camera motion: median displacement {disp:.2f} px < {min_parallax_px} px"
+    return None
+
+
+def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0, confidence: float = 0.999,
+                       max_iterations: int = 20000, batch_size: int = 64, refit_iterations: int = 3,
+                       irls_steps: int = 3, min_inliers: int = 15, min_parallax_px: float = 0.5, seed: int = 0) -> dict:
+    """Estimate F (x_j^T F x_i = 0, pixels) robustly.
+
+    Returns dict: F (3x3), inliers (N bool; Sampson distance < threshold px), sampson (N, px), verified (bool),
+    reason ('' when verified), iterations (hypotheses drawn), num_inliers.
+    """
+    x_i, x_j = np.asarray(x_i, np.float64).reshape(-1, 2), np.asarray(x_j, np.float64).reshape(-1, 2)
+    n = len(x_i)
+    why = degeneracy(x_i, x_j, min_parallax_px)
+    if why:
+        return _unverified(n, why)
+    rng = np.random.default_rng(seed)
+    Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
+    xi_n, xj_n = _apply(Ti, x_i), _apply(Tj, x_j)
+    thr2 = threshold ** 2
+    best_score, best_F, best_count = np.inf, None, 0
+    iterations, needed = 0, float(max_iterations)
+    while iterations < min(needed, max_iterations):
+        h = int(min(batch_size, max_iterations - iterations))
+        idx = _sample(rng, n, h)
+        A = design_matrix(xi_n[idx], xj_n[idx])  # (h, 8, 9)
+        _, _, Vt = np.linalg.svd(A, full_matrices=True)
+        Fn = enforce_rank2(Vt[:, -1, :].reshape(h, 3, 3))
+        F = Tj.T @ Fn @ Ti
+        d2 = sampson_distance(F, x_i, x_j) ** 2  # (h, n)
+        score = np.minimum(d2, thr2).sum(1)  # MSAC
+        k = int(np.argmin(score))
+        iterations += h
+        if score[k] < best_score:
+            best_score, best_F = score[k], F[k]
+            best_count = int((d2[k] < thr2).sum())
+            needed = _needed_iterations(best_count / n, confidence)
+    if best_F is None or best_count < 8:
+        return _unverified(n, f"RANSAC found no model with 8 or more inliers in {iterations} hypotheses", iterations)
+    F = _unit(best_F)
+    d = sampson_distance(F, x_i, x_j)
+    inl = d < threshold
+    for _ in range(refit_iterations):
+        if inl.sum() < 8:
+            break
+        F_new = eight_point(x_i[inl], x_j[inl])
+        for _ in range(irls_steps):
+            w = 1.0 / np.sqrt(_sampson_denominator(F_new, x_i[inl], x_j[inl]) + 1e-12)
+            F_new = eight_point(x_i[inl], x_j[inl], weights=w)
+        d_new = sampson_distance(F_new, x_i, x_j)
+        inl_new = d_new < threshold
+        if inl_new.sum() < 0.9 * inl.sum():  # the refit fell apart (near-degenerate inliers): keep the model
+            break
+        changed = not np.array_equal(inl_new, inl)
+        F, d, inl = F_new, d_new, inl_new
+        if not changed:
+            break
+    count = int(inl.sum())
+    if not np.all(np.isfinite(F)):
+        return _unverified(n, "non-finite fundamental matrix", iterations)
+    if count < min_inliers:
+        out = _unverified(n, f"only {count} inliers (< {min_inliers})", iterations)
+        out["sampson"] = d.astype(np.float32)
+        return out
+    return dict(F=F, inliers=inl, sampson=d.astype(np.float32), verified=True, reason="", iterations=iterations,
+                num_inliers=count)
+
+
+def _sampson_denominator(F, x_i, x_j):
+    xi = np.c_[x_i, np.ones(len(x_i))]
+    xj = np.c_[x_j, np.ones(len(x_j))]
+    Fx = xi @ F.T
+    Ftx = xj @ F
+    return Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2

@@ -1,0 +1,106 @@
+"""Per-sequence matching summary: ``matches_summary.tsv`` (one row per pair) and a PNG with the inlier
+matches of a few pairs and the inlier count along the sequence."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+
+from . import h5io
+from .datasets import load_sequence, read_image
+from .errors import cli_entry, get_logger
+from .manifest import load_manifest
+
+
+def summary_rows(matches_h5) -> list[dict]:
+    rows = []
+    with h5io.open_cache(matches_h5, "matches") as f:
+        for lo, hi in h5io.pair_keys(f):
+            p = h5io.read_pair(f, lo, hi)
+            n, k = len(p["matches"]), int(p["inliers"].sum())
+            med = float(np.median(p["sampson"][p["inliers"]])) if k else float("nan")
+            rows.append(dict(pair=f"{lo}/{hi}", putative=n, inliers=k, inlier_ratio=k / n if n else 0.0,
+                             median_sampson_px=med, verified=bool(p["verified"]), reason=p["reason"]))
+    return rows
+
+
+def write_tsv(rows, path) -> None:
+    tmp = Path(str(path) + ".tmp")
+    with open(tmp, "w") as f:
+        f.write("pair\tputative\tinliers\tinlier_ratio\tmedian_sampson_px\tverified\treason\n")
+        for r in rows:
+            f.write(f"{r['pair']}\t{r['putative']}\t{r['inliers']}\t{r['inlier_ratio']:.4f}\t"
+                    f"{r['median_sampson_px']:.4f}\t{int(r['verified'])}\t{r['reason']}\n")
+    os.replace(tmp, path)
+
+
+def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    chosen = [rows[int(k)] for k in np.linspace(0, len(rows) - 1, min(pairs_to_draw, len(rows)))] if rows else []
+    fig, axes = plt.subplots(len(chosen) + 1, 1, figsize=(12, 3.2 * (len(chosen) + 1)), squeeze=False)
+    index = {fid: k for k, fid in enumerate(seq.frame_ids)}
+    rng = np.random.default_rng(0)
+    with h5io.open_cache(features_h5, "features") as ff, h5io.open_cache(matches_h5, "matches") as fm:
+        for ax, r in zip(axes[:-1, 0], chosen):
+            lo, hi = r["pair"].split("/")
+            p = h5io.read_pair(fm, lo, hi)
+            ka = h5io.read_frame_features(ff, lo)["keypoints"]
+            kb = h5io.read_frame_features(ff, hi)["keypoints"]
+            ia, ib = read_image(seq.image_paths[index[lo]], gray=True), read_image(seq.image_paths[index[hi]], gray=True)
+            h = ia.shape[0]
+            ax.imshow(np.vstack([ia, ib]), cmap="gray")
+            m = p["matches"][p["inliers"]]
+            if len(m):
+                m = m[rng.choice(len(m), min(150, len(m)), replace=False)]
+                for a, b in m:
+                    ax.plot([ka[a, 0], kb[b, 0]], [ka[a, 1], kb[b, 1] + h], "-", lw=0.6, color=plt.cm.hsv(rng.random()))
+            ax.set_title(f"{r['pair']}: {r['inliers']} inliers of {r['putative']} putative (150 drawn)")
+            ax.axis("off")
+        ax = axes[-1, 0]
+        x = np.arange(len(rows))
+        ax.plot(x, [r["putative"] for r in rows], label="putative (ratio + mutual)")
+        ax.plot(x, [r["inliers"] for r in rows], label="F inliers")
+        bad = [k for k, r in enumerate(rows) if not r["verified"]]
+        if bad:
+            ax.plot(bad, [rows[k]["inliers"] for k in bad], "rx", label="unverified")
+        ax.set_xlabel("pair index along the sequence")
+        ax.set_ylabel("matches")
+        ax.legend()
+        ax.set_title(f"{seq.dataset}/{seq.name}: matches per pair")
+    fig.tight_layout()
+    tmp = Path(str(path) + ".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+@cli_entry
+def cli(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
+    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
+    p.add_argument("--sequence", required=True, help="sequence or drive name")
+    p.add_argument("--features", type=Path, required=True, help="features.h5")
+    p.add_argument("--matches", type=Path, required=True, help="matches.h5")
+    p.add_argument("--tsv", type=Path, required=True, help="summary table to write")
+    p.add_argument("--png", type=Path, required=True, help="summary figure to write")
+    p.add_argument("--pairs", type=int, default=3, help="pairs to draw")
+    a = p.parse_args(argv)
+    seq = load_sequence(load_manifest(a.manifest)["datasets"][a.dataset], a.dataset, a.sequence)
+    rows = summary_rows(a.matches)
+    write_tsv(rows, a.tsv)
+    write_png(rows, seq, a.features, a.matches, a.png, a.pairs)
+    ok = [r for r in rows if r["verified"]]
+    get_logger().info("%d pairs, %d verified, median inliers %s", len(rows), len(ok),
+                      int(np.median([r["inliers"] for r in ok])) if ok else "-")
+
+
+if __name__ == "__main__":
+    cli()

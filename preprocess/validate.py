@@ -1,0 +1,89 @@
+"""Check one sequence of the manifest end to end and write its summary ``sequence.json``.
+
+Every image must decode and have the size of the first; ground-truth poses must be finite and one per
+frame; the stereo partner (if any) must exist for every frame. The summary is deterministic (no times),
+so rewriting it with unchanged data does not make Snakemake rerun downstream stages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .datasets import Sequence, load_sequence
+from .errors import DataError, cli_entry, get_logger
+from .manifest import load_manifest
+
+
+def check_images(paths, expected_size, what="image") -> None:
+    """Decode every image header; raise DataError naming the first unreadable or differently sized file."""
+    from .datasets import read_image
+
+    for p in paths:
+        img = read_image(p)
+        size = (img.shape[1], img.shape[0])
+        if size != tuple(expected_size):
+            raise DataError(p, f"{what} is {size[0]}x{size[1]}, the sequence's first frame is {expected_size[0]}x{expected_size[1]}")
+
+
+def sequence_summary(seq: Sequence) -> dict:
+    return dict(
+        dataset=seq.dataset,
+        sequence=seq.name,
+        format=seq.format,
+        num_frames=len(seq),
+        first_frame=seq.frame_ids[0],
+        last_frame=seq.frame_ids[-1],
+        image_size=list(seq.image_size),
+        K=np.round(seq.K, 6).tolist(),
+        stereo=seq.stereo_paths is not None,
+        baseline=None if seq.baseline is None else round(seq.baseline, 6),
+        gt_poses=seq.poses is not None,
+        gt_depth=seq.depth_loader is not None,
+        path_length_m=None if seq.poses is None else round(float(np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1).sum()), 3),
+    )
+
+
+def main(manifest_path, dataset: str, sequence: str, out_json) -> dict:
+    log = get_logger()
+    manifest = load_manifest(manifest_path)
+    if dataset not in manifest["datasets"]:
+        raise DataError(manifest_path, f"no dataset {dataset!r} in the manifest")
+    seq = load_sequence(manifest["datasets"][dataset], dataset, sequence)
+    check_images(seq.image_paths, seq.image_size)
+    if seq.stereo_paths is not None:
+        check_images(seq.stereo_paths, seq.image_size, "stereo image")
+    if seq.depth_loader is not None:
+        d = seq.depth(0)
+        if d.shape != (seq.image_size[1], seq.image_size[0]):
+            raise DataError(dataset, f"ground-truth depth of frame {seq.frame_ids[0]} is {d.shape[1]}x{d.shape[0]}, images are {seq.image_size[0]}x{seq.image_size[1]}")
+    summary = sequence_summary(seq)
+    out_json = Path(out_json)
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_json.with_name(out_json.name + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=1) + "\n")
+    os.replace(tmp, out_json)
+    log.info("%s/%s: %d frames %dx%d, stereo %s, gt poses %s, gt depth %s", dataset, sequence, len(seq),
+             *seq.image_size, summary["stereo"], summary["gt_poses"], summary["gt_depth"])
+    return summary
+
+
+@cli_entry
+def cli(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
+    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
+    p.add_argument("--sequence", required=True, help="sequence (odometry) or drive (raw) name")
+    p.add_argument("--out", type=Path, required=True, help="sequence.json to write")
+    a = p.parse_args(argv)
+    cv2.setNumThreads(1)
+    main(a.manifest, a.dataset, a.sequence, a.out)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,28 @@
+# Workflow settings (schema: workflow/schemas/config.schema.yaml). Override any of them on the command line,
+# e.g. snakemake --cores 2 all --config manifest=workflow/manifests/kitti07_sample.yaml
+manifest: data_manifest.yaml
+# names of manifest datasets to process; empty = all of them
+datasets: []
+features:
+  nfeatures: 8000
+  contrast_threshold: 0.01
+  edge_threshold: 10.0
+  n_octave_layers: 3
+  sigma: 1.6
+matching:
+  snippet_length: 3
+  ratio: 0.8
+  mutual: true
+  block_rows: 2048
+ransac:
+  threshold: 1.0
+  confidence: 0.999
+  max_iterations: 20000
+  batch_size: 64
+  refit_iterations: 3
+  irls_steps: 3
+  min_inliers: 15
+  min_parallax_px: 0.5
+  seed: 0
+summary:
+  pairs_to_draw: 3

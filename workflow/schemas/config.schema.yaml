@@ -1,0 +1,43 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+title: workflow configuration
+type: object
+additionalProperties: false
+required: [manifest, features, matching, ransac]
+properties:
+  manifest: {type: string, description: path of the data manifest}
+  datasets: {type: array, items: {type: string}, default: [], description: manifest datasets to process (empty = all)}
+  features:
+    type: object
+    additionalProperties: false
+    properties:
+      nfeatures: {type: integer, minimum: 0, description: "SIFT: keep at most this many keypoints (0 = all)"}
+      contrast_threshold: {type: number, exclusiveMinimum: 0}
+      edge_threshold: {type: number, exclusiveMinimum: 0}
+      n_octave_layers: {type: integer, minimum: 1}
+      sigma: {type: number, exclusiveMinimum: 0}
+  matching:
+    type: object
+    additionalProperties: false
+    properties:
+      snippet_length: {enum: [3, 5], description: frames per training snippet; decides which pairs are matched}
+      ratio: {type: number, exclusiveMinimum: 0, maximum: 1, description: Lowe's ratio of best to second-best distance}
+      mutual: {type: boolean, description: keep only mutual nearest neighbours}
+      block_rows: {type: integer, minimum: 64, description: descriptor rows per distance block (memory)}
+  ransac:
+    type: object
+    additionalProperties: false
+    properties:
+      threshold: {type: number, exclusiveMinimum: 0, description: inlier threshold on the Sampson distance, pixels}
+      confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      max_iterations: {type: integer, minimum: 1}
+      batch_size: {type: integer, minimum: 1, description: hypotheses scored at once}
+      refit_iterations: {type: integer, minimum: 0}
+      irls_steps: {type: integer, minimum: 0, description: Sampson-weighted reweightings per refit}
+      min_inliers: {type: integer, minimum: 8}
+      min_parallax_px: {type: number, minimum: 0, description: below this median displacement the pair is static}
+      seed: {type: integer, minimum: 0}
+  summary:
+    type: object
+    additionalProperties: false
+    properties:
+      pairs_to_draw: {type: integer, minimum: 0}

@@ -1,0 +1,90 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+title: data manifest
+description: >
+  Datasets the workflow reads, keyed by name. Relative roots are resolved against the
+  directory of the manifest file. Results land in results/{dataset}/{sequence}/.
+type: object
+required: [datasets]
+additionalProperties: false
+properties:
+  datasets:
+    type: object
+    minProperties: 1
+    propertyNames:
+      pattern: "^[A-Za-z0-9_.-]+$"
+    additionalProperties:
+      $ref: "#/$defs/dataset"
+$defs:
+  seqlist:
+    type: array
+    items:
+      type: string
+      pattern: "^[A-Za-z0-9_.-]+$"
+  dataset:
+    type: object
+    required: [format, root, sequences, camera, splits]
+    additionalProperties: false
+    properties:
+      format:
+        enum: [synthetic, kitti_odometry, kitti_raw]
+        description: on-disk layout of the dataset
+      root:
+        type: string
+        minLength: 1
+        description: dataset root (odometry - the folder holding sequences/ and poses/; raw - the folder holding the date folders)
+      sequences:
+        description: odometry sequence names ("07"), or raw drive names ("2011_09_26_drive_0001_sync")
+        allOf:
+          - $ref: "#/$defs/seqlist"
+          - minItems: 1
+      camera:
+        type: string
+        pattern: "^image_0?[0-3]$"
+        description: the monocular input camera (odometry image_0..image_3, raw image_00..image_03)
+      stereo_camera:
+        type: string
+        pattern: "^image_0?[0-3]$"
+        description: optional rectified stereo partner of `camera`
+      frames:
+        type: array
+        items: {type: integer, minimum: 0}
+        minItems: 2
+        maxItems: 2
+        description: "[start, stop) frame indices kept from every sequence"
+      splits:
+        type: object
+        additionalProperties: false
+        minProperties: 1
+        properties:
+          train: {$ref: "#/$defs/seqlist"}
+          val: {$ref: "#/$defs/seqlist"}
+          test: {$ref: "#/$defs/seqlist"}
+      split_files:
+        type: object
+        additionalProperties: false
+        description: kitti_raw only - Eigen-style file lists (SfMLearner or monodepth2 line format)
+        properties:
+          train: {type: string}
+          val: {type: string}
+          test: {type: string}
+      weak_pose_source:
+        enum: [stereo, depth, mono]
+        description: where the weak-pose stage takes 3D points from (default stereo if a stereo camera is given, else depth for synthetic, else mono)
+      synthetic:
+        $ref: "#/$defs/synthetic"
+  synthetic:
+    type: object
+    additionalProperties: false
+    description: settings of the embedded driving-sequence generator (format synthetic only)
+    properties:
+      seed: {type: integer, minimum: 0, default: 0}
+      width: {type: integer, minimum: 64, maximum: 4096, default: 832}
+      height: {type: integer, minimum: 32, maximum: 2048, default: 256}
+      num_frames: {type: integer, minimum: 3, maximum: 100000, default: 100}
+      speed: {type: number, exclusiveMinimum: 0, maximum: 5, default: 1.0, description: mean metres per frame}
+      exposure_changes: {type: boolean, default: true}
+      vignetting: {type: boolean, default: true}
+      specular: {type: boolean, default: true}
+      moving_objects: {type: boolean, default: true}
+      occlusions: {type: boolean, default: true}
+      noise_std: {type: number, minimum: 0, maximum: 0.2, default: 0.004, description: sensor noise, fraction of full scale}
