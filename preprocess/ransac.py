@@ -18,7 +18,7 @@ import numpy as np
 from .geometry import sampson_distance
 
 DEFAULT_CONF = dict(threshold=1.0, confidence=0.999, max_iterations=20000, batch_size=64, refit_iterations=3,
-                    irls_steps=3, min_inliers=15, min_parallax_px=0.5, seed=0)
+                    irls_steps=3, min_inliers=30, min_inlier_ratio=0.15, min_parallax_px=0.5, seed=0)
 
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
@@ -124,9 +124,12 @@ def degeneracy(x_i: np.ndarray, x_j: np.ndarray, min_parallax_px: float = 0.5) -
 
 def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0, confidence: float = 0.999,
                        max_iterations: int = 20000, batch_size: int = 64, refit_iterations: int = 3,
-                       irls_steps: int = 3, min_inliers: int = 15, min_parallax_px: float = 0.5, seed: int = 0) -> dict:
+                       irls_steps: int = 3, min_inliers: int = 30, min_inlier_ratio: float = 0.15,
+                       min_parallax_px: float = 0.5, seed: int = 0) -> dict:
     """Estimate F (x_j^T F x_i = 0, pixels) robustly.
 
+    A model with fewer than ``min_inliers`` inliers, or under ``min_inlier_ratio`` of the matches (random
+    correspondences reach about 5 %), is reported unverified.
     Returns dict: F (3x3), inliers (N bool; Sampson distance < threshold px), sampson (N, px), verified (bool),
     reason ('' when verified), iterations (hypotheses drawn), num_inliers.
     """
@@ -179,8 +182,9 @@ def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0,
     count = int(inl.sum())
     if not np.all(np.isfinite(F)):
         return _unverified(n, "non-finite fundamental matrix", iterations)
-    if count < min_inliers:
-        out = _unverified(n, f"only {count} inliers (< {min_inliers})", iterations)
+    if count < min_inliers or count < min_inlier_ratio * n:
+        out = _unverified(n, f"only {count} inliers of {n} matches (need {min_inliers} and {min_inlier_ratio:.0%})",
+                          iterations)
         out["sampson"] = d.astype(np.float32)
         return out
     return dict(F=F, inliers=inl, sampson=d.astype(np.float32), verified=True, reason="", iterations=iterations,

@@ -21,7 +21,8 @@ ransac:
   batch_size: 64
   refit_iterations: 3
   irls_steps: 3
-  min_inliers: 15
+  min_inliers: 30
+  min_inlier_ratio: 0.15
   min_parallax_px: 0.5
   seed: 0
 summary:

@@ -34,6 +34,7 @@ properties:
       refit_iterations: {type: integer, minimum: 0}
       irls_steps: {type: integer, minimum: 0, description: Sampson-weighted reweightings per refit}
       min_inliers: {type: integer, minimum: 8}
+      min_inlier_ratio: {type: number, minimum: 0, maximum: 1, description: fewer inliers than this fraction of the matches - unverified}
       min_parallax_px: {type: number, minimum: 0, description: below this median displacement the pair is static}
       seed: {type: integer, minimum: 0}
   summary:

@@ -1,0 +1,60 @@
+"""Shared fixtures: small KITTI odometry and raw folders written on the fly, and a tiny synthetic sequence."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+KITTI_SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"))
+
+K_TEST = np.array([[700.0, 0.0, 300.5], [0.0, 700.0, 90.25], [0.0, 0.0, 1.0]])
+
+
+def write_image(path, w=64, h=32, color=False, seed=0):
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 255, (h, w, 3) if color else (h, w), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(path), img)
+
+
+def p_line(name, K, tx=0.0):
+    P = np.hstack([K, K @ np.array([[tx], [0.0], [0.0]])])
+    return f"{name}: " + " ".join(f"{v:.12e}" for v in P.reshape(-1))
+
+
+def make_odometry(root: Path, seq="00", n=5, cameras=("image_0", "image_1"), poses=True, color=False):
+    """A KITTI odometry folder: P0/P1 (baseline 0.5 m), P2/P3 offset by 0.06 m, n frames per camera."""
+    sd = root / "sequences" / seq
+    for cam in cameras:
+        for t in range(n):
+            write_image(sd / cam / f"{t:06d}.png", color=color, seed=t)
+    lines = [p_line("P0", K_TEST), p_line("P1", K_TEST, -0.5), p_line("P2", K_TEST, 0.06), p_line("P3", K_TEST, -0.47),
+             "Tr: " + " ".join(["1 0 0 0 0 1 0 0 0 0 1 0"])]
+    (sd / "calib.txt").write_text("\n".join(lines) + "\n")
+    np.savetxt(sd / "times.txt", np.arange(n) * 0.1)
+    if poses:
+        (root / "poses").mkdir(parents=True, exist_ok=True)
+        rows = []
+        for t in range(n):
+            T = np.eye(4)[:3]
+            T = T.copy()
+            T[2, 3] = 0.8 * t
+            rows.append(" ".join(f"{v:.6e}" for v in T.reshape(-1)))
+        (root / "poses" / f"{seq}.txt").write_text("\n".join(rows) + "\n")
+    return root
+
+
+@pytest.fixture
+def odometry_root(tmp_path):
+    return make_odometry(tmp_path / "odom")
+
+
+def odom_entry(root, **kw):
+    d = dict(format="kitti_odometry", root=str(root), sequences=["00"], camera="image_0", splits={"train": ["00"]})
+    d.update(kw)
+    return d

@@ -1,0 +1,164 @@
+"""8-point solver and RANSAC against independent references and synthetic ground truth."""
+
+import numpy as np
+import pytest
+
+from preprocess.geometry import (essential_from_fundamental, fundamental_from_pose, pose_from_essential,
+                                 rotation_angle_deg, sampson_distance, epipolar_distance, skew)
+from preprocess.ransac import eight_point, enforce_rank2, ransac_fundamental
+
+K = np.array([[718.856, 0, 607.19], [0, 718.856, 185.22], [0, 0, 1.0]])
+W, H = 1241, 376
+
+
+def rotation(rng, max_deg):
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    a = np.deg2rad(rng.uniform(-max_deg, max_deg))
+    S = skew(axis)
+    return np.eye(3) + np.sin(a) * S + (1 - np.cos(a)) * S @ S
+
+
+def scene(rng, n=500, max_deg=5.0, noise=0.0, zmax=60.0):
+    """Points seen by two cameras (X_j = R X_i + t), pixels in both; forward-ish motion as in driving."""
+    R = rotation(rng, max_deg)
+    t = np.array([rng.normal(0, 0.2), rng.normal(0, 0.05), 1.0])
+    pts = []
+    while len(pts) < n:
+        X = np.c_[rng.uniform(-15, 15, 4 * n), rng.uniform(-3, 2, 4 * n), rng.uniform(4, zmax, 4 * n)]
+        Xj = X @ R.T + t
+        xi = X @ K.T
+        xi = xi[:, :2] / xi[:, 2:]
+        xj = Xj @ K.T
+        xj = xj[:, :2] / xj[:, 2:]
+        ok = (Xj[:, 2] > 1) & (xi[:, 0] >= 0) & (xi[:, 0] < W) & (xi[:, 1] >= 0) & (xi[:, 1] < H) & \
+             (xj[:, 0] >= 0) & (xj[:, 0] < W) & (xj[:, 1] >= 0) & (xj[:, 1] < H)
+        pts += list(np.c_[xi[ok], xj[ok]])
+    pts = np.array(pts[:n])
+    xi, xj = pts[:, :2], pts[:, 2:]
+    if noise:
+        xi = xi + rng.normal(0, noise, xi.shape)
+        xj = xj + rng.normal(0, noise, xj.shape)
+    return xi, xj, R, t
+
+
+def unit_sign(F):
+    F = F / np.linalg.norm(F)
+    return F * np.sign(F.flat[np.argmax(np.abs(F))])
+
+
+def reference_dlt(xi, xj):
+    """Independent reference: the unnormalized least-squares DLT (smallest eigenvector of A^T A), then rank 2."""
+    A = np.array([np.kron(np.r_[b, 1.0], np.r_[a, 1.0]) for a, b in zip(xi, xj)])  # row = x_j (x) x_i
+    w, V = np.linalg.eigh(A.T @ A)
+    return unit_sign(enforce_rank2(V[:, 0].reshape(3, 3)))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_eight_point_matches_ground_truth_noise_free(seed):
+    rng = np.random.default_rng(seed)
+    for n in (8, 50, 400):
+        xi, xj, R, t = scene(rng, n)
+        F = eight_point(xi, xj)
+        F_gt = unit_sign(fundamental_from_pose(R, t, K))
+        assert np.linalg.norm(unit_sign(F) - F_gt) < 1e-6
+        assert np.max(sampson_distance(F, xi, xj)) < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_eight_point_matches_direct_least_squares_reference(seed):
+    """On noise-free data both must hit the exact F, whatever their conditioning (relative error < 1e-6)."""
+    rng = np.random.default_rng(100 + seed)
+    xi, xj, R, t = scene(rng, 200)
+    xi_c, xj_c = xi / 1000.0, xj / 1000.0  # rescale so that the unnormalized reference is well conditioned
+    F_ref = reference_dlt(xi_c, xj_c)
+    F = eight_point(xi_c, xj_c)
+    assert np.linalg.norm(unit_sign(F) - F_ref) < 1e-6
+
+
+def test_eight_point_noisy_is_close_to_least_squares_optimum():
+    """With noise, the normalized algorithm is at least as good as the unnormalized DLT (Hartley 1997)."""
+    rng = np.random.default_rng(7)
+    xi, xj, R, t = scene(rng, 300, noise=0.5)
+    F = eight_point(xi, xj)
+    F_dlt = reference_dlt(xi, xj)
+    xi0, xj0, _, _ = xi, xj, R, t
+    e_norm = np.median(sampson_distance(F, xi0, xj0))
+    e_dlt = np.median(sampson_distance(F_dlt, xi0, xj0))
+    assert e_norm <= e_dlt * 1.01 and e_norm < 0.7
+
+
+def test_fundamental_from_pose_against_opencv():
+    import cv2
+    rng = np.random.default_rng(3)
+    xi, xj, R, t = scene(rng, 100)
+    F_cv, _ = cv2.findFundamentalMat(xi, xj, cv2.FM_8POINT)
+    assert np.linalg.norm(unit_sign(F_cv) - unit_sign(fundamental_from_pose(R, t, K))) < 1e-6
+    assert np.max(epipolar_distance(fundamental_from_pose(R, t, K), xi, xj)) < 1e-6
+
+
+@pytest.mark.parametrize("outlier_ratio", [0.3, 0.45, 0.6])
+def test_ransac_recovers_inliers(outlier_ratio):
+    """1 px noise on every coordinate, uniform outliers, threshold 3 px. The scene is kept within 25 m:
+    with far points and 1 px noise the epipole of forward motion is uncertain by tens of pixels, and outliers
+    then fit the estimate but not the truth, which measures the noise, not RANSAC."""
+    rng = np.random.default_rng(int(outlier_ratio * 100))
+    n = 2000
+    xi, xj, R, t = scene(rng, n, noise=1.0, zmax=25.0)
+    k = int(outlier_ratio * n)
+    out = rng.choice(n, k, replace=False)
+    xj[out] = np.c_[rng.uniform(0, W, k), rng.uniform(0, H, k)]
+    truth = np.ones(n, bool)
+    truth[out] = False
+    # an outlier that happens to lie within the threshold of its epipolar line is geometrically an inlier
+    F_gt = fundamental_from_pose(R, t, K)
+    lucky = (sampson_distance(F_gt, xi, xj) < 3.0) & ~truth
+    res = ransac_fundamental(xi, xj, threshold=3.0, seed=1)
+    assert res["verified"]
+    inl = res["inliers"]
+    recall = (inl & truth).sum() / truth.sum()
+    precision = (inl & (truth | lucky)).sum() / inl.sum()
+    assert recall > 0.95 and precision > 0.95, (recall, precision)
+    E = essential_from_fundamental(res["F"], K)
+    R_est, t_est = pose_from_essential(E, xi[inl], xj[inl], K)
+    assert rotation_angle_deg(R_est @ R.T) < 0.5
+
+
+def test_ransac_is_deterministic_and_seeded():
+    rng = np.random.default_rng(11)
+    xi, xj, _, _ = scene(rng, 800, noise=0.7)
+    xj[:300] = rng.uniform(0, 376, (300, 2))
+    a = ransac_fundamental(xi, xj, seed=5)
+    b = ransac_fundamental(xi, xj, seed=5)
+    assert np.array_equal(a["F"], b["F"]) and np.array_equal(a["inliers"], b["inliers"])
+
+
+def test_ransac_adaptive_iterations():
+    rng = np.random.default_rng(12)
+    xi, xj, _, _ = scene(rng, 1000, noise=0.5)
+    few = ransac_fundamental(xi, xj, seed=0)["iterations"]
+    xj[:500] = np.c_[rng.uniform(0, W, 500), rng.uniform(0, H, 500)]
+    many = ransac_fundamental(xi, xj, seed=0)["iterations"]
+    assert few <= 4 * 64 and many > 5 * few, (few, many)
+
+
+@pytest.mark.parametrize("case", ["few", "collinear", "static", "identical", "random"])
+def test_degenerate_inputs_are_unverified_not_nan(case):
+    rng = np.random.default_rng(0)
+    xi, xj, _, _ = scene(rng, 300, noise=0.3)
+    if case == "few":
+        xi, xj = xi[:7], xj[:7]
+    elif case == "collinear":
+        s = rng.uniform(0, 1, 300)
+        xi = np.c_[100 + 900 * s, 50 + 200 * s]
+        xj = xi + np.c_[5 * s, 3 * s]
+    elif case == "static":
+        xj = xi + rng.normal(0, 0.1, xi.shape)
+    elif case == "identical":
+        xj = xi.copy()
+    elif case == "random":
+        xj = np.c_[rng.uniform(0, W, 300), rng.uniform(0, H, 300)]
+    res = ransac_fundamental(xi, xj, threshold=1.0, seed=0)
+    assert not res["verified"] and res["reason"]
+    assert np.all(np.isfinite(res["F"])) and np.all(np.isfinite(res["sampson"]))
+    assert not res["inliers"].any()

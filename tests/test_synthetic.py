@@ -1,0 +1,145 @@
+"""Ground truth of the embedded generator: warping with GT depth and pose reproduces the target, and SIFT
+matches agree with the GT epipolar geometry."""
+
+import hashlib
+
+import cv2
+import numpy as np
+import pytest
+
+from preprocess import synthetic
+from preprocess.datasets import load_sequence, read_image
+from preprocess.features import extract, make_sift
+from preprocess.geometry import fundamental_from_pose, relative_pose, sampson_distance
+from preprocess.matching import match_descriptors
+
+CLEAN = dict(seed=3, width=416, height=128, num_frames=4, exposure_changes=False, vignetting=False, specular=False,
+             moving_objects=False, occlusions=True, noise_std=0.0)
+DEFAULT = dict(seed=5, width=832, height=256, num_frames=4, exposure_changes=True, vignetting=True, specular=True,
+               moving_objects=True, occlusions=True, noise_std=0.004)
+
+
+def entry(root):
+    return dict(format="synthetic", root=str(root), sequences=["00"], camera="image_2", stereo_camera="image_3",
+                splits={"train": ["00"]})
+
+
+@pytest.fixture(scope="module")
+def clean_seq(tmp_path_factory):
+    root = tmp_path_factory.mktemp("clean")
+    synthetic.generate_sequence(root, "00", CLEAN)
+    return load_sequence(entry(root), "s", "00")
+
+
+@pytest.fixture(scope="module")
+def default_seq(tmp_path_factory):
+    root = tmp_path_factory.mktemp("default")
+    synthetic.generate_sequence(root, "00", DEFAULT)
+    return load_sequence(entry(root), "s", "00")
+
+
+def warp_into_target(seq, t, s):
+    """Inverse-warp frame s into frame t with GT depth of t and GT poses; returns (warped, target, valid)."""
+    K = seq.K
+    D = seq.depth(t)
+    h, w = D.shape
+    T_s_t = relative_pose(seq.poses[t], seq.poses[s])
+    xs, ys = np.meshgrid(np.arange(w), np.arange(h))
+    X = np.stack([xs, ys, np.ones_like(xs)], -1).reshape(-1, 3) @ np.linalg.inv(K).T * D.reshape(-1, 1)
+    Xs = X @ T_s_t[:3, :3].T + T_s_t[:3, 3]
+    z = Xs[:, 2]
+    p = Xs @ K.T
+    u, v = p[:, 0] / np.maximum(z, 1e-6), p[:, 1] / np.maximum(z, 1e-6)
+    src = read_image(seq.image_paths[s]).astype(np.float32) / 255
+    tgt = read_image(seq.image_paths[t]).astype(np.float32) / 255
+    mapx, mapy = u.reshape(h, w).astype(np.float32), v.reshape(h, w).astype(np.float32)
+    warped = cv2.remap(src, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    # occlusion test: the source's own GT depth where the point lands must agree with the point's depth
+    Ds = seq.depth(s)
+    ui, vi = np.clip(np.round(u), 0, w - 1).astype(int), np.clip(np.round(v), 0, h - 1).astype(int)
+    inside = (u >= 1) & (u <= w - 2) & (v >= 1) & (v <= h - 2) & (D.reshape(-1) > 0) & (z > 0.1)
+    consistent = np.abs(Ds[vi, ui] - z) < 0.01 * z
+    # stay away from depth edges, where bilinear sampling mixes two surfaces
+    edge = cv2.dilate((cv2.Laplacian(np.log(np.maximum(D, 1e-3)), cv2.CV_32F, ksize=3) ** 2 > 1e-3).astype(np.uint8), np.ones((3, 3)))
+    valid = (inside & consistent).reshape(h, w) & (edge == 0)
+    return warped, tgt, valid
+
+
+def test_gt_warp_reproduces_target(clean_seq):
+    for t in range(len(clean_seq) - 1):
+        warped, tgt, valid = warp_into_target(clean_seq, t, t + 1)
+        err = np.abs(warped - tgt).mean(-1)[valid]
+        assert valid.mean() > 0.5
+        # 8-bit images: 1/255 = 0.0039 is one grey level
+        assert np.median(err) < 0.01 and err.mean() < 0.02, (np.median(err), err.mean())
+
+
+def test_gt_warp_breaks_with_wrong_pose(clean_seq):
+    """The check above is not vacuous: a 1 degree yaw error in the source pose gives a far larger error
+    on the pixels the correct warp had found valid."""
+    seq = clean_seq
+    warped, tgt, valid = warp_into_target(seq, 0, 1)
+    good = np.abs(warped - tgt).mean(-1)[valid].mean()
+    poses = seq.poses.copy()
+    c, s_ = np.cos(np.deg2rad(1.0)), np.sin(np.deg2rad(1.0))
+    seq.poses[1][:3, :3] = poses[1][:3, :3] @ np.array([[c, 0, s_], [0, 1, 0], [-s_, 0, c]])
+    try:
+        warped_bad, _, _ = warp_into_target(seq, 0, 1)
+    finally:
+        seq.poses = poses
+    bad = np.abs(warped_bad - tgt).mean(-1)[valid].mean()
+    assert bad > 3 * good, (bad, good)
+
+
+def test_sift_matches_follow_gt_epipolar_geometry(default_seq):
+    seq = default_seq
+    sift = make_sift({})
+    fracs = []
+    for t in range(len(seq) - 1):
+        fa, fb = (extract(sift, read_image(seq.image_paths[k], gray=True)) for k in (t, t + 1))
+        m, _ = match_descriptors(fa["descriptors"], fb["descriptors"])
+        T = relative_pose(seq.poses[t], seq.poses[t + 1])
+        F = fundamental_from_pose(T[:3, :3], T[:3, 3], seq.K)
+        d = sampson_distance(F, fa["keypoints"][m[:, 0]], fb["keypoints"][m[:, 1]])
+        assert len(fa["keypoints"]) > 1500 and len(m) > 500
+        fracs.append(np.mean(d < 2.0))
+    assert min(fracs) > 0.95, fracs
+
+
+def test_stereo_partner_is_rectified(default_seq):
+    """Right image = left camera shifted by the baseline: GT depth predicts the disparity of SIFT matches."""
+    seq = default_seq
+    sift = make_sift({})
+    L = extract(sift, read_image(seq.image_paths[0], gray=True))
+    R = extract(sift, read_image(seq.stereo_paths[0], gray=True))
+    m, _ = match_descriptors(L["descriptors"], R["descriptors"])
+    pl, pr = L["keypoints"][m[:, 0]], R["keypoints"][m[:, 1]]
+    D = seq.depth(0)
+    z = D[np.round(pl[:, 1]).astype(int), np.round(pl[:, 0]).astype(int)]
+    ok = (z > 0) & (np.abs(pl[:, 1] - pr[:, 1]) < 1.0)
+    pred = seq.K[0, 0] * seq.baseline / z[ok]
+    disp = pl[ok, 0] - pr[ok, 0]
+    assert ok.sum() > 300
+    assert np.median(np.abs(disp - pred)) < 0.5
+
+
+def test_generator_is_deterministic(tmp_path):
+    conf = dict(CLEAN, num_frames=3, width=160, height=64)
+    digests = []
+    for k in range(2):
+        synthetic.generate_sequence(tmp_path / str(k), "07", conf)
+        digests.append([hashlib.sha256((tmp_path / str(k) / "sequences" / "07" / sub / "000002.png").read_bytes()).hexdigest()
+                        for sub in ("image_2", "image_3", "depth_2")])
+    assert digests[0] == digests[1]
+    synthetic.generate_sequence(tmp_path / "other", "08", conf)
+    assert (tmp_path / "other" / "sequences" / "08" / "image_2" / "000002.png").read_bytes() != \
+        (tmp_path / "0" / "sequences" / "07" / "image_2" / "000002.png").read_bytes()
+
+
+def test_nuisances_are_present(tmp_path):
+    """Exposure changes between frames and moving objects exist in the default setting."""
+    import json
+    root = tmp_path / "n"
+    synthetic.generate_sequence(root, "00", dict(DEFAULT, width=208, height=64, num_frames=6))
+    meta = json.loads((root / "sequences" / "00" / "generator.json").read_text())
+    assert np.ptp(meta["gains"]) > 0.02 and meta["num_moving_objects"] >= 2
