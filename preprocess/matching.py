@@ -2,8 +2,9 @@
 
 Squared distances come out of one GEMM on augmented descriptors, ``[a, |a|^2, 1] . [-2b, 1, |b|^2]``, so no
 N x M temporary beyond the distance block itself. Rows are processed in blocks (memory stays
-``block x M`` floats whatever the image count); the column minima for the mutual check are carried across
-blocks.
+``block x M`` floats, and each block is reduced while it is still in cache); the column minima for the
+mutual check are carried across blocks as values only: a's best match b is mutual when their distance
+equals b's column minimum (exact ties would pass both ways; they do not occur with real descriptors).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=2048)
+DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512)
 
 
 def _augment(desc: np.ndarray, side: str) -> torch.Tensor:
@@ -23,7 +24,7 @@ def _augment(desc: np.ndarray, side: str) -> torch.Tensor:
 
 @torch.no_grad()
 def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8, mutual: bool = True,
-                      block_rows: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+                      block_rows: int = 512) -> tuple[np.ndarray, np.ndarray]:
     """Match descriptors of image a to image b.
 
     Returns ``matches`` (M, 2) int32 (index in a, index in b) and ``dist_ratio`` (M,) float32, the ratio of the
@@ -39,7 +40,6 @@ def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8
     d1 = torch.empty(na)
     d2 = torch.empty(na)
     col_min = torch.full((nb,), float("inf"))
-    col_arg = torch.zeros(nb, dtype=torch.int64)
     for r0 in range(0, na, block_rows):
         D = A[r0:r0 + block_rows] @ B  # squared distances, (rows, nb)
         vals, idx = torch.topk(D, 2, dim=1, largest=False, sorted=True)
@@ -47,14 +47,11 @@ def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8
         d1[r0:r0 + len(D)] = vals[:, 0]
         d2[r0:r0 + len(D)] = vals[:, 1]
         if mutual:
-            cmin, carg = D.min(dim=0)
-            better = cmin < col_min
-            col_min = torch.where(better, cmin, col_min)
-            col_arg = torch.where(better, carg + r0, col_arg)
+            col_min = torch.minimum(col_min, torch.amin(D, dim=0))
     ratios = d1.clamp_min(0).sqrt() / d2.clamp_min(1e-12).sqrt()
     keep = ratios < ratio
     if mutual:
-        keep &= col_arg[best] == torch.arange(na)
+        keep &= d1 <= col_min[best]
     ia = torch.nonzero(keep).squeeze(1)
     matches = torch.stack([ia, best[ia]], 1).numpy().astype(np.int32)
     return matches, ratios[ia].numpy().astype(np.float32)

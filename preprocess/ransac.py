@@ -4,7 +4,8 @@ Hypotheses come from minimal 8-point samples solved by the normalized 8-point al
 normalization, null vector by SVD, rank-2 enforcement), ``batch_size`` of them at once; all hypotheses are
 scored on all matches by the Sampson distance in pixels (one GEMM per batch), with MSAC scoring and an
 adaptive iteration count for the requested confidence. The best model is refit by least squares on all its
-inliers (optionally Sampson-weighted IRLS) and re-scored, until the inlier set stops changing.
+inliers (optionally Sampson-weighted IRLS) and re-scored, until the inlier set stops changing; finally the
+Sampson error of the inliers is minimised by Levenberg-Marquardt over rank-2 matrices (``refine_sampson``).
 
 Convention: x_j^T F x_i = 0, x in pixels.
 """
@@ -18,7 +19,7 @@ import numpy as np
 from .geometry import sampson_distance
 
 DEFAULT_CONF = dict(threshold=1.0, confidence=0.999, max_iterations=20000, batch_size=64, refit_iterations=3,
-                    irls_steps=3, min_inliers=30, min_inlier_ratio=0.15, min_parallax_px=0.5, seed=0)
+                    irls_steps=3, lm_iterations=10, min_inliers=30, min_inlier_ratio=0.15, min_parallax_px=0.5, seed=0)
 
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
@@ -124,7 +125,7 @@ def degeneracy(x_i: np.ndarray, x_j: np.ndarray, min_parallax_px: float = 0.5) -
 
 def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0, confidence: float = 0.999,
                        max_iterations: int = 20000, batch_size: int = 64, refit_iterations: int = 3,
-                       irls_steps: int = 3, min_inliers: int = 30, min_inlier_ratio: float = 0.15,
+                       irls_steps: int = 3, lm_iterations: int = 10, min_inliers: int = 30, min_inlier_ratio: float = 0.15,
                        min_parallax_px: float = 0.5, seed: int = 0) -> dict:
     """Estimate F (x_j^T F x_i = 0, pixels) robustly.
 
@@ -179,6 +180,12 @@ def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0,
         F, d, inl = F_new, d_new, inl_new
         if not changed:
             break
+    if lm_iterations > 0 and inl.sum() >= 8:
+        F_lm = refine_sampson(F, x_i[inl], x_j[inl], lm_iterations)
+        d_lm = sampson_distance(F_lm, x_i, x_j)
+        if (d_lm < threshold).sum() >= 0.9 * inl.sum():
+            F, d = F_lm, d_lm
+            inl = d < threshold
     count = int(inl.sum())
     if not np.all(np.isfinite(F)):
         return _unverified(n, "non-finite fundamental matrix", iterations)
@@ -197,3 +204,85 @@ def _sampson_denominator(F, x_i, x_j):
     Fx = xi @ F.T
     Ftx = xj @ F
     return Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2
+
+
+def _rodrigues(w):
+    a = np.linalg.norm(w)
+    if a < 1e-15:
+        return np.eye(3)
+    k = w / a
+    S = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(a) * S + (1 - np.cos(a)) * S @ S
+
+
+def _signed_sampson(F, xi, xj, with_jacobian=False):
+    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) and optionally dr/dF (N, 9), F row-major."""
+    Fx = xi @ F.T
+    Ftx = xj @ F
+    a = np.sum(xj * Fx, 1)
+    b = Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2 + 1e-300
+    r = a / np.sqrt(b)
+    if not with_jacobian:
+        return r
+    da = (xj[:, :, None] * xi[:, None, :]).reshape(-1, 9)  # d a / d F_kl = xj_k xi_l
+    db = np.zeros((len(xi), 3, 3))
+    db[:, :2, :] += 2 * Fx[:, :2, None] * xi[:, None, :]  # d (F xi)_k^2, k < 2
+    db[:, :, :2] += 2 * xj[:, :, None] * Ftx[:, None, :2]  # d (F^T xj)_l^2, l < 2
+    J = da / np.sqrt(b)[:, None] - (a / (2 * b ** 1.5))[:, None] * db.reshape(-1, 9)
+    return r, J
+
+
+def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
+    """Minimise the summed squared Sampson distance (pixels) of the correspondences over rank-2 matrices.
+
+    Parameterisation: F = Tj^T U diag(1, s, 0) V^T Ti with U, V rotations and Ti, Tj the Hartley
+    normalizations (7 degrees of freedom, rank 2 by construction; the normalization only conditions the
+    parameters, the residuals are pixel Sampson distances). Levenberg-Marquardt, numerical Jacobian.
+    Returns the refined F (unit norm); the input if no step lowered the cost.
+    """
+    Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
+    xi = np.c_[x_i, np.ones(len(x_i))]
+    xj = np.c_[x_j, np.ones(len(x_j))]
+    U, S, Vt = np.linalg.svd(np.linalg.inv(Tj).T @ F @ np.linalg.inv(Ti))
+    V = Vt.T
+    if np.linalg.det(U) < 0:
+        U[:, 2] *= -1
+    if np.linalg.det(V) < 0:
+        V[:, 2] *= -1
+    s0 = S[1] / S[0]
+
+    def build(p):
+        Fn = (U @ _rodrigues(p[:3])) @ np.diag([1.0, s0 + p[6], 0.0]) @ (V @ _rodrigues(p[3:6])).T
+        return Tj.T @ Fn @ Ti
+
+    def residuals(p):
+        return _signed_sampson(build(p), xi, xj)
+
+    p = np.zeros(7)
+    r = residuals(p)
+    cost = r @ r
+    lam, eps = 1e-3, 1e-7
+    for _ in range(iterations):
+        # chain rule: analytic dr/dF (N x 9) times a central-difference dF/dp (9 x 7; only 3x3 products)
+        _, JF = _signed_sampson(build(p), xi, xj, with_jacobian=True)
+        dFdp = np.empty((9, 7))
+        for k in range(7):
+            dp = np.zeros(7)
+            dp[k] = eps
+            dFdp[:, k] = ((build(p + dp) - build(p - dp)) / (2 * eps)).reshape(9)
+        J = JF @ dFdp
+        g, Hm = J.T @ r, J.T @ J
+        step = np.zeros(7)
+        for _ in range(10):
+            step = np.linalg.solve(Hm + lam * np.diag(np.diag(Hm) + 1e-12), -g)
+            r_new = residuals(p + step)
+            if r_new @ r_new < cost:
+                p, r, cost = p + step, r_new, r_new @ r_new
+                lam = max(lam / 10, 1e-12)
+                break
+            lam *= 10
+        else:
+            break  # no step lowered the cost: converged
+        if np.linalg.norm(step) < 1e-10:
+            break
+    return _unit(build(p))

@@ -162,3 +162,30 @@ def test_degenerate_inputs_are_unverified_not_nan(case):
     assert not res["verified"] and res["reason"]
     assert np.all(np.isfinite(res["F"])) and np.all(np.isfinite(res["sampson"]))
     assert not res["inliers"].any()
+
+
+def test_sampson_jacobian_matches_finite_differences():
+    from preprocess.ransac import _signed_sampson
+    rng = np.random.default_rng(4)
+    xi, xj, R, t = scene(rng, 50, noise=0.5)
+    S = np.diag([1e-3, 1e-3, 1.0])  # points in kilo-pixels, so that F's entries have similar magnitudes
+    F = np.linalg.inv(S).T @ fundamental_from_pose(R, t, K) @ np.linalg.inv(S)
+    F = F / np.abs(F).max() + rng.normal(0, 1e-3, (3, 3))
+    hi, hj = np.c_[xi * 1e-3, np.ones(50)], np.c_[xj * 1e-3, np.ones(50)]
+    _, J = _signed_sampson(F, hi, hj, with_jacobian=True)
+    num = np.empty_like(J)
+    for k in range(9):
+        dF = np.zeros(9)
+        dF[k] = 1e-6
+        num[:, k] = (_signed_sampson(F + dF.reshape(3, 3), hi, hj) - _signed_sampson(F - dF.reshape(3, 3), hi, hj)) / (2 * dF[k])
+    np.testing.assert_allclose(J, num, rtol=1e-4, atol=1e-6 * np.abs(num).max())
+
+
+def test_sampson_refinement_lowers_error_and_keeps_rank2():
+    from preprocess.ransac import refine_sampson
+    rng = np.random.default_rng(5)
+    xi, xj, R, t = scene(rng, 400, noise=0.5)
+    F0 = eight_point(xi, xj)
+    F1 = refine_sampson(F0, xi, xj, 10)
+    assert np.sum(sampson_distance(F1, xi, xj) ** 2) < np.sum(sampson_distance(F0, xi, xj) ** 2)
+    assert np.linalg.svd(F1, compute_uv=False)[2] < 1e-12

@@ -13,7 +13,7 @@ matching:
   snippet_length: 3
   ratio: 0.8
   mutual: true
-  block_rows: 2048
+  block_rows: 512
 ransac:
   threshold: 1.0
   confidence: 0.999
