@@ -47,6 +47,12 @@ def code_version(*files):
     return h.hexdigest()[:16]
 
 
+def logged(command):
+    """Shell command writing stdout and stderr to the rule's log; on failure the log's tail (the error line that
+    names the file and the problem) is also printed to the terminal."""
+    return f"({command}) > {{log}} 2>&1 || {{{{ tail -n 5 {{log}} >&2; exit 1; }}}}"
+
+
 def as_json(obj):
     return json.dumps(obj, sort_keys=True, separators=(",", ":"))
 

@@ -31,8 +31,10 @@ rule generate_synthetic:
         mem_mb=2000,
         runtime=60,
     shell:
-        "{PY} -m preprocess.synthetic --root {wildcards.synroot} --sequence {wildcards.sequence}"
-        " --conf '{params.conf}' > {log} 2>&1"
+        logged(
+            "{PY} -m preprocess.synthetic --root {wildcards.synroot} --sequence {wildcards.sequence}"
+            " --conf '{params.conf}'"
+        )
 
 
 rule synthetic_preview:
@@ -51,8 +53,10 @@ rule synthetic_preview:
         mem_mb=500,
         runtime=5,
     shell:
-        "{PY} -c 'from preprocess.synthetic import write_preview; "
-        "write_preview(\"{output}\", \"{wildcards.synroot}\", \"{params.seq}\")' > {log} 2>&1"
+        logged(
+            "{PY} -c 'from preprocess.synthetic import write_preview; "
+            "write_preview(\"{output}\", \"{wildcards.synroot}\", \"{params.seq}\")'"
+        )
 
 
 rule validate_sequence:
@@ -70,5 +74,7 @@ rule validate_sequence:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m preprocess.validate --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
-        " --sequence {wildcards.sequence} --out {output} > {log} 2>&1"
+        logged(
+            "{PY} -m preprocess.validate --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
+            " --sequence {wildcards.sequence} --out {output}"
+        )

@@ -23,8 +23,10 @@ rule extract_features:
         mem_mb=2000,
         runtime=120,
     shell:
-        "{PY} -m preprocess.features --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
-        " --sequence {wildcards.sequence} --out {output} --conf '{params.conf}' --threads {threads} > {log} 2>&1"
+        logged(
+            "{PY} -m preprocess.features --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
+            " --sequence {wildcards.sequence} --out {output} --conf '{params.conf}' --threads {threads}"
+        )
 
 
 rule match_pairs:
@@ -45,8 +47,10 @@ rule match_pairs:
         mem_mb=3000,
         runtime=120,
     shell:
-        "{PY} -m preprocess.match_pairs --features {input} --out {output} --conf '{params.conf}'"
-        " --threads {threads} > {log} 2>&1"
+        logged(
+            "{PY} -m preprocess.match_pairs --features {input} --out {output} --conf '{params.conf}'"
+            " --threads {threads}"
+        )
 
 
 rule matches_summary:
@@ -66,6 +70,8 @@ rule matches_summary:
         mem_mb=1000,
         runtime=10,
     shell:
-        "{PY} -m preprocess.summary --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
-        " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches}"
-        " --tsv {output.tsv} --png {output.png} --pairs {params.pairs} > {log} 2>&1"
+        logged(
+            "{PY} -m preprocess.summary --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
+            " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches}"
+            " --tsv {output.tsv} --png {output.png} --pairs {params.pairs}"
+        )

@@ -1,0 +1,138 @@
+"""End to end: the Snakemake workflow on a tiny synthetic manifest, and what a settings or code change reruns."""
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from preprocess import h5io
+
+from conftest import REPO
+
+pytestmark = pytest.mark.slow
+
+
+def snakemake(cwd, *args):
+    r = subprocess.run([sys.executable, "-m", "snakemake", *args], cwd=cwd, capture_output=True, text=True)
+    return r.returncode, r.stdout + r.stderr
+
+
+def planned(out):
+    """Job counts of a dry run's job-stats table."""
+    jobs, on = {}, False
+    for line in out.splitlines():
+        if line.startswith("job "):
+            on = True
+            continue
+        if on:
+            parts = line.split()
+            if len(parts) == 2 and parts[1].isdigit():
+                jobs[parts[0]] = int(parts[1])
+            elif line.startswith("total"):
+                break
+    return jobs
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    wd = tmp_path_factory.mktemp("wf")
+    for name in ("Snakefile", "workflow", "preprocess"):
+        src = REPO / name
+        (shutil.copytree if src.is_dir() else shutil.copy)(src, wd / name)
+    manifest = {"datasets": {"tiny": {
+        "format": "synthetic", "root": "data/tiny", "sequences": ["00", "01"], "camera": "image_2",
+        "stereo_camera": "image_3", "splits": {"train": ["00"], "test": ["01"]},
+        "synthetic": {"seed": 1, "width": 416, "height": 128, "num_frames": 6}}}}
+    (wd / "manifest.yaml").write_text(yaml.safe_dump(manifest))
+    code, out = snakemake(wd, "--cores", "2", "all", "--config", "manifest=manifest.yaml")
+    assert code == 0, out[-3000:]
+    return wd
+
+
+def test_all_produces_caches(workdir):
+    for seq in ("00", "01"):
+        d = workdir / "results" / "tiny" / seq
+        with h5io.open_cache(d / "features.h5", "features") as f:
+            assert h5io.frame_ids(f) == [f"{t:06d}" for t in range(6)]
+            kp = h5io.read_frame_features(f, "000003")
+            assert kp["descriptors"].dtype == np.uint8 and len(kp["keypoints"]) > 200
+            assert kp["image_size"] == (416, 128)
+        with h5io.open_cache(d / "matches.h5", "matches") as f:
+            assert [f"{a}/{b}" for a, b in h5io.pair_keys(f)] == [h5io.pair_key(f"{t:06d}", f"{t + 1:06d}") for t in range(5)]
+            p = h5io.read_pair(f, "000002", "000003")
+            assert p["verified"] and p["inliers"].sum() > 100 and p["F"].shape == (3, 3)
+            assert h5io.settings_of(f)["ransac"]["threshold"] == 1.0
+        rows = (d / "matches_summary.tsv").read_text().splitlines()
+        assert rows[0].startswith("pair\tputative\tinliers") and len(rows) == 6
+        assert (d / "matches_summary.png").stat().st_size > 10000
+    assert (workdir / "data" / "tiny" / "preview.png").is_file()
+    assert not list((workdir / "results").rglob("*.tmp"))
+
+
+def test_nothing_to_do_when_unchanged(workdir):
+    code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml")
+    assert code == 0 and "Nothing to be done" in out, out[-2000:]
+
+
+def test_matching_setting_change_reruns_matching_only(workdir, tmp_path):
+    over = tmp_path / "over.yaml"
+    over.write_text("ransac:\n  threshold: 1.5\nmatching:\n  ratio: 0.75\n")
+    code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml", "--configfile", str(over))
+    jobs = planned(out)
+    assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
+
+
+def test_matching_code_change_reruns_matching_only(workdir):
+    src = workdir / "preprocess" / "ransac.py"
+    original = src.read_text()
+    try:
+        src.write_text(original + "\n# a change to the verification code\n")
+        code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml")
+    finally:
+        src.write_text(original)
+    jobs = planned(out)
+    assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
+
+
+def test_feature_setting_change_reruns_features_and_matching(workdir, tmp_path):
+    over = tmp_path / "over.yaml"
+    over.write_text("features:\n  contrast_threshold: 0.02\n")
+    code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml", "--configfile", str(over))
+    jobs = planned(out)
+    assert jobs.get("extract_features") == 2 and jobs.get("match_pairs") == 2 and "generate_synthetic" not in jobs
+
+
+def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
+    """A real-layout dataset with an unreadable frame: the job fails and its log names the file."""
+    from conftest import make_odometry
+    root = make_odometry(tmp_path / "odom", n=4)
+    (root / "sequences" / "00" / "image_0" / "000002.png").write_bytes(b"not a png")
+    man = tmp_path / "bad.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"bad": {"format": "kitti_odometry", "root": str(root),
+                                                        "sequences": ["00"], "camera": "image_0",
+                                                        "splits": {"train": ["00"]}}}}))
+    code, out = snakemake(workdir, "--cores", "1", "all", "--config", f"manifest={man}")
+    assert code != 0
+    assert "000002.png: image file is corrupt" in out
+    assert not (workdir / "results" / "bad" / "00" / "sequence.json").exists()
+
+
+@pytest.mark.skipif(not __import__("conftest").KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+def test_workflow_on_real_kitti_sample(workdir, tmp_path):
+    """Integration check on real images: 40 frames of the KITTI sample through validation, SIFT and matching."""
+    from conftest import KITTI_SAMPLE
+    man = tmp_path / "kitti.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"kitti07": {
+        "format": "kitti_odometry", "root": str(KITTI_SAMPLE), "sequences": ["07"], "camera": "image_0",
+        "frames": [40, 80], "splits": {"test": ["07"]}}}}))
+    code, out = snakemake(workdir, "--cores", "2", "all", "--config", f"manifest={man}")
+    assert code == 0, out[-3000:]
+    d = workdir / "results" / "kitti07" / "07"
+    with h5io.open_cache(d / "matches.h5", "matches") as f:
+        keys = h5io.pair_keys(f)
+        assert len(keys) == 39 and keys[0] == ("000040", "000041")
+        inl = [h5io.read_pair(f, a, b)["inliers"].sum() for a, b in keys]
+        assert all(h5io.read_pair(f, a, b)["verified"] for a, b in keys) and np.median(inl) > 500

@@ -1,0 +1,1 @@
+"""PyTorch training of the depth and pose networks (DeepMatchVO variants)."""

@@ -1,3 +1,0 @@
-# Applied automatically to every run from the repository root (workflow profile).
-show-failed-logs: true
-rerun-incomplete: true
