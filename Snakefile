@@ -13,6 +13,7 @@ configfile: "workflow/config.yaml"
 include: "workflow/rules/common.smk"
 include: "workflow/rules/data.smk"
 include: "workflow/rules/geometry.smk"
+include: "workflow/rules/poses.smk"
 
 
 localrules:
@@ -28,3 +29,5 @@ rule all:
         [results(d, s, "matches.h5") for d, s in SEQUENCES],
         [results(d, s, "matches_summary.tsv") for d, s in SEQUENCES],
         [results(d, s, "matches_summary.png") for d, s in SEQUENCES],
+        [results(d, s, f) for d, s in SEQUENCES for f in ("weak_poses.txt", "weak_poses_eval.json", "weak_poses.png")],
+        [results(d, s, "train_cache.h5") for d, s in SEQUENCES],

@@ -46,7 +46,8 @@ def extract(sift, gray: np.ndarray) -> dict:
                 descriptors=desc)
 
 
-def main(manifest_path, dataset: str, sequence: str, out_h5, conf: dict) -> dict:
+def main(manifest_path, dataset: str, sequence: str, out_h5, conf: dict, stereo: bool = False) -> dict:
+    """SIFT on every frame of the sequence's monocular camera (or, with ``stereo``, of its stereo partner)."""
     from tqdm import tqdm
 
     log = get_logger()
@@ -55,12 +56,18 @@ def main(manifest_path, dataset: str, sequence: str, out_h5, conf: dict) -> dict
     if dataset not in manifest["datasets"]:
         raise DataError(manifest_path, f"no dataset {dataset!r} in the manifest")
     seq = load_sequence(manifest["datasets"][dataset], dataset, sequence)
+    paths = seq.image_paths
+    if stereo:
+        if seq.stereo_paths is None:
+            raise DataError(manifest_path, f"datasets.{dataset}: no stereo_camera, so no stereo features to extract")
+        paths = seq.stereo_paths
     sift = make_sift(conf)
     counts = []
     code = h5io.code_version(sys.modules[__name__], h5io)
     with h5io.atomic_h5(out_h5, conf, code, "features") as f:
         f.attrs["dataset"], f.attrs["sequence"] = dataset, sequence
-        for fid, path in tqdm(list(zip(seq.frame_ids, seq.image_paths)), desc=f"sift {sequence}", disable=None, mininterval=2.0):
+        f.attrs["camera"] = "stereo" if stereo else "mono"
+        for fid, path in tqdm(list(zip(seq.frame_ids, paths)), desc=f"sift {sequence}", disable=None, mininterval=2.0):
             img = read_image(path, gray=True)
             if (img.shape[1], img.shape[0]) != tuple(seq.image_size):
                 raise DataError(path, f"image is {img.shape[1]}x{img.shape[0]}, the sequence's first frame is {seq.image_size[0]}x{seq.image_size[1]}")
@@ -83,9 +90,10 @@ def cli(argv=None):
     p.add_argument("--out", type=Path, required=True, help="features.h5 to write")
     p.add_argument("--conf", default="{}", help="SIFT settings as JSON (keys of DEFAULT_CONF)")
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads")
+    p.add_argument("--stereo", action="store_true", help="extract on the stereo partner's images instead")
     a = p.parse_args(argv)
     cv2.setNumThreads(a.threads)
-    main(a.manifest, a.dataset, a.sequence, a.out, json.loads(a.conf))
+    main(a.manifest, a.dataset, a.sequence, a.out, json.loads(a.conf), stereo=a.stereo)
 
 
 if __name__ == "__main__":

@@ -27,3 +27,22 @@ ransac:
   seed: 0
 summary:
   pairs_to_draw: 3
+weak_poses:
+  pnp_threshold: 2.0
+  pnp_iterations: 1000
+  pnp_confidence: 0.999
+  refine_lm: true
+  min_points: 30
+  min_inliers: 20
+  guard_rotation_deg: 2.0
+  guard_translation_deg: 15.0
+  max_depth: 80.0
+  triangulation_max_error: 2.0
+  min_parallax_deg: 0.2
+  stereo:
+    row_tolerance: 1.0
+    min_disparity: 1.0
+    ratio: 0.8
+cache:
+  height: 128
+  width: 416

@@ -42,3 +42,31 @@ properties:
     additionalProperties: false
     properties:
       pairs_to_draw: {type: integer, minimum: 0}
+  weak_poses:
+    type: object
+    additionalProperties: false
+    properties:
+      pnp_threshold: {type: number, exclusiveMinimum: 0, description: EPnP RANSAC reprojection threshold, pixels}
+      pnp_iterations: {type: integer, minimum: 1}
+      pnp_confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+      refine_lm: {type: boolean, description: Levenberg-Marquardt refinement of the PnP pose on its inliers}
+      min_points: {type: integer, minimum: 4, description: fewer 2D-3D matches - the pair fails}
+      min_inliers: {type: integer, minimum: 4}
+      guard_rotation_deg: {type: number, exclusiveMinimum: 0, description: max PnP rotation deviation from the F rotation}
+      guard_translation_deg: {type: number, exclusiveMinimum: 0, description: "mono: max PnP translation-direction deviation from F"}
+      max_depth: {type: number, exclusiveMinimum: 0, description: 3D points farther than this (metres) are not used}
+      triangulation_max_error: {type: number, exclusiveMinimum: 0, description: "mono: reprojection limit of triangulated points, px"}
+      min_parallax_deg: {type: number, minimum: 0, description: "mono: minimum triangulation angle"}
+      stereo:
+        type: object
+        additionalProperties: false
+        properties:
+          row_tolerance: {type: number, minimum: 0, description: max row difference of a rectified stereo match, px}
+          min_disparity: {type: number, exclusiveMinimum: 0, description: px}
+          ratio: {type: number, exclusiveMinimum: 0, maximum: 1}
+  cache:
+    type: object
+    additionalProperties: false
+    properties:
+      height: {type: integer, minimum: 16, description: training image height (paper 128)}
+      width: {type: integer, minimum: 16, description: training image width (paper 416)}

@@ -1,0 +1,107 @@
+"""Trajectory alignment and error metrics (numpy). Poses are camera-to-world 4x4, metres.
+
+- ``umeyama``: the least-squares similarity (Sim(3)), rigid (SE(3)) or scale-only alignment of positions
+  (Umeyama 1991), as evo's ``align``/``align(correct_scale=True)`` do;
+- ``ate``: translation error per pose after alignment (rmse, mean, median, std, max);
+- ``relative_rotation_errors``: per consecutive pair, the angle of (R_gt_rel^T R_est_rel), degrees;
+- ``kitti_odometry_errors``: the KITTI devkit's t_rel (%) and r_rel (deg / 100 m) averaged over all
+  segments of 100, 200, ..., 800 m (start frames every 10 frames), where the trajectory is long enough.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
+    """R, t, s minimising sum ||dst - (s R src + t)||^2 for point sets (N, 3)."""
+    src, dst = np.asarray(src, np.float64), np.asarray(dst, np.float64)
+    if len(src) < 3:
+        raise ValueError("alignment needs at least 3 positions")
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / len(src)
+    U, D, Vt = np.linalg.svd(cov)
+    if np.linalg.matrix_rank(cov) < 2:
+        raise ValueError("degenerate positions (static or collinear trajectory): alignment is not defined")
+    S = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[2, 2] = -1
+    R = U @ S @ Vt
+    var_s = (xs ** 2).sum() / len(src)
+    s = float(np.trace(np.diag(D) @ S) / var_s) if with_scale else 1.0
+    t = mu_d - s * R @ mu_s
+    return R, t, s
+
+
+def align(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> tuple[np.ndarray, dict]:
+    """Align estimated poses to ground truth by their positions: mode sim3 | se3 | scale | none."""
+    p_est, p_gt = poses_est[:, :3, 3], poses_gt[:, :3, 3]
+    if mode == "none":
+        R, t, s = np.eye(3), np.zeros(3), 1.0
+    elif mode == "scale":
+        s = float((p_est * p_gt).sum() / max((p_est * p_est).sum(), 1e-300))
+        R, t = np.eye(3), np.zeros(3)
+    elif mode in ("sim3", "se3"):
+        R, t, s = umeyama(p_est, p_gt, with_scale=mode == "sim3")
+    else:
+        raise ValueError(f"unknown alignment {mode!r}")
+    out = poses_est.copy()
+    out[:, :3, :3] = R @ poses_est[:, :3, :3]
+    out[:, :3, 3] = s * p_est @ R.T + t
+    return out, dict(rotation=R.tolist(), translation=t.tolist(), scale=s)
+
+
+def stats(err: np.ndarray) -> dict:
+    err = np.asarray(err, np.float64)
+    return dict(rmse=float(np.sqrt(np.mean(err ** 2))), mean=float(err.mean()), median=float(np.median(err)),
+                std=float(err.std()), max=float(err.max()), min=float(err.min()))
+
+
+def ate(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> dict:
+    """Absolute trajectory (translation) error after alignment, metres."""
+    aligned, transform = align(poses_est, poses_gt, mode)
+    err = np.linalg.norm(aligned[:, :3, 3] - poses_gt[:, :3, 3], axis=1)
+    return dict(alignment=mode, **stats(err), transform=transform)
+
+
+def _angle(R) -> float:
+    """Rotation angle in degrees, by atan2 (accurate near 0 and 180 degrees, unlike arccos of the trace)."""
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return float(np.degrees(np.arctan2(np.linalg.norm(v), np.trace(R) - 1.0)))
+
+
+def relative_rotation_errors(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1) -> np.ndarray:
+    """Rotation error (deg) of the relative motion of each pair (k, k + delta)."""
+    out = []
+    for k in range(len(poses_gt) - delta):
+        r_est = np.linalg.inv(poses_est[k]) @ poses_est[k + delta]
+        r_gt = np.linalg.inv(poses_gt[k]) @ poses_gt[k + delta]
+        out.append(_angle(r_gt[:3, :3].T @ r_est[:3, :3]))
+    return np.array(out)
+
+
+def path_lengths(poses: np.ndarray) -> np.ndarray:
+    steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def kitti_odometry_errors(poses_est: np.ndarray, poses_gt: np.ndarray, lengths=(100, 200, 300, 400, 500, 600, 700, 800),
+                          step: int = 10) -> dict | None:
+    """KITTI devkit metric: mean translation error (%) and rotation error (deg / 100 m) over segments."""
+    dist = path_lengths(poses_gt)
+    t_err, r_err = [], []
+    for first in range(0, len(poses_gt), step):
+        for L in lengths:
+            last = int(np.searchsorted(dist, dist[first] + L))
+            if last >= len(poses_gt):
+                continue
+            d_gt = np.linalg.inv(poses_gt[first]) @ poses_gt[last]
+            d_est = np.linalg.inv(poses_est[first]) @ poses_est[last]
+            E = np.linalg.inv(d_est) @ d_gt
+            t_err.append(np.linalg.norm(E[:3, 3]) / L)
+            r_err.append(np.radians(_angle(E[:3, :3])) / L)
+    if not t_err:
+        return None
+    return dict(t_rel_percent=float(100 * np.mean(t_err)), r_rel_deg_per_100m=float(np.degrees(np.mean(r_err)) * 100),
+                segments=len(t_err))

@@ -1,0 +1,404 @@
+"""Stage 3: weak camera poses by EPnP + RANSAC on 2D-3D matches (the motion stereo ORB-SLAM2's tracking gives).
+
+For each adjacent pair (i, j = i + 1): 3D points of frame i from the chosen source, the 2D keypoints of frame
+j matched to them through the verified inliers of ``matches.h5``, and ``cv2.solvePnPRansac(SOLVEPNP_EPNP)``
+with an optional Levenberg-Marquardt refinement on the inliers. Sources:
+
+- ``stereo``: SIFT matches between the rectified left and right images of frame i along image rows
+  (``preprocess.stereo``), depth = f * baseline / disparity;
+- ``depth``: the ground-truth (or projected LiDAR) depth map of frame i at the keypoints;
+- ``mono``: no metric 3D. R and the translation direction come from the verified F (E = K^T F K); the
+  translation length from EPnP on the points triangulated in the previous pair, so that the trajectory keeps
+  the scale of its first pair (``|t| = 1``) throughout. EPnP's own direction is only a consistency check
+  (short-baseline depths bias it).
+
+Every PnP pose is checked against the rotation recovered from F (``guard_rotation_deg``). A pair that fails
+(too few points or inliers, guard) is retried as (i, i + 2) with the two motions split evenly (a black or
+duplicated frame), else it takes the previous motion (constant velocity); pairs whose F says "no camera
+motion" get the identity. Every fallback is counted and logged; no pose is ever NaN.
+
+Poses: ``T_j_i`` maps points from camera i to camera j (X_j = R X_i + t, metres; target-to-source for a
+target i); absolute poses are camera-to-world with the first frame as the world.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from . import geometry, h5io, match_pairs, stereo, trajectory  # noqa: E402
+from .datasets import Sequence, load_sequence  # noqa: E402
+from .errors import DataError, cli_entry, get_logger  # noqa: E402
+from .kitti import write_poses_file  # noqa: E402
+from .manifest import load_manifest  # noqa: E402
+
+DEFAULT_CONF = dict(source=None, pnp_threshold=2.0, pnp_iterations=1000, pnp_confidence=0.999, refine_lm=True,
+                    min_points=30, min_inliers=20, guard_rotation_deg=2.0, guard_translation_deg=15.0,
+                    max_depth=80.0, triangulation_max_error=2.0, min_parallax_deg=0.2,
+                    stereo=dict(stereo.DEFAULT_CONF))
+
+
+def default_source(ds: dict, seq: Sequence) -> str:
+    """Manifest ``weak_pose_source`` if set, else stereo where a partner exists, else depth, else mono."""
+    if ds.get("weak_pose_source"):
+        return ds["weak_pose_source"]
+    if seq.stereo_paths is not None:
+        return "stereo"
+    if seq.depth_loader is not None:
+        return "depth"
+    return "mono"
+
+
+def to_matrix(R, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t).reshape(3)
+    return T
+
+
+def interpolate_half(T: np.ndarray) -> np.ndarray:
+    """The 'half' of a rigid motion: rotation angle halved about the same axis, translation halved."""
+    rvec, _ = cv2.Rodrigues(T[:3, :3])
+    R_half, _ = cv2.Rodrigues(rvec * 0.5)
+    return to_matrix(R_half, 0.5 * T[:3, 3])
+
+
+def solve_pnp(X, x, K, conf) -> dict:
+    """EPnP + RANSAC (+ LM): T (4x4, points of X's frame -> camera of x), inliers count, or a failure reason."""
+    if len(X) < conf["min_points"]:
+        return dict(ok=False, reason=f"{len(X)} 2D-3D matches (< {conf['min_points']})", points=len(X), inliers=0)
+    ok, rvec, tvec, inl = cv2.solvePnPRansac(np.ascontiguousarray(X, np.float64), np.ascontiguousarray(x, np.float64),
+                                             K, None, iterationsCount=int(conf["pnp_iterations"]),
+                                             reprojectionError=float(conf["pnp_threshold"]),
+                                             confidence=float(conf["pnp_confidence"]), flags=cv2.SOLVEPNP_EPNP)
+    n_inl = 0 if inl is None else len(inl)
+    if not ok or n_inl < conf["min_inliers"]:
+        return dict(ok=False, reason=f"EPnP RANSAC found {n_inl} inliers (< {conf['min_inliers']})", points=len(X),
+                    inliers=n_inl)
+    if conf["refine_lm"]:
+        idx = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(X[idx].astype(np.float64), x[idx].astype(np.float64), K, None, rvec, tvec)
+    R, _ = cv2.Rodrigues(rvec)
+    T = to_matrix(R, tvec)
+    if not np.all(np.isfinite(T)):
+        return dict(ok=False, reason="non-finite PnP pose", points=len(X), inliers=n_inl)
+    return dict(ok=True, T=T, points=len(X), inliers=n_inl, reason="")
+
+
+def triangulate(x_i, x_j, K, T_j_i, conf):
+    """Points (M, 3) in camera i from correspondences and the motion; mask of kept ones (positive depth in
+    both views, reprojection error, parallax)."""
+    P_i = K @ np.eye(3, 4)
+    P_j = K @ T_j_i[:3, :]
+    Xh = cv2.triangulatePoints(P_i, P_j, x_i.T.astype(np.float64), x_j.T.astype(np.float64))
+    X = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
+    Xj = X @ T_j_i[:3, :3].T + T_j_i[:3, 3]
+    keep = (X[:, 2] > 0) & (Xj[:, 2] > 0)
+    for P, x in ((P_i, x_i), (P_j, x_j)):
+        proj = np.c_[X, np.ones(len(X))] @ P.T
+        err = np.linalg.norm(proj[:, :2] / np.where(np.abs(proj[:, 2:]) < 1e-12, 1e-12, proj[:, 2:]) - x, axis=1)
+        keep &= err < conf["triangulation_max_error"]
+    c_j = -T_j_i[:3, :3].T @ T_j_i[:3, 3]
+    a, b = X, X - c_j
+    cosang = np.sum(a * b, 1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-300)
+    keep &= np.degrees(np.arccos(np.clip(cosang, -1, 1))) > conf["min_parallax_deg"]
+    return X, keep
+
+
+class WeakPoseEstimator:
+    """Relative poses of a sequence's adjacent pairs from its feature and match caches."""
+
+    def __init__(self, seq: Sequence, feats, matches, stereo_feats, source: str, conf: dict, match_conf: dict):
+        self.seq, self.feats, self.matches, self.stereo_feats = seq, feats, matches, stereo_feats
+        self.source, self.conf, self.match_conf = source, conf, match_conf
+        self.K = seq.K
+        self.mono_map: dict[int, np.ndarray] = {}  # mono: frame-i keypoint index -> 3D point in camera i
+        self.mono_scale = 1.0
+
+    def pair(self, i: int, j: int) -> dict:
+        """Verified matches of frames i, j (indices into the sequence) from matches.h5, or matched now."""
+        a, b = self.seq.frame_ids[i], self.seq.frame_ids[j]
+        if h5io.pair_key(a, b) in self.matches:
+            p = h5io.read_pair(self.matches, a, b)
+        else:
+            fa, fb = h5io.read_frame_features(self.feats, a), h5io.read_frame_features(self.feats, b)
+            p = match_pairs.match_pair(fa, fb, h5io.pair_key(a, b), self.match_conf)
+        return p
+
+    def points3d(self, i: int):
+        """Metric 3D points of frame i (camera i, metres) and the keypoint indices they belong to."""
+        fid = self.seq.frame_ids[i]
+        f = h5io.read_frame_features(self.feats, fid)
+        if self.source == "stereo":
+            r = h5io.read_frame_features(self.stereo_feats, fid)
+            return stereo.stereo_points(f["keypoints"], f["descriptors"], r["keypoints"], r["descriptors"], self.K,
+                                        self.seq.baseline, dict(self.conf["stereo"], max_depth=self.conf["max_depth"]))
+        D = self.seq.depth(i)
+        kp = f["keypoints"]
+        u = np.clip(np.round(kp[:, 0]).astype(int), 0, D.shape[1] - 1)
+        v = np.clip(np.round(kp[:, 1]).astype(int), 0, D.shape[0] - 1)
+        z = D[v, u].astype(np.float64)
+        idx = np.nonzero((z > 0) & (z < self.conf["max_depth"]))[0]
+        X = (np.c_[kp[idx], np.ones(len(idx))] @ np.linalg.inv(self.K).T) * z[idx, None]
+        return X, idx
+
+    def _f_rotation(self, p, i, j):
+        fa = h5io.read_frame_features(self.feats, self.seq.frame_ids[i])["keypoints"]
+        fb = h5io.read_frame_features(self.feats, self.seq.frame_ids[j])["keypoints"]
+        m = p["matches"][p["inliers"]]
+        E = geometry.essential_from_fundamental(p["F"], self.K)
+        R, t = geometry.pose_from_essential(E, fa[m[:, 0]], fb[m[:, 1]], self.K)
+        return R, t, fa, fb, m
+
+    def metric_pair(self, i: int, j: int) -> dict:
+        """stereo / depth: EPnP from the 3D points of frame i to the matched keypoints of frame j."""
+        p = self.pair(i, j)
+        if not p["verified"]:
+            return dict(ok=False, static="no camera motion" in p["reason"], reason=f"matches unverified: {p['reason']}",
+                        points=0, inliers=0)
+        X, idx = self.points3d(i)
+        R_f, _, fa, fb, m = self._f_rotation(p, i, j)
+        lookup = np.full(len(fa), -1)
+        lookup[idx] = np.arange(len(idx))
+        sel = lookup[m[:, 0]] >= 0
+        res = solve_pnp(X[lookup[m[sel, 0]]], fb[m[sel, 1]], self.K, self.conf)
+        if res["ok"]:
+            dev = geometry.rotation_angle_deg(res["T"][:3, :3] @ R_f.T)
+            if dev > self.conf["guard_rotation_deg"]:
+                res.update(ok=False, reason=f"PnP rotation {dev:.2f} deg from the F rotation (guard)")
+        return res
+
+    def mono_pair(self, i: int, j: int) -> dict:
+        """mono: R and t direction from F, |t| from EPnP on the previous pair's triangulated points."""
+        p = self.pair(i, j)
+        if not p["verified"]:
+            self.mono_map = {}
+            return dict(ok=False, static="no camera motion" in p["reason"], reason=f"matches unverified: {p['reason']}",
+                        points=0, inliers=0)
+        R, t_dir, fa, fb, m = self._f_rotation(p, i, j)
+        t_dir = t_dir / np.linalg.norm(t_dir)
+        res = dict(ok=True, points=0, inliers=0, reason="")
+        shared = [k for k, a in enumerate(m[:, 0]) if int(a) in self.mono_map]
+        if self.mono_map:
+            X = np.array([self.mono_map[int(m[k, 0])] for k in shared]).reshape(-1, 3)
+            pnp = solve_pnp(X, fb[m[shared, 1]], self.K, self.conf)
+            res.update(points=pnp["points"], inliers=pnp["inliers"])
+            if pnp["ok"]:
+                dev_r = geometry.rotation_angle_deg(pnp["T"][:3, :3] @ R.T)
+                dev_t = geometry.angle_between_deg(pnp["T"][:3, 3], t_dir)
+                if dev_r <= self.conf["guard_rotation_deg"] and dev_t <= self.conf["guard_translation_deg"]:
+                    self.mono_scale = float(np.linalg.norm(pnp["T"][:3, 3]))
+                else:
+                    res.update(reason=f"scale kept: PnP deviates {dev_r:.2f} deg / {dev_t:.1f} deg from F (guard)",
+                               scale_fallback=True)
+            else:
+                res.update(reason=f"scale kept: {pnp['reason']}", scale_fallback=True)
+        elif i > 0:
+            res.update(reason="scale kept: no triangulated points from the previous pair", scale_fallback=True)
+        T = to_matrix(R, self.mono_scale * t_dir)
+        X, keep = triangulate(fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), self.K, T, self.conf)
+        Xj = X @ T[:3, :3].T + T[:3, 3]
+        self.mono_map = {int(b): Xj[k] for k, b in enumerate(m[:, 1]) if keep[k]}
+        res["T"] = T
+        return res
+
+    def estimate(self, i: int, j: int) -> dict:
+        return self.mono_pair(i, j) if self.source == "mono" else self.metric_pair(i, j)
+
+
+def estimate_sequence(est: WeakPoseEstimator, log=None) -> dict:
+    """Relative poses T_{i+1,i} for all adjacent pairs, with fallbacks; absolute camera-to-world poses."""
+    from tqdm import tqdm
+
+    log = log or get_logger()
+    n = len(est.seq)
+    rel = np.tile(np.eye(4), (n - 1, 1, 1))
+    method = [""] * (n - 1)
+    reason = [""] * (n - 1)
+    points = np.zeros(n - 1, np.int64)
+    inliers = np.zeros(n - 1, np.int64)
+    valid = np.zeros(n - 1, bool)
+    last_good = np.eye(4)
+    bar = tqdm(total=n - 1, desc=f"weak poses {est.seq.name}", disable=None, mininterval=2.0)
+    i = 0
+    while i < n - 1:
+        r = est.estimate(i, i + 1)
+        points[i], inliers[i] = r.get("points", 0), r.get("inliers", 0)
+        if r["ok"]:
+            rel[i], method[i], valid[i] = r["T"], "scale_kept" if r.get("scale_fallback") else "pnp", True
+            reason[i] = r["reason"]
+            last_good = r["T"]
+            i += 1
+            bar.update(1)
+            continue
+        if r.get("static"):
+            rel[i], method[i], reason[i] = np.eye(4), "static", r["reason"]
+            i += 1
+            bar.update(1)
+            continue
+        # (i, i + 2): skips a black, blurred or duplicated frame i + 1
+        if i + 2 <= n - 1 and est.source != "mono":
+            r2 = est.estimate(i, i + 2)
+            if r2["ok"]:
+                half = interpolate_half(r2["T"])
+                rel[i], rel[i + 1] = half, r2["T"] @ np.linalg.inv(half)
+                method[i] = method[i + 1] = "skip_pair"
+                reason[i] = reason[i + 1] = f"{r['reason']}; motion of ({i}, {i + 2}) split in two"
+                points[i + 1], inliers[i + 1] = r2["points"], r2["inliers"]
+                last_good = half
+                log.warning("pair %d-%d failed (%s): used pair %d-%d", i, i + 1, r["reason"], i, i + 2)
+                i += 2
+                bar.update(2)
+                continue
+        rel[i], method[i], reason[i] = last_good, "constant_velocity", r["reason"]
+        log.warning("pair %d-%d failed (%s): previous motion used", i, i + 1, r["reason"])
+        i += 1
+        bar.update(1)
+    bar.close()
+    absolute = np.tile(np.eye(4), (n, 1, 1))
+    for k in range(n - 1):
+        absolute[k + 1] = absolute[k] @ np.linalg.inv(rel[k])
+    counts = {m: method.count(m) for m in ("pnp", "scale_kept", "static", "skip_pair", "constant_velocity")}
+    return dict(relative=rel, absolute=absolute, method=method, reason=reason, points=points, inliers=inliers,
+                valid=valid, counts=counts)
+
+
+def evaluate(result: dict, seq: Sequence) -> dict | None:
+    """ATE after Sim(3) alignment, relative rotation errors, KITTI t_rel / r_rel where long enough."""
+    if seq.poses is None:
+        return None
+    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
+    est = result["absolute"]
+    rre = trajectory.relative_rotation_errors(est, gt)
+    out = dict(frames=len(gt), path_length_m=float(trajectory.path_lengths(gt)[-1]),
+               ate_sim3=trajectory.ate(est, gt, "sim3"),
+               relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
+               kitti=trajectory.kitti_odometry_errors(est, gt), fallbacks=result["counts"])
+    if result.get("source") != "mono":
+        out["ate_se3"] = trajectory.ate(est, gt, "se3")
+    return out
+
+
+def plot_trajectory(result: dict, seq: Sequence, path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    est = result["absolute"]
+    fig, ax = plt.subplots(figsize=(6, 6))
+    if seq.poses is not None:
+        gt = np.linalg.inv(seq.poses[0]) @ seq.poses
+        aligned, _ = trajectory.align(est, gt, "sim3")
+        ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
+        ax.plot(aligned[:, 0, 3], aligned[:, 2, 3], "r-", lw=1.2, label="weak poses (Sim(3) aligned)")
+        bad = [k + 1 for k, m in enumerate(result["method"]) if m in ("constant_velocity", "skip_pair")]
+        if bad:
+            ax.plot(aligned[bad, 0, 3], aligned[bad, 2, 3], "bx", label="fallback")
+    else:
+        ax.plot(est[:, 0, 3], est[:, 2, 3], "r-", label="weak poses")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("z (m)")
+    ax.set_aspect("equal", "datalim")
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    tmp = Path(str(path) + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, out_txt) -> None:
+    code = h5io.code_version(sys.modules[__name__], stereo, geometry, h5io)
+    with h5io.atomic_h5(out_h5, conf, code, "weak_poses") as f:
+        f.attrs["source"] = source
+        f.attrs["counts"] = json.dumps(result["counts"])
+        f.create_dataset("frame_ids", data=np.array(seq.frame_ids, dtype="S"))
+        f.create_dataset("absolute", data=result["absolute"])
+        f.create_dataset("relative", data=result["relative"])
+        f.create_dataset("pairs", data=np.array([[a, b] for a, b in zip(seq.frame_ids[:-1], seq.frame_ids[1:])], dtype="S"))
+        f.create_dataset("valid", data=result["valid"])
+        f.create_dataset("num_points", data=result["points"])
+        f.create_dataset("num_inliers", data=result["inliers"])
+        f.create_dataset("method", data=np.array(result["method"], dtype="S"))
+        f.create_dataset("reason", data=np.array(result["reason"], dtype="S"))
+    tmp = Path(str(out_txt) + ".tmp")
+    write_poses_file(tmp, result["absolute"])
+    os.replace(tmp, out_txt)
+
+
+def main(manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_txt, eval_json=None, eval_png=None,
+         conf=None, stereo_h5=None, match_conf=None) -> dict:
+    log = get_logger()
+    conf = {**DEFAULT_CONF, **(conf or {})}
+    conf["stereo"] = {**stereo.DEFAULT_CONF, **conf.get("stereo", {})}
+    manifest = load_manifest(manifest_path)
+    ds = manifest["datasets"][dataset]
+    seq = load_sequence(ds, dataset, sequence)
+    source = conf["source"] or default_source(ds, seq)
+    if source == "stereo" and (seq.stereo_paths is None or stereo_h5 is None):
+        raise DataError(manifest_path, f"datasets.{dataset}: weak_pose_source stereo needs a stereo_camera and its features")
+    if source == "depth" and seq.depth_loader is None:
+        raise DataError(manifest_path, f"datasets.{dataset}: weak_pose_source depth needs ground-truth depth")
+    conf["source"] = source
+    sf = h5io.open_cache(stereo_h5, "features") if source == "stereo" else None
+    try:
+        with h5io.open_cache(features_h5, "features") as feats, h5io.open_cache(matches_h5, "matches") as matches:
+            if h5io.frame_ids(feats) != seq.frame_ids:
+                raise DataError(features_h5, "frames differ from the sequence's (stale cache? rerun extract_features)")
+            mconf = match_pairs.resolve_conf(match_conf or h5io.settings_of(matches))
+            est = WeakPoseEstimator(seq, feats, matches, sf, source, conf, mconf)
+            result = estimate_sequence(est, log)
+    finally:
+        if sf is not None:
+            sf.close()
+    result["source"] = source
+    write_outputs(result, seq, source, conf, out_h5, out_txt)
+    ev = evaluate(result, seq)
+    if eval_json:
+        tmp = Path(str(eval_json) + ".tmp")
+        tmp.write_text(json.dumps(dict(source=source, dataset=dataset, sequence=sequence, **(ev or {"ground_truth": False})),
+                                  indent=1) + "\n")
+        os.replace(tmp, eval_json)
+    if eval_png:
+        title = f"{dataset}/{sequence}: weak poses ({source})"
+        if ev:
+            title += f"\nATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m, median {ev['ate_sim3']['median']:.3f} m"
+        plot_trajectory(result, seq, eval_png, title)
+    msg = f" ATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m median {ev['ate_sim3']['median']:.3f} m" if ev else ""
+    log.info("%s/%s: %d pairs by %s, fallbacks %s.%s", dataset, sequence, len(seq) - 1, source, result["counts"], msg)
+    return dict(result=result, evaluation=ev)
+
+
+@cli_entry
+def cli(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
+    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
+    p.add_argument("--sequence", required=True, help="sequence or drive name")
+    p.add_argument("--features", type=Path, required=True, help="features.h5 (monocular camera)")
+    p.add_argument("--stereo-features", type=Path, help="features_stereo.h5 (stereo partner), for source stereo")
+    p.add_argument("--matches", type=Path, required=True, help="matches.h5")
+    p.add_argument("--out", type=Path, required=True, help="weak_poses.h5 to write")
+    p.add_argument("--txt", type=Path, required=True, help="weak_poses.txt (KITTI format) to write")
+    p.add_argument("--eval-json", type=Path, help="evaluation against ground truth (written even without it)")
+    p.add_argument("--eval-png", type=Path, help="trajectory figure (top view)")
+    p.add_argument("--conf", default="{}", help="settings as JSON (keys of DEFAULT_CONF)")
+    a = p.parse_args(argv)
+    cv2.setNumThreads(1)
+    main(a.manifest, a.dataset, a.sequence, a.features, a.matches, a.out, a.txt, a.eval_json, a.eval_png,
+         json.loads(a.conf), a.stereo_features)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,185 @@
+"""PyTorch ``Dataset`` of training snippets over one or many ``train_cache.h5`` files.
+
+Each item is one snippet (target in the middle, sources around it) at the training resolution:
+
+- ``target`` (3, H, W) and ``sources`` (L - 1, 3, H, W) float32 in [0, 1] (gray caches are repeated to 3 channels);
+- ``K`` (3, 3) float32 pixels of the training image;
+- ``matches`` (L - 1, num_matches, 4) float32 ``x_t, y_t, x_s, y_s``: F-inlier matches between the target and
+  each source (target first), sampled afresh every epoch (``set_epoch``) from all the cached inliers of the
+  pair; ``match_valid`` (L - 1, num_matches) bool. A pair with fewer than ``num_matches`` inliers uses each
+  of them once and fills the remaining slots with repeats marked ``match_valid = False``, so a loss that
+  honours the mask sees every real match exactly once (the original code padded with copies of the first
+  match and counted them);
+- ``weak_pose`` (L - 1, 4, 4) target-to-source weak motion T_s_t (X_s = R X_t + t, metres or the weak
+  trajectory's scale) and ``weak_valid`` (L - 1,) bool (every adjacent pair between them valid);
+- ``gt_pose`` (L - 1, 4, 4) target-to-source ground truth, ``depth`` (1, H, W) ground truth, where cached;
+- ``index``: the item index.
+
+HDF5 files are opened lazily, read-only, once per worker process (never in ``__init__``, so the dataset
+pickles into DataLoader workers).
+
+Augmentations (``Augment``; all off by default, and the geometric ones should stay off for the geometric
+variants unless their matches and poses are transformed too, which these are): photometric jitter applied
+identically to all frames of a snippet, a random scale-and-crop (SfMLearner's 1.0-1.15) that updates K and
+the matches, and a horizontal flip that updates K, the matches and mirrors the poses (S T S, S = diag(-1, 1, 1)).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+
+from preprocess.errors import DataError
+from preprocess.h5io import open_cache
+
+
+@dataclass
+class Augment:
+    photometric: bool = False  # brightness / contrast / colour jitter, the same for all frames of a snippet
+    scale_crop: bool = False  # random zoom in [1, max_scale] then crop back to the training size
+    flip: bool = False  # horizontal flip with probability 0.5
+    max_scale: float = 1.15
+
+
+class SnippetDataset(torch.utils.data.Dataset):
+    def __init__(self, caches, num_matches: int = 100, augment: Augment | None = None, seed: int = 0):
+        self.paths = [str(Path(p)) for p in caches]
+        if not self.paths:
+            raise ValueError("SnippetDataset needs at least one cache")
+        self.num_matches = int(num_matches)
+        self.augment = augment or Augment()
+        self.seed = int(seed)
+        self.epoch = 0
+        self.items = []
+        self.meta = []
+        for c, p in enumerate(self.paths):
+            with open_cache(p, "train_cache") as f:
+                sn = f["snippets"][()]
+                pairs = f["pairs"][()]
+                self.meta.append(dict(pair_index={(int(a), int(b)): k for k, (a, b) in enumerate(pairs)},
+                                      has_depth="gt_depth" in f, has_poses="gt_poses" in f,
+                                      size=tuple(f["images"].shape[1:3])))
+                self.items += [(c, k) for k in range(len(sn))]
+        sizes = {m["size"] for m in self.meta}
+        if len(sizes) > 1:
+            raise DataError(self.paths[0], f"caches have different training sizes {sorted(sizes)}")
+        self._files: dict[int, h5py.File] = {}
+        self._pid = None
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Match sampling (and augmentation) depends on (seed, epoch, index): call once per epoch."""
+        self.epoch = int(epoch)
+
+    def _file(self, c: int) -> h5py.File:
+        if self._pid != os.getpid():  # first use in this process (e.g. a forked DataLoader worker)
+            self._files = {}
+            self._pid = os.getpid()
+        if c not in self._files:
+            self._files[c] = h5py.File(self.paths[c], "r")
+        return self._files[c]
+
+    def _pair_matches(self, f, meta, t: int, s: int, rng) -> tuple[np.ndarray, np.ndarray]:
+        key = (min(t, s), max(t, s))
+        p = meta["pair_index"].get(key)
+        if p is None:
+            raise DataError(f.filename, f"no cached matches for frames {key}")
+        lo, hi = f["match_offsets"][p], f["match_offsets"][p + 1]
+        m = f["matches"][lo:hi]
+        if t > s:  # stored as (lower, higher): put the target first
+            m = m[:, [2, 3, 0, 1]]
+        n = len(m)
+        out = np.zeros((self.num_matches, 4), np.float32)
+        valid = np.zeros(self.num_matches, bool)
+        if n >= self.num_matches:
+            out[:] = m[rng.choice(n, self.num_matches, replace=False)]
+            valid[:] = True
+        elif n > 0:
+            out[:n] = m[rng.permutation(n)]
+            out[n:] = m[rng.integers(0, n, self.num_matches - n)]
+            valid[:n] = True
+        return out, valid
+
+    def __getitem__(self, k: int) -> dict:
+        c, s_idx = self.items[k]
+        f, meta = self._file(c), self.meta[c]
+        frames = [int(i) for i in f["snippets"][s_idx]]
+        mid = len(frames) // 2
+        t = frames[mid]
+        srcs = frames[:mid] + frames[mid + 1:]
+        rng = np.random.default_rng([self.seed, self.epoch, k])
+        imgs = f["images"][frames[0]:frames[-1] + 1].astype(np.float32) / 255.0  # consecutive frames: one read
+        imgs = imgs[[i - frames[0] for i in frames]]
+        if imgs.shape[-1] == 1:
+            imgs = np.repeat(imgs, 3, -1)
+        K = f["K"][()].astype(np.float64)
+        mt, mv = zip(*(self._pair_matches(f, meta, t, s, rng) for s in srcs))
+        matches, valid = np.stack(mt), np.stack(mv)
+        weak_abs = f["weak_absolute"][frames[0]:frames[-1] + 1]
+        wv = f["weak_valid"][()]
+        weak = np.stack([np.linalg.inv(weak_abs[s - frames[0]]) @ weak_abs[t - frames[0]] for s in srcs])
+        weak_valid = np.array([bool(np.all(wv[min(s, t):max(s, t)])) for s in srcs])
+        out = dict(weak_pose=weak, weak_valid=weak_valid)
+        if meta["has_poses"]:
+            gt = f["gt_poses"][frames[0]:frames[-1] + 1]
+            out["gt_pose"] = np.stack([np.linalg.inv(gt[s - frames[0]]) @ gt[t - frames[0]] for s in srcs])
+        depth = f["gt_depth"][t].astype(np.float32)[None] if meta["has_depth"] else None
+        imgs, K, matches, out, depth = self._augment(imgs, K, matches, out, depth, rng)
+        item = dict(target=torch.from_numpy(np.ascontiguousarray(imgs[mid].transpose(2, 0, 1))),
+                    sources=torch.from_numpy(np.ascontiguousarray(np.delete(imgs, mid, 0).transpose(0, 3, 1, 2))),
+                    K=torch.from_numpy(K.astype(np.float32)), matches=torch.from_numpy(matches),
+                    match_valid=torch.from_numpy(valid), index=k,
+                    **{key: torch.from_numpy(np.asarray(v, np.float32 if v.dtype != bool else bool)) for key, v in out.items()})
+        if depth is not None:
+            item["depth"] = torch.from_numpy(np.ascontiguousarray(depth))
+        return item
+
+    def _augment(self, imgs, K, matches, poses, depth, rng):
+        a = self.augment
+        H, W = imgs.shape[1:3]
+        if a.photometric:
+            gain = rng.uniform(0.8, 1.2)
+            contrast = rng.uniform(0.8, 1.2)
+            colour = rng.uniform(0.9, 1.1, 3)
+            mean = imgs.mean(axis=(1, 2, 3), keepdims=True)
+            imgs = np.clip(((imgs - mean) * contrast + mean) * gain * colour, 0.0, 1.0).astype(np.float32)
+        if a.scale_crop:
+            import cv2
+
+            s = rng.uniform(1.0, a.max_scale)
+            h2, w2 = int(round(H * s)), int(round(W * s))
+            y0, x0 = int(rng.integers(0, h2 - H + 1)), int(rng.integers(0, w2 - W + 1))
+            sx, sy = w2 / W, h2 / H
+            imgs = np.stack([cv2.resize(im, (w2, h2), interpolation=cv2.INTER_LINEAR)[y0:y0 + H, x0:x0 + W] for im in imgs])
+            A = np.array([[sx, 0, 0.5 * sx - 0.5 - x0], [0, sy, 0.5 * sy - 0.5 - y0], [0, 0, 1.0]])
+            K = A @ K
+            matches = matches.copy()
+            matches[..., [0, 2]] = matches[..., [0, 2]] * sx + (0.5 * sx - 0.5 - x0)
+            matches[..., [1, 3]] = matches[..., [1, 3]] * sy + (0.5 * sy - 0.5 - y0)
+            if depth is not None:
+                d = cv2.resize(depth[0], (w2, h2), interpolation=cv2.INTER_NEAREST)[y0:y0 + H, x0:x0 + W]
+                depth = d[None]
+        if a.flip and rng.random() < 0.5:
+            imgs = imgs[:, :, ::-1].copy()
+            K = K.copy()
+            K[0, 2] = W - 1 - K[0, 2]
+            K[0, 1] = -K[0, 1]
+            matches = matches.copy()
+            matches[..., [0, 2]] = W - 1 - matches[..., [0, 2]]
+            S = np.diag([-1.0, 1.0, 1.0, 1.0])
+            poses = {k: (S @ v @ S if v.ndim == 3 else v) for k, v in poses.items()}
+            if depth is not None:
+                depth = depth[:, :, ::-1].copy()
+        return imgs, K, matches, poses, depth
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_files"], state["_pid"] = {}, None  # h5py handles do not pickle; reopened in the worker
+        return state
