@@ -280,11 +280,14 @@ def evaluate(result: dict, seq: Sequence) -> dict | None:
     est = result["absolute"]
     rre = trajectory.relative_rotation_errors(est, gt)
     out = dict(frames=len(gt), path_length_m=float(trajectory.path_lengths(gt)[-1]),
-               ate_sim3=trajectory.ate(est, gt, "sim3"),
                relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
                kitti=trajectory.kitti_odometry_errors(est, gt), fallbacks=result["counts"])
-    if result.get("source") != "mono":
-        out["ate_se3"] = trajectory.ate(est, gt, "se3")
+    for mode in ("sim3",) if result.get("source") == "mono" else ("sim3", "se3"):
+        try:
+            out[f"ate_{mode}"] = trajectory.ate(est, gt, mode)
+        except ValueError as err:  # a straight or static ground-truth path: the alignment is undefined
+            out[f"ate_{mode}"] = None
+            out[f"ate_{mode}_reason"] = str(err)
     return out
 
 
@@ -298,7 +301,10 @@ def plot_trajectory(result: dict, seq: Sequence, path, title: str) -> None:
     fig, ax = plt.subplots(figsize=(6, 6))
     if seq.poses is not None:
         gt = np.linalg.inv(seq.poses[0]) @ seq.poses
-        aligned, _ = trajectory.align(est, gt, "sim3")
+        try:
+            aligned, _ = trajectory.align(est, gt, "sim3")
+        except ValueError:  # degenerate ground truth: show the raw estimate
+            aligned = est
         ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
         ax.plot(aligned[:, 0, 3], aligned[:, 2, 3], "r-", lw=1.2, label="weak poses (Sim(3) aligned)")
         bad = [k + 1 for k, m in enumerate(result["method"]) if m in ("constant_velocity", "skip_pair")]
@@ -372,10 +378,10 @@ def main(manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_
         os.replace(tmp, eval_json)
     if eval_png:
         title = f"{dataset}/{sequence}: weak poses ({source})"
-        if ev:
+        if ev and ev["ate_sim3"]:
             title += f"\nATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m, median {ev['ate_sim3']['median']:.3f} m"
         plot_trajectory(result, seq, eval_png, title)
-    msg = f" ATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m median {ev['ate_sim3']['median']:.3f} m" if ev else ""
+    msg = f" ATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m median {ev['ate_sim3']['median']:.3f} m" if ev and ev["ate_sim3"] else ""
     log.info("%s/%s: %d pairs by %s, fallbacks %s.%s", dataset, sequence, len(seq) - 1, source, result["counts"], msg)
     return dict(result=result, evaluation=ev)
 

@@ -1,0 +1,142 @@
+"""Training cache round trip and the SnippetDataset."""
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from preprocess import build_cache, features, h5io, match_pairs, synthetic, weak_poses
+from preprocess.build_cache import resize_depth, resize_matrix, resize_points
+from preprocess.datasets import load_sequence, read_image
+from preprocess.geometry import fundamental_from_pose, sampson_distance
+from train.data import Augment, SnippetDataset
+
+
+def test_resize_convention_maps_pixel_centres():
+    S = resize_matrix((832, 256), (416, 128))
+    # pixel 0 and 1 of the original straddle pixel 0 of the half-size image: centre at x = 0.5 -> 0.0
+    np.testing.assert_allclose(resize_points(np.array([[0.5, 0.5], [831.0, 255.0]]), (832, 256), (416, 128)),
+                               [[0.0, 0.0], [415.25, 127.25]])
+    assert S[0, 0] == 0.5 and S[0, 2] == -0.25
+
+
+def test_resize_depth_dense_and_sparse():
+    dense = np.arange(1, 1 + 8 * 16, dtype=float).reshape(8, 16)
+    assert resize_depth(dense, (8, 4)).shape == (4, 8)
+    sparse = np.zeros((8, 16))
+    sparse[3, 5], sparse[2, 4] = 7.0, 9.0  # same training pixel (1, 2): the nearer point wins
+    out = resize_depth(sparse, (8, 4))
+    assert np.count_nonzero(out) == 1 and out[1, 2] == 7.0
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cache")
+    synthetic.generate_sequence(root / "data", "00", dict(seed=4, width=832, height=256, num_frames=8))
+    man = root / "m.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
+                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
+                                                      "splits": {"train": ["00"]}}}}))
+    features.main(man, "s", "00", root / "features.h5", {})
+    features.main(man, "s", "00", root / "features_stereo.h5", {}, stereo=True)
+    match_pairs.main(root / "features.h5", root / "matches.h5", {})
+    weak_poses.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt",
+                    conf={}, stereo_h5=root / "features_stereo.h5")
+    build_cache.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "train_cache.h5", {})
+    seq = load_sequence(dict(yaml.safe_load(man.read_text())["datasets"]["s"]), "s", "00")
+    return root, seq
+
+
+def test_cache_round_trip(cache):
+    root, seq = cache
+    with h5io.open_cache(root / "train_cache.h5", "train_cache") as f:
+        assert f["images"].shape == (8, 128, 416, 3)
+        img = read_image(seq.image_paths[3])
+        import cv2
+        np.testing.assert_array_equal(f["images"][3], cv2.resize(img, (416, 128), interpolation=cv2.INTER_AREA)[..., ::-1])
+        np.testing.assert_allclose(f["K"][()], resize_matrix((832, 256), (416, 128)) @ seq.K)
+        assert f["snippets"].shape == (6, 3) and list(f["snippets"][0]) == [0, 1, 2]
+        with h5io.open_cache(root / "matches.h5", "matches") as fm:
+            p = h5io.read_pair(fm, "000002", "000003")
+        k = [tuple(x) for x in f["pairs"][()]].index((2, 3))
+        assert f["match_offsets"][k + 1] - f["match_offsets"][k] == p["inliers"].sum()
+        np.testing.assert_allclose(f["gt_poses"][()], np.linalg.inv(seq.poses[0]) @ seq.poses, atol=1e-9)
+        assert f["gt_depth"].shape == (8, 128, 416)
+
+
+def test_cached_matches_land_on_the_same_content(cache):
+    """Matched points sample the same colour in the two resized images, and obey the GT epipolar geometry
+    with the scaled K at training resolution."""
+    root, seq = cache
+    with h5io.open_cache(root / "train_cache.h5", "train_cache") as f:
+        k = [tuple(x) for x in f["pairs"][()]].index((4, 5))
+        m = f["matches"][f["match_offsets"][k]:f["match_offsets"][k + 1]]
+        a, b = f["images"][4].astype(float), f["images"][5].astype(float)
+        K = f["K"][()]
+        T = np.linalg.inv(f["gt_poses"][5]) @ f["gt_poses"][4]
+
+    def sample(img, xy):
+        x, y = np.clip(np.round(xy[:, 0]).astype(int), 0, 415), np.clip(np.round(xy[:, 1]).astype(int), 0, 127)
+        return img[y, x]
+
+    same = np.abs(sample(a, m[:, :2]) - sample(b, m[:, 2:])).mean()
+    shuffled = np.abs(sample(a, m[:, :2]) - sample(b, m[np.random.default_rng(0).permutation(len(m)), 2:])).mean()
+    assert same < 0.4 * shuffled
+    d = sampson_distance(fundamental_from_pose(T[:3, :3], T[:3, 3], K), m[:, :2], m[:, 2:])
+    assert np.median(d) < 0.25  # half the full-resolution error scale
+
+
+def test_dataset_items_and_fresh_sampling(cache):
+    root, _ = cache
+    ds = SnippetDataset([root / "train_cache.h5"], num_matches=100, seed=0)
+    assert len(ds) == 6
+    it = ds[2]
+    assert it["target"].shape == (3, 128, 416) and it["sources"].shape == (2, 3, 128, 416)
+    assert it["matches"].shape == (2, 100, 4) and it["match_valid"].all()
+    assert it["weak_pose"].shape == (2, 4, 4) and it["gt_pose"].shape == (2, 4, 4) and it["depth"].shape == (1, 128, 416)
+    # weak pose (target -> source) close to the GT one on the embedded set
+    assert torch.allclose(it["weak_pose"], it["gt_pose"], atol=0.02)
+    again = ds[2]
+    assert torch.equal(it["matches"], again["matches"])  # same epoch, same sample
+    ds.set_epoch(1)
+    assert not torch.equal(it["matches"], ds[2]["matches"])  # a fresh sample each epoch
+    # matches of the previous source are target-first: the target point is in the target image
+    K = it["K"].double().numpy()
+    T = it["gt_pose"][0].double().numpy()
+    m = it["matches"][0].double().numpy()
+    assert np.median(sampson_distance(fundamental_from_pose(T[:3, :3], T[:3, 3], K), m[:, :2], m[:, 2:])) < 0.3
+
+
+def test_dataset_pads_short_match_lists(cache):
+    root, _ = cache
+    ds = SnippetDataset([root / "train_cache.h5"], num_matches=100000)
+    it = ds[0]
+    n_valid = it["match_valid"][0].sum().item()
+    assert 0 < n_valid < 100000
+    real = it["matches"][0][it["match_valid"][0]].numpy()
+    with h5io.open_cache(root / "train_cache.h5", "train_cache") as f:  # snippet 0: target 1, first source 0
+        k = [tuple(x) for x in f["pairs"][()]].index((0, 1))
+        cached = f["matches"][f["match_offsets"][k]:f["match_offsets"][k + 1]][:, [2, 3, 0, 1]]
+    # each cached match exactly once among the valid slots (SIFT may put two keypoints on one spot: compare as multisets)
+    assert len(real) == len(cached)
+    np.testing.assert_array_equal(real[np.lexsort(real.T[::-1])], cached[np.lexsort(cached.T[::-1])])
+
+
+def test_dataset_in_dataloader_workers(cache):
+    root, _ = cache
+    ds = SnippetDataset([root / "train_cache.h5", root / "train_cache.h5"])
+    dl = torch.utils.data.DataLoader(ds, batch_size=4, num_workers=2, shuffle=False)
+    batches = list(dl)
+    assert sum(len(b["index"]) for b in batches) == 12 and batches[0]["target"].shape == (4, 3, 128, 416)
+
+
+def test_flip_augmentation_keeps_geometry(cache):
+    root, _ = cache
+    ds = SnippetDataset([root / "train_cache.h5"], augment=Augment(flip=True, scale_crop=True, photometric=True), seed=3)
+    for k in range(6):
+        it = ds[k]
+        K = it["K"].double().numpy()
+        for s in range(2):
+            T = it["gt_pose"][s].double().numpy()
+            m = it["matches"][s].double().numpy()
+            assert np.median(sampson_distance(fundamental_from_pose(T[:3, :3], T[:3, 3], K), m[:, :2], m[:, 2:])) < 0.4

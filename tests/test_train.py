@@ -1,0 +1,172 @@
+"""Training: warping, losses, variants, resume and failure handling (small images, few steps)."""
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from preprocess import build_cache, features, match_pairs, synthetic, weak_poses
+from train import losses
+from train.data import SnippetDataset
+from train.geometry import (epipolar_distance, euler_to_matrix, fundamental_from_pose, inverse_warp, matrix_to_euler,
+                            pose_vec_to_matrix)
+from train.model import DepthPoseModel, batch_losses
+from train.options import VARIANTS, Options, parse_options
+from train.trainer import TrainingError, collate, train
+
+
+@pytest.fixture(scope="module")
+def small_cache(tmp_path_factory):
+    """An embedded sequence of 10 frames, cached at 64 x 208."""
+    root = tmp_path_factory.mktemp("train")
+    synthetic.generate_sequence(root / "data", "00", dict(seed=6, width=416, height=128, num_frames=10,
+                                                          moving_objects=False))
+    man = root / "m.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
+                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
+                                                      "splits": {"train": ["00"]}}}}))
+    features.main(man, "s", "00", root / "f.h5", {})
+    features.main(man, "s", "00", root / "fs.h5", {}, stereo=True)
+    match_pairs.main(root / "f.h5", root / "m.h5", {})
+    weak_poses.main(man, "s", "00", root / "f.h5", root / "m.h5", root / "w.h5", root / "w.txt", conf={},
+                    stereo_h5=root / "fs.h5")
+    build_cache.main(man, "s", "00", root / "f.h5", root / "m.h5", root / "w.h5", root / "cache.h5",
+                     dict(height=64, width=208))
+    return root / "cache.h5"
+
+
+def small_opts(cache, out, **kw):
+    base = Options(variant=kw.pop("variant", "pairwise_matching")).apply_variant().to_dict()
+    base.update(train_caches=[str(cache)], num_layers=18, batch_size=2, max_steps=6, log_every=1, val_every=0,
+                checkpoint_every=3, threads=2, out_dir=str(out), learning_rate=1e-3)
+    base.update(kw)
+    return Options.from_dict(base)
+
+
+def test_euler_round_trip_and_convention():
+    a = torch.tensor([[0.1, -0.2, 0.3], [0.0, 0.5, -1.0]], dtype=torch.float64)
+    np.testing.assert_allclose(matrix_to_euler(euler_to_matrix(a)).numpy(), a.numpy(), atol=1e-12)
+    R = euler_to_matrix(a[:1])[0].numpy()
+    Rx = cv2.Rodrigues(np.array([0.1, 0, 0]))[0]
+    Ry = cv2.Rodrigues(np.array([0, -0.2, 0]))[0]
+    Rz = cv2.Rodrigues(np.array([0, 0, 0.3]))[0]
+    np.testing.assert_allclose(R, Rx @ Ry @ Rz, atol=1e-12)
+
+
+def test_identity_warp_returns_target():
+    img = torch.rand(2, 3, 24, 40)
+    K = torch.tensor([[30.0, 0, 19.5], [0, 30.0, 11.5], [0, 0, 1]]).expand(2, 3, 3)
+    warped, valid = inverse_warp(img, torch.full((2, 1, 24, 40), 5.0), torch.eye(4).expand(2, 4, 4), K)
+    assert valid.all()
+    torch.testing.assert_close(warped, img, atol=1e-5, rtol=0)  # align_corners=False: pixel centres map exactly
+
+
+def test_warp_with_gt_reconstructs_target(small_cache):
+    ds = SnippetDataset([small_cache])
+    it = collate([ds[3]])
+    depth = it["depth"].clone()
+    known = depth > 0
+    warped, valid = inverse_warp(it["sources"][:, 1], depth.clamp(min=0.1), it["gt_pose"][:, 1], it["K"])
+    m = (valid * known).bool().expand(-1, 3, -1, -1)
+    err = (warped - it["target"]).abs()[m]
+    shifted = (it["sources"][:, 1] - it["target"]).abs()[m]
+    assert err.median() < 0.03 and err.mean() < 0.5 * shifted.mean()
+
+
+def test_fundamental_from_pose_zero_on_exact_matches_and_equals_opencv():
+    rng = np.random.default_rng(0)
+    K = torch.tensor([[200.0, 0, 104.0], [0, 200.0, 32.0], [0, 0, 1]], dtype=torch.float64)
+    T = pose_vec_to_matrix(torch.tensor([0.05, -0.01, 0.9, 0.01, 0.05, -0.02], dtype=torch.float64))
+    X = np.c_[rng.uniform(-5, 5, 50), rng.uniform(-1, 1, 50), rng.uniform(4, 30, 50)]
+    p = X @ K.numpy().T
+    p = p[:, :2] / p[:, 2:]
+    Xs = X @ T[:3, :3].numpy().T + T[:3, 3].numpy()
+    q = Xs @ K.numpy().T
+    q = q[:, :2] / q[:, 2:]
+    F_ = fundamental_from_pose(T, K)
+    d = epipolar_distance(F_, torch.from_numpy(p), torch.from_numpy(q))
+    assert d.max() < 1e-8
+    F_cv, _ = cv2.findFundamentalMat(p, q, cv2.FM_8POINT)
+    a, b = F_.numpy() / np.linalg.norm(F_.numpy()), F_cv / np.linalg.norm(F_cv)
+    assert min(np.abs(a - b).max(), np.abs(a + b).max()) < 1e-6
+    # the released code's E = R [t]x is wrong for a rotation not aligned with t
+    wrong = torch.linalg.inv(K).T @ T[:3, :3] @ torch.tensor(np.cross(np.eye(3), T[:3, 3].numpy()).T) @ torch.linalg.inv(K)
+    assert epipolar_distance(wrong, torch.from_numpy(p), torch.from_numpy(q)).max() > 0.1
+
+
+def test_percentile_mask_removes_exactly_the_top_percent():
+    torch.manual_seed(0)
+    loss = torch.rand(2, 1, 50, 40)
+    valid = torch.ones_like(loss)
+    valid[1, :, :10] = 0
+    m = losses.percentile_mask(loss, valid, 0.99)
+    assert m[0].sum().item() == 1980  # 2000 valid pixels, 20 dropped
+    assert m[1].sum().item() == round(0.99 * 1600) and (m[1] * (1 - valid[1])).sum() == 0
+    assert loss[0][m[0] == 0].min() > loss[0][m[0] == 1].max()
+
+
+def test_every_loss_has_finite_gradients(small_cache):
+    ds = SnippetDataset([small_cache])
+    batch = collate([ds[0], ds[1]])
+    for variant in VARIANTS:
+        opts = small_opts(small_cache, "unused", variant=variant, w_pose=0.1, w_geo=0.001)
+        model = DepthPoseModel(opts)
+        loss, terms = batch_losses(model, batch, opts)
+        loss.backward()
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        assert grads and all(torch.isfinite(g).all() for g in grads), variant
+        assert np.isfinite(list(terms.values())).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_each_variant_trains_and_its_loss_goes_down(small_cache, tmp_path, variant):
+    opts = small_opts(small_cache, tmp_path, variant=variant, max_steps=12, batch_size=2)
+    train(opts, log=lambda m: None)
+    import csv
+    rows = list(csv.DictReader(open(tmp_path / "log.csv")))
+    first, last = np.mean([float(r["total"]) for r in rows[:3]]), np.mean([float(r["total"]) for r in rows[-3:]])
+    assert last < first, (variant, first, last)
+    assert (tmp_path / "weights.pt").is_file() and (tmp_path / "options.yaml").is_file()
+    assert yaml.safe_load((tmp_path / "options.yaml").read_text())["variant"] == variant
+
+
+@pytest.mark.slow
+def test_resume_gives_the_same_weights(small_cache, tmp_path):
+    full = small_opts(small_cache, tmp_path / "full", max_steps=6)
+    train(full, log=lambda m: None)
+    part = small_opts(small_cache, tmp_path / "part", max_steps=3)
+    train(part, log=lambda m: None)  # "killed" after the checkpoint at step 3
+    (tmp_path / "part" / "weights.pt").unlink()
+    resumed = small_opts(small_cache, tmp_path / "part", max_steps=6)
+    train(resumed, log=lambda m: None)
+    a = torch.load(tmp_path / "full" / "weights.pt", weights_only=False)
+    b = torch.load(tmp_path / "part" / "weights.pt", weights_only=False)
+    for k in a["encoder"]:
+        torch.testing.assert_close(a["encoder"][k], b["encoder"][k], rtol=1e-5, atol=1e-6)
+    for k in a["pose"]:
+        torch.testing.assert_close(a["pose"][k], b["pose"][k], rtol=1e-5, atol=1e-6)
+
+
+def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path):
+    opts = small_opts(small_cache, tmp_path, learning_rate=float("nan"), max_steps=4, checkpoint_every=1)
+    with pytest.raises(TrainingError, match="loss is nan.*last good checkpoint"):
+        train(opts, log=lambda m: None)
+    assert (tmp_path / "checkpoint.pt").is_file()
+
+
+def test_checkpoint_of_another_variant_is_refused(small_cache, tmp_path):
+    train(small_opts(small_cache, tmp_path, max_steps=1, checkpoint_every=1), log=lambda m: None)
+    with pytest.raises(TrainingError, match="checkpoint of variant 'pairwise_matching'"):
+        train(small_opts(small_cache, tmp_path, variant="baseline_mask", max_steps=2), log=lambda m: None)
+
+
+def test_options_layering(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("num_layers: 18\nmax_steps: 7\n")
+    o = parse_options(["--config", str(cfg), "--variant", "direct_weak_pose", "--max-steps", "9"])
+    assert o.num_layers == 18 and o.max_steps == 9 and o.pose_source == "weak" and o.w_geo == 0.0
+    d = parse_options([])
+    assert (d.learning_rate, d.batch_size, d.num_layers, d.mask_percentile, d.w_smooth) == (1e-4, 4, 50, 0.99, 0.1)
+    assert d.w_geo == 0.001 and d.variant == "pairwise_matching"

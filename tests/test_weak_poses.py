@@ -1,0 +1,135 @@
+"""EPnP weak poses: the solver on synthetic 2D-3D data, stereo depth, and whole trajectories against GT."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from preprocess import features, match_pairs, synthetic, weak_poses
+from preprocess.datasets import load_sequence, read_image
+from preprocess.features import extract, make_sift
+from preprocess.geometry import rotation_angle_deg
+from preprocess.stereo import stereo_points
+
+from conftest import KITTI_SAMPLE
+from test_ransac import K, rotation
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_epnp_with_outliers_recovers_pose(seed):
+    rng = np.random.default_rng(seed)
+    n = 600
+    X = np.c_[rng.uniform(-10, 10, n), rng.uniform(-2, 2, n), rng.uniform(5, 40, n)]
+    R, t = rotation(rng, 5.0), np.array([0.1, -0.02, 1.0])
+    x = (X @ R.T + t) @ K.T
+    x = x[:, :2] / x[:, 2:] + rng.normal(0, 0.3, (n, 2))
+    out = rng.choice(n, int(0.3 * n), replace=False)
+    x[out] = np.c_[rng.uniform(0, 1241, len(out)), rng.uniform(0, 376, len(out))]
+    res = weak_poses.solve_pnp(X, x, K, weak_poses.DEFAULT_CONF)
+    assert res["ok"]
+    assert rotation_angle_deg(res["T"][:3, :3] @ R.T) < 0.1
+    assert np.linalg.norm(res["T"][:3, 3] - t) < 0.01 * np.linalg.norm(t)
+
+
+def test_pnp_too_few_points_fails_cleanly():
+    res = weak_poses.solve_pnp(np.zeros((5, 3)), np.zeros((5, 2)), K, weak_poses.DEFAULT_CONF)
+    assert not res["ok"] and "2D-3D" in res["reason"]
+
+
+def test_interpolate_half_composes_to_the_whole():
+    rng = np.random.default_rng(3)
+    T = weak_poses.to_matrix(rotation(rng, 10.0), [0.3, 0.1, 2.0])
+    h = weak_poses.interpolate_half(T)
+    np.testing.assert_allclose((h @ h)[:3, :3], T[:3, :3], atol=1e-9)  # rotation: exactly half the angle
+    assert rotation_angle_deg(h[:3, :3]) == pytest.approx(rotation_angle_deg(T[:3, :3]) / 2)
+    np.testing.assert_allclose(h[:3, 3], T[:3, 3] / 2)
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    root = tmp_path_factory.mktemp("wp")
+    synthetic.generate_sequence(root / "data", "00", dict(seed=2, width=832, height=256, num_frames=12))
+    man = root / "m.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
+                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
+                                                      "splits": {"train": ["00"]}}}}))
+    features.main(man, "s", "00", root / "features.h5", {})
+    features.main(man, "s", "00", root / "features_stereo.h5", {}, stereo=True)
+    match_pairs.main(root / "features.h5", root / "matches.h5", {})
+    return root, man
+
+
+def test_stereo_depth_agrees_with_ground_truth(synth):
+    root, man = synth
+    seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"] | {"root": str(root / "data")}, "s", "00")
+    sift = make_sift({})
+    L = extract(sift, read_image(seq.image_paths[0], gray=True))
+    R = extract(sift, read_image(seq.stereo_paths[0], gray=True))
+    X, idx = stereo_points(L["keypoints"], L["descriptors"], R["keypoints"], R["descriptors"], seq.K, seq.baseline)
+    D = seq.depth(0)
+    kp = L["keypoints"][idx]
+    z_gt = D[np.round(kp[:, 1]).astype(int), np.round(kp[:, 0]).astype(int)]
+    ok = z_gt > 0
+    rel = np.abs(X[ok, 2] - z_gt[ok]) / z_gt[ok]
+    assert len(idx) > 500 and np.median(rel) < 0.02 and np.mean(rel < 0.1) > 0.9
+
+
+@pytest.mark.parametrize("source", ["stereo", "depth", "mono"])
+def test_weak_trajectory_of_embedded_sequence(synth, source):
+    root, man = synth
+    out = weak_poses.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / f"{source}.h5",
+                          root / f"{source}.txt", root / f"{source}.json", root / f"{source}.png", dict(source=source),
+                          stereo_h5=root / "features_stereo.h5")
+    ev = out["evaluation"]
+    assert np.all(np.isfinite(out["result"]["absolute"]))
+    assert ev["ate_sim3"]["rmse"] < (0.05 if source != "mono" else 0.2), ev["ate_sim3"]
+    assert ev["relative_rotation_error_deg"]["median"] < 0.1
+    if source != "mono":  # metric: no scale correction needed
+        assert ev["ate_se3"]["rmse"] < 0.1
+    assert len((root / f"{source}.txt").read_text().splitlines()) == 12
+    assert json.loads((root / f"{source}.json").read_text())["source"] == source
+
+
+def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
+    """A black frame and a duplicated frame: the pose file is still complete, failures are counted."""
+    root, man = synth
+    data = tmp_path / "data"
+    import shutil
+    shutil.copytree(root / "data", data)
+    for cam in ("image_2", "image_3"):
+        img = cv2.imread(str(data / "sequences/00" / cam / "000005.png"))
+        cv2.imwrite(str(data / "sequences/00" / cam / "000005.png"), np.zeros_like(img))
+        shutil.copy(data / "sequences/00" / cam / "000008.png", data / "sequences/00" / cam / "000009.png")
+    m2 = tmp_path / "m.yaml"
+    m2.write_text(man.read_text().replace(str(root / "data"), str(data)))
+    features.main(m2, "s", "00", tmp_path / "features.h5", {})
+    features.main(m2, "s", "00", tmp_path / "features_stereo.h5", {}, stereo=True)
+    match_pairs.main(tmp_path / "features.h5", tmp_path / "matches.h5", {})
+    out = weak_poses.main(m2, "s", "00", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
+                          tmp_path / "w.txt", tmp_path / "w.json", None, {}, stereo_h5=tmp_path / "features_stereo.h5")
+    res = out["result"]
+    assert np.all(np.isfinite(res["absolute"])) and len((tmp_path / "w.txt").read_text().splitlines()) == 12
+    assert res["counts"]["skip_pair"] == 2  # pairs 4-5 and 5-6 bridged by 4-6
+    assert res["method"][8] in ("pnp", "static")  # 8 -> 9 duplicated: identity motion
+    np.testing.assert_allclose(res["relative"][8], np.eye(4), atol=0.02)
+    ev = json.loads((tmp_path / "w.json").read_text())
+    assert ev["fallbacks"]["skip_pair"] == 2
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
+    man = tmp_path / "k.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"k": {"format": "kitti_odometry", "root": str(KITTI_SAMPLE),
+                                                      "sequences": ["07"], "camera": "image_0", "splits": {"test": ["07"]}}}}))
+    features.main(man, "k", "07", tmp_path / "features.h5", {})
+    match_pairs.main(tmp_path / "features.h5", tmp_path / "matches.h5", {}, threads=2)
+    out = weak_poses.main(man, "k", "07", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
+                          tmp_path / "w.txt", tmp_path / "w.json", None, {})
+    ev = out["evaluation"]
+    print("KITTI 07 mono weak poses:", ev["ate_sim3"]["rmse"], ev["ate_sim3"]["median"], ev["fallbacks"])
+    assert out["result"]["counts"]["constant_velocity"] == 0
+    # 90 m of driving; recorded in the README: RMSE 0.82 m, median 0.58 m
+    assert ev["ate_sim3"]["rmse"] < 1.2 and ev["relative_rotation_error_deg"]["median"] < 0.1

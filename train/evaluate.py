@@ -1,0 +1,121 @@
+"""Evaluation of predictions: the Eigen depth metrics and the pose protocols, each named in the output.
+
+Depth (``depth_metrics``): per image, ground truth in (min_depth, cap] (cap 80 m, or 50 m), optional Garg crop
+(KITTI), the prediction scaled by median(gt) / median(pred) (per-image median scaling) and clipped to
+[min_depth, cap]; Abs Rel, Sq Rel, RMSE, RMSE log, delta < 1.25, 1.25^2, 1.25^3, averaged over images. Here the
+ground truth is the cache's (training resolution; nearest-sampled from the full-resolution maps).
+
+Pose:
+- ``snippet_ate`` (protocol ``snippet{L}``): as SfMLearner / DeepMatchVO's ``compute_ate``: the snippet's
+  camera positions relative to its first frame, one least-squares scale s = sum(gt . pred) / sum(pred^2), error
+  sqrt(sum ||s pred - gt||^2) / L; mean and std over snippets.
+- ``full_trajectory`` (protocol ``full``): the snippets' relative motions of each adjacent pair averaged over
+  the snippets that contain it ("simple motion averaging": translations averaged, rotations averaged as
+  matrices and projected back onto SO(3)), chained into a trajectory, aligned to ground truth by Sim(3)
+  (Umeyama) and scored by the translation error (median and RMSE, metres), as in the paper's Table III.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from preprocess import trajectory
+
+
+def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3,
+                  garg_crop: bool = False) -> dict:
+    """pred, gt (N, H, W) metres (pred in any scale). Returns the mean of each metric and the image count."""
+    rows = []
+    for p, g in zip(pred.astype(np.float64), gt.astype(np.float64)):
+        mask = (g > min_depth) & (g < cap)
+        if garg_crop:
+            h, w = g.shape
+            crop = np.zeros_like(mask)
+            crop[int(0.40810811 * h):int(0.99189189 * h), int(0.03594771 * w):int(0.96405229 * w)] = True
+            mask &= crop
+        if mask.sum() < 10:
+            continue
+        pv, gv = p[mask], g[mask]
+        pv = np.clip(pv * np.median(gv) / np.median(pv), min_depth, cap)
+        thresh = np.maximum(gv / pv, pv / gv)
+        rows.append(dict(abs_rel=np.mean(np.abs(gv - pv) / gv), sq_rel=np.mean((gv - pv) ** 2 / gv),
+                         rmse=np.sqrt(np.mean((gv - pv) ** 2)), rmse_log=np.sqrt(np.mean((np.log(gv) - np.log(pv)) ** 2)),
+                         a1=np.mean(thresh < 1.25), a2=np.mean(thresh < 1.25 ** 2), a3=np.mean(thresh < 1.25 ** 3)))
+    if not rows:
+        return dict(images=0)
+    return dict(images=len(rows), cap_m=cap, garg_crop=garg_crop, **{k: float(np.mean([r[k] for r in rows])) for k in rows[0]})
+
+
+def snippet_poses_from_predictions(poses: np.ndarray) -> np.ndarray:
+    """(S, L - 1, 4, 4) target-to-source motions -> (S, L, 4, 4) camera-to-first-frame poses of each snippet."""
+    S, n, _, _ = poses.shape
+    L = n + 1
+    mid = L // 2
+    out = np.tile(np.eye(4), (S, L, 1, 1))
+    src = [j for j in range(L) if j != mid]
+    for k, j in enumerate(src):
+        out[:, j] = np.linalg.inv(poses[:, k])  # source camera -> target camera
+    return np.linalg.inv(out[:, :1]) @ out
+
+
+def snippet_ate(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.ndarray) -> dict:
+    """The field's snippet ATE. pred_snippets (S, L, 4, 4) relative to each snippet's first frame."""
+    errs = []
+    for P, idx in zip(pred_snippets, snippets):
+        G = np.linalg.inv(gt_abs[idx[0]]) @ gt_abs[idx]
+        p, g = P[:, :3, 3], G[:, :3, 3]
+        s = (g * p).sum() / max((p * p).sum(), 1e-12)
+        errs.append(np.sqrt(((s * p - g) ** 2).sum()) / len(idx))
+    errs = np.array(errs)
+    return dict(protocol=f"snippet{snippets.shape[1]}", mean=float(errs.mean()), std=float(errs.std()),
+                snippets=len(errs))
+
+
+def _project_so3(M):
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def chain_snippets(poses: np.ndarray, snippets: np.ndarray, n_frames: int) -> np.ndarray:
+    """Full trajectory (n_frames, 4, 4) camera-to-world from snippet predictions by simple motion averaging.
+
+    Each snippet gives the motion between each pair of its consecutive frames; the estimates of one pair are
+    averaged (translation: mean; rotation: mean matrix projected on SO(3)). Pairs no snippet covers keep the
+    previous motion."""
+    P = snippet_poses_from_predictions(poses)  # camera-to-first-frame
+    est = {}
+    for Ps, idx in zip(P, snippets):
+        for a in range(len(idx) - 1):
+            rel = np.linalg.inv(Ps[a]) @ Ps[a + 1]  # camera idx[a+1] -> camera idx[a]
+            est.setdefault(int(idx[a]), []).append(rel)
+    out = np.tile(np.eye(4), (n_frames, 1, 1))
+    last = np.eye(4)
+    for k in range(n_frames - 1):
+        if k in est:
+            rs = np.array(est[k])
+            last = np.eye(4)
+            last[:3, :3] = _project_so3(rs[:, :3, :3].mean(0))
+            last[:3, 3] = rs[:, :3, 3].mean(0)
+        out[k + 1] = out[k] @ last
+    return out
+
+
+def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray) -> dict:
+    traj = chain_snippets(poses, snippets, len(gt_abs))
+    gt = np.linalg.inv(gt_abs[0]) @ gt_abs
+    r = trajectory.ate(traj, gt, "sim3")
+    return dict(protocol="full", alignment="sim3", rmse=r["rmse"], median=r["median"], mean=r["mean"], max=r["max"],
+                scale=r["transform"]["scale"]), traj
+
+
+def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> dict:
+    """Depth metrics (where GT depth exists) and the pose protocols (where GT poses and predicted poses exist)."""
+    out = {}
+    if "gt_depth" in cache_arrays:
+        out["depth"] = depth_metrics(pred["depth"], cache_arrays["gt_depth"], cap=cap)
+    if "poses" in pred and "gt_poses" in cache_arrays:
+        sn = pred["snippets"]
+        out["snippet_ate"] = snippet_ate(snippet_poses_from_predictions(pred["poses"]), cache_arrays["gt_poses"], sn)
+        out["full_trajectory"], _ = full_trajectory(pred["poses"], sn, cache_arrays["gt_poses"])
+    return out

@@ -1,0 +1,71 @@
+"""Inference on one cached sequence: predicted depth of every frame and predicted pose of every snippet.
+
+Output ``.npz``: ``depth`` (N, H, W) float16 at the training resolution (the network's units; median scaling
+happens in the evaluation), ``snippets`` (S, L) frame indices, ``poses`` (S, L - 1, 4, 4) target-to-source
+motions from the pose network (absent for Direct-Weak-Pose, which has none), ``frame_ids``.
+``--untrained`` evaluates freshly initialised networks with the same options (the reference row).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from preprocess.h5io import open_cache
+
+from .model import DepthPoseModel
+from .options import Options
+from .trainer import load_model
+
+
+@torch.no_grad()
+def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
+    with open_cache(cache, "train_cache") as f:
+        images = torch.from_numpy(f["images"][()]).float().div(255.0).permute(0, 3, 1, 2)
+        if images.shape[1] == 1:
+            images = images.expand(-1, 3, -1, -1)
+        snippets = f["snippets"][()]
+        frame_ids = f["frame_ids"][()]
+    depth = torch.cat([model.depth(images[k:k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
+    out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
+    if model.pose is not None and len(snippets):
+        mid = snippets.shape[1] // 2
+        poses = []
+        for k in range(0, len(snippets), batch):
+            sn = snippets[k:k + batch]
+            tgt = images[sn[:, mid]]
+            src = torch.stack([images[sn[:, j]] for j in range(sn.shape[1]) if j != mid], 1)
+            poses.append(model.poses(tgt, src))
+        out["poses"] = torch.cat(poses).numpy()
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--weights", type=Path, required=True, help="weights.pt of a training run")
+    p.add_argument("--cache", type=Path, required=True, help="train_cache.h5 of the sequence to predict")
+    p.add_argument("--out", type=Path, required=True, help=".npz to write")
+    p.add_argument("--untrained", action="store_true", help="use freshly initialised networks (same options and seed)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
+    a = p.parse_args(argv)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    model = load_model(a.weights)
+    if a.untrained:
+        w = torch.load(a.weights, map_location="cpu", weights_only=False)
+        opts = Options.from_dict(w["options"])
+        torch.manual_seed(opts.seed)
+        model = DepthPoseModel(opts, w["num_sources"]).eval()
+    out = predict(model, a.cache)
+    tmp = a.out.with_name(a.out.name + ".tmp.npz")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(tmp, **out)
+    os.replace(tmp, a.out)
+
+
+if __name__ == "__main__":
+    main()

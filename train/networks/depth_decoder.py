@@ -1,0 +1,51 @@
+"""Disparity decoder with skip connections (U-Net style, as in monodepth2's design; written here).
+
+From the encoder's 1/32 features upwards: 3x3 conv + ELU, nearest x2 upsampling, concatenation with the
+encoder feature of that scale, 3x3 conv + ELU; a 3x3 conv + sigmoid gives the disparity at full resolution
+(one scale, as the paper trains). ``disp_to_depth`` maps the sigmoid output to a depth in
+[min_depth, max_depth] metres (linear in inverse depth).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def conv_elu(cin, cout):
+    return nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(cin, cout, 3), nn.ELU(inplace=True))
+
+
+class DepthDecoder(nn.Module):
+    def __init__(self, num_ch_enc, num_ch_dec=(16, 32, 64, 128, 256)):
+        super().__init__()
+        self.num_ch_enc = list(num_ch_enc)
+        self.up0 = nn.ModuleList()
+        self.up1 = nn.ModuleList()
+        for i in range(4, -1, -1):
+            cin = self.num_ch_enc[-1] if i == 4 else num_ch_dec[i + 1]
+            self.up0.append(conv_elu(cin, num_ch_dec[i]))
+            skip = self.num_ch_enc[i - 1] if i > 0 else 0
+            self.up1.append(conv_elu(num_ch_dec[i] + skip, num_ch_dec[i]))
+        self.disp = nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(num_ch_dec[0], 1, 3))
+
+    def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        """Sigmoid disparity (B, 1, H, W) at the input resolution (twice the first feature map)."""
+        x = feats[-1]
+        for k, i in enumerate(range(4, -1, -1)):
+            x = self.up0[k](x)
+            x = F.interpolate(x, scale_factor=2, mode="nearest")
+            if i > 0:
+                skip = feats[i - 1]
+                if x.shape[-2:] != skip.shape[-2:]:
+                    x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
+                x = torch.cat([x, skip], 1)
+            x = self.up1[k](x)
+        return torch.sigmoid(self.disp(x))
+
+
+def disp_to_depth(sigmoid_disp: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
+    """Depth (metres, or the training's scale) from a sigmoid output: 1/depth linear between 1/max and 1/min."""
+    lo, hi = 1.0 / max_depth, 1.0 / min_depth
+    return 1.0 / (lo + (hi - lo) * sigmoid_disp)

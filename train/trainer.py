@@ -1,0 +1,243 @@
+"""Training loop: deterministic batches, CSV logging, validation, atomic checkpoints, exact resume.
+
+Batch order: epoch e uses a permutation of the snippets drawn from (seed, e); step s is batch s mod
+(snippets // batch) of epoch s // (snippets // batch). Match sampling depends on (seed, epoch, index) only.
+So a run resumed from a checkpoint at step s sees exactly the batches an uninterrupted run sees, and CPU
+training continues to the same weights.
+
+    python -m train.trainer --config train/configs/cpu_small.yaml --variant pairwise_matching \
+        --train-caches results/synthetic/00/train_cache.h5 --out-dir results/train/x
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data import Augment, SnippetDataset
+from .model import DepthPoseModel, batch_losses
+from .options import Options, dump, parse_options
+
+CHECKPOINT = "checkpoint.pt"
+
+
+class TrainingError(RuntimeError):
+    pass
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def collate(items: list[dict]) -> dict:
+    out = {}
+    for k in items[0]:
+        v = [it[k] for it in items]
+        out[k] = torch.stack(v) if isinstance(v[0], torch.Tensor) else torch.tensor(v)
+    return out
+
+
+class PlannedBatches(torch.utils.data.Sampler):
+    """Index lists for steps start..stop-1; each index carries its epoch as (epoch, index)."""
+
+    def __init__(self, n: int, batch: int, seed: int, start: int, stop: int):
+        self.n, self.batch, self.seed, self.start, self.stop = n, batch, seed, start, stop
+        self.per_epoch = n // batch
+
+    def batch_indices(self, step: int) -> list[tuple[int, int]]:
+        epoch, b = divmod(step, self.per_epoch)
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
+        perm = torch.randperm(self.n, generator=g)[b * self.batch:(b + 1) * self.batch]
+        return [(epoch, int(i)) for i in perm]
+
+    def __iter__(self):
+        for step in range(self.start, self.stop):
+            yield self.batch_indices(step)
+
+    def __len__(self):
+        return self.stop - self.start
+
+
+class EpochDataset(torch.utils.data.Dataset):
+    """SnippetDataset indexed by (epoch, index) so that DataLoader workers sample matches per epoch."""
+
+    def __init__(self, ds: SnippetDataset):
+        self.ds = ds
+
+    def __len__(self):
+        return len(self.ds)
+
+    def __getitem__(self, key):
+        epoch, k = key
+        self.ds.set_epoch(epoch)
+        return self.ds[k]
+
+
+def save_atomic(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, opts: Options) -> dict:
+    ck = torch.load(path, map_location="cpu", weights_only=False)
+    if ck.get("variant") != opts.variant or ck.get("num_layers") != opts.num_layers:
+        raise TrainingError(f"{path}: checkpoint of variant {ck.get('variant')!r} (ResNet-{ck.get('num_layers')}), "
+                            f"this run is {opts.variant!r} (ResNet-{opts.num_layers}); use another --out-dir")
+    return ck
+
+
+@torch.no_grad()
+def validate(model, ds: SnippetDataset, opts: Options, device, max_items: int = 16) -> dict:
+    """Mean loss terms over (up to max_items) validation snippets, and the snippet pose error where GT exists."""
+    model.eval()
+    rows, pose_err = [], []
+    idx = np.linspace(0, len(ds) - 1, min(max_items, len(ds))).astype(int)
+    for k0 in range(0, len(idx), opts.batch_size):
+        batch = {k: v.to(device) for k, v in collate([ds[int(i)] for i in idx[k0:k0 + opts.batch_size]]).items()}
+        _, terms = batch_losses(model, batch, opts)
+        rows.append(terms)
+        if "gt_pose" in batch and model.pose is not None:
+            T = model.poses(batch["target"], batch["sources"])
+            gt = batch["gt_pose"]
+            # translation error after a least-squares scale per snippet (the predicted scale is arbitrary)
+            tp, tg = T[..., :3, 3], gt[..., :3, 3]
+            s = (tp * tg).sum((1, 2)) / (tp * tp).sum((1, 2)).clamp(min=1e-12)
+            pose_err.append((s[:, None, None] * tp - tg).norm(dim=-1).mean(1))
+    model.train()
+    out = {f"val_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}
+    if pose_err:
+        out["val_pose_translation_m"] = float(torch.cat(pose_err).mean())
+    return out
+
+
+def train(opts: Options, log=print) -> dict:
+    from tqdm import tqdm
+
+    out = Path(opts.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    device = pick_device(opts.device)
+    if opts.threads:
+        torch.set_num_threads(opts.threads)
+    torch.manual_seed(opts.seed)
+    np.random.seed(opts.seed)
+    aug = Augment(photometric=True, scale_crop=True, flip=True) if opts.augment else Augment()
+    ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
+    if len(ds) < opts.batch_size:
+        raise TrainingError(f"{len(ds)} training snippets, fewer than one batch of {opts.batch_size}")
+    val = SnippetDataset(opts.val_caches, opts.num_matches, None, opts.seed) if opts.val_caches else None
+    num_sources = ds[0]["sources"].shape[0]
+    model = DepthPoseModel(opts, num_sources).to(device)
+    optim = torch.optim.Adam(model.parameters(), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
+    step = 0
+    ck_path = out / CHECKPOINT
+    if ck_path.exists():
+        ck = load_checkpoint(ck_path, opts)
+        model.load_state_dict(ck["model"])
+        optim.load_state_dict(ck["optimizer"])
+        step = int(ck["step"])
+        log(f"resumed from {ck_path} at step {step}")
+    (out / "options.yaml").write_text(dump(opts))
+    sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps)
+    loader = torch.utils.data.DataLoader(EpochDataset(ds), batch_sampler=sampler, num_workers=opts.num_workers,
+                                         collate_fn=collate, persistent_workers=False)
+    log_path, val_path = out / "log.csv", out / "val.csv"
+    log_rows = _read_csv(log_path, upto=step)
+    val_rows = _read_csv(val_path, upto=step)
+    use_amp = opts.amp and device.type == "cuda"
+
+    def checkpoint(at):
+        save_atomic(dict(model=model.state_dict(), optimizer=optim.state_dict(), step=at, variant=opts.variant,
+                         num_layers=opts.num_layers, options=opts.to_dict()), ck_path)
+        _write_csv(log_path, log_rows)
+        _write_csv(val_path, val_rows)
+
+    bar = tqdm(total=opts.max_steps, initial=step, desc=f"train {opts.variant}", disable=None, mininterval=2.0)
+    t0 = time.perf_counter()
+    for batch in loader:
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
+            loss, terms = batch_losses(model, batch, opts)
+        if not math.isfinite(loss.item()):
+            raise TrainingError(f"step {step}: loss is {loss.item()} (terms {terms}); the last good checkpoint "
+                                f"{ck_path if ck_path.exists() else '(none yet)'} is kept")
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        optim.step()
+        step += 1
+        if step % opts.log_every == 0 or step == opts.max_steps:
+            log_rows.append(dict(step=step, seconds=round(time.perf_counter() - t0, 3), **terms))
+        if val is not None and ((opts.val_every and step % opts.val_every == 0) or step == opts.max_steps):
+            val_rows.append(dict(step=step, **validate(model, val, opts, device)))
+        bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
+        bar.update(1)
+        if step % opts.checkpoint_every == 0 or step == opts.max_steps:
+            checkpoint(step)
+    bar.close()
+    if step < opts.max_steps:
+        raise TrainingError(f"stopped at step {step} of {opts.max_steps}")
+    weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
+                   pose=None if model.pose is None else model.pose.state_dict(), options=opts.to_dict(),
+                   num_sources=num_sources)
+    save_atomic(weights, out / "weights.pt")
+    if not ck_path.exists() or torch.load(ck_path, map_location="cpu", weights_only=False)["step"] != step:
+        checkpoint(step)
+    return dict(step=step, last=log_rows[-1] if log_rows else {}, val=val_rows[-1] if val_rows else {})
+
+
+def _read_csv(path: Path, upto: int) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path) as f:
+        rows = [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
+    return [r for r in rows if r["step"] <= upto]
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+    os.replace(tmp, path)
+
+
+def load_model(weights_path, device="cpu") -> DepthPoseModel:
+    """The trained networks from ``weights.pt`` (options saved beside them), in eval mode."""
+    w = torch.load(weights_path, map_location=device, weights_only=False)
+    opts = Options.from_dict(w["options"])
+    model = DepthPoseModel(opts, w["num_sources"])
+    model.encoder.load_state_dict(w["encoder"])
+    model.decoder.load_state_dict(w["decoder"])
+    if w["pose"] is not None:
+        model.pose.load_state_dict(w["pose"])
+    return model.to(device).eval()
+
+
+def main(argv=None):
+    opts = parse_options(argv)
+    if not opts.train_caches:
+        raise SystemExit("error: --train-caches is required")
+    try:
+        res = train(opts, log=lambda m: print(m, file=sys.stderr))
+    except TrainingError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    print(f"trained {opts.variant} for {res['step']} steps: {res['last']}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
