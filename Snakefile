@@ -14,6 +14,7 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/data.smk"
 include: "workflow/rules/geometry.smk"
 include: "workflow/rules/poses.smk"
+include: "workflow/rules/train.smk"
 
 
 localrules:
@@ -31,3 +32,4 @@ rule all:
         [results(d, s, "matches_summary.png") for d, s in SEQUENCES],
         [results(d, s, f) for d, s in SEQUENCES for f in ("weak_poses.txt", "weak_poses_eval.json", "weak_poses.png")],
         [results(d, s, "train_cache.h5") for d, s in SEQUENCES],
+        trained_evaluations(config["train"]["default_variant"]),

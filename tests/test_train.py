@@ -119,15 +119,29 @@ def test_every_loss_has_finite_gradients(small_cache):
         assert np.isfinite(list(terms.values())).all()
 
 
+def fixed_batch_loss(weights_or_none, opts, batch):
+    """Loss on a fixed batch (batch-norm in training mode, no gradient): the trained or the initial model."""
+    torch.manual_seed(opts.seed)
+    model = DepthPoseModel(opts)
+    if weights_or_none is not None:
+        w = torch.load(weights_or_none, weights_only=False)
+        model.encoder.load_state_dict(w["encoder"])
+        model.decoder.load_state_dict(w["decoder"])
+        if w["pose"] is not None:
+            model.pose.load_state_dict(w["pose"])
+    with torch.no_grad():
+        return batch_losses(model, batch, opts)[1]["total"]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_each_variant_trains_and_its_loss_goes_down(small_cache, tmp_path, variant):
-    opts = small_opts(small_cache, tmp_path, variant=variant, max_steps=12, batch_size=2)
+    opts = small_opts(small_cache, tmp_path, variant=variant, max_steps=16, batch_size=2)
     train(opts, log=lambda m: None)
-    import csv
-    rows = list(csv.DictReader(open(tmp_path / "log.csv")))
-    first, last = np.mean([float(r["total"]) for r in rows[:3]]), np.mean([float(r["total"]) for r in rows[-3:]])
-    assert last < first, (variant, first, last)
+    ds = SnippetDataset([small_cache])
+    batch = collate([ds[k] for k in range(4)])
+    before, after = fixed_batch_loss(None, opts, batch), fixed_batch_loss(tmp_path / "weights.pt", opts, batch)
+    assert after < 0.97 * before, (variant, before, after)
     assert (tmp_path / "weights.pt").is_file() and (tmp_path / "options.yaml").is_file()
     assert yaml.safe_load((tmp_path / "options.yaml").read_text())["variant"] == variant
 
@@ -149,11 +163,22 @@ def test_resume_gives_the_same_weights(small_cache, tmp_path):
         torch.testing.assert_close(a["pose"][k], b["pose"][k], rtol=1e-5, atol=1e-6)
 
 
-def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path):
-    opts = small_opts(small_cache, tmp_path, learning_rate=float("nan"), max_steps=4, checkpoint_every=1)
-    with pytest.raises(TrainingError, match="loss is nan.*last good checkpoint"):
+def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch):
+    import train.trainer as tr
+    calls = {"n": 0}
+    real = tr.batch_losses
+
+    def poisoned(model, batch, opts):  # the loss turns NaN at the 3rd step (e.g. a depth blow-up)
+        calls["n"] += 1
+        loss, terms = real(model, batch, opts)
+        return (loss * float("nan"), terms) if calls["n"] >= 3 else (loss, terms)
+
+    monkeypatch.setattr(tr, "batch_losses", poisoned)
+    opts = small_opts(small_cache, tmp_path, max_steps=4, checkpoint_every=1)
+    with pytest.raises(TrainingError, match="step 2: loss is nan.*last good checkpoint"):
         train(opts, log=lambda m: None)
-    assert (tmp_path / "checkpoint.pt").is_file()
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert ck["step"] == 2 and all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
 
 
 def test_checkpoint_of_another_variant_is_refused(small_cache, tmp_path):

@@ -17,9 +17,15 @@ Pose:
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+from pathlib import Path
+
 import numpy as np
 
 from preprocess import trajectory
+from preprocess.h5io import open_cache
 
 
 def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3,
@@ -119,3 +125,29 @@ def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> d
         out["snippet_ate"] = snippet_ate(snippet_poses_from_predictions(pred["poses"]), cache_arrays["gt_poses"], sn)
         out["full_trajectory"], _ = full_trajectory(pred["poses"], sn, cache_arrays["gt_poses"])
     return out
+
+
+def load_cache_arrays(cache) -> dict:
+    with open_cache(cache, "train_cache") as f:
+        return {k: f[k][()] for k in ("gt_depth", "gt_poses", "snippets") if k in f}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="Evaluate predictions of one sequence (depth metrics, pose protocols).")
+    p.add_argument("--cache", type=Path, required=True, help="train_cache.h5 of the sequence (ground truth)")
+    p.add_argument("--pred", type=Path, required=True, help="predictions .npz of the trained networks")
+    p.add_argument("--pred-untrained", type=Path, help="predictions .npz of untrained networks (reference)")
+    p.add_argument("--cap", type=float, default=80.0, help="depth cap, metres (80 or 50)")
+    p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
+    a = p.parse_args(argv)
+    gt = load_cache_arrays(a.cache)
+    out = dict(trained=evaluate_predictions(dict(np.load(a.pred)), gt, a.cap))
+    if a.pred_untrained:
+        out["untrained"] = evaluate_predictions(dict(np.load(a.pred_untrained)), gt, a.cap)
+    tmp = a.out.with_name(a.out.name + ".tmp")
+    tmp.write_text(json.dumps(out, indent=1) + "\n")
+    os.replace(tmp, a.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -26,6 +26,9 @@ from .model import DepthPoseModel, batch_losses
 from .options import Options, dump, parse_options
 
 CHECKPOINT = "checkpoint.pt"
+# options that do not change the result: a checkpoint written under other values of these is resumed
+RUNTIME_OPTIONS = {"max_steps", "log_every", "val_every", "checkpoint_every", "out_dir", "num_workers", "threads",
+                   "device", "val_caches"}
 
 
 class TrainingError(RuntimeError):
@@ -142,10 +145,19 @@ def train(opts: Options, log=print) -> dict:
     ck_path = out / CHECKPOINT
     if ck_path.exists():
         ck = load_checkpoint(ck_path, opts)
-        model.load_state_dict(ck["model"])
-        optim.load_state_dict(ck["optimizer"])
-        step = int(ck["step"])
-        log(f"resumed from {ck_path} at step {step}")
+        changed = {k for k, v in opts.to_dict().items() if k not in RUNTIME_OPTIONS and ck["options"].get(k) != v}
+        if changed:
+            stale = ck_path.with_name(CHECKPOINT + ".stale")
+            os.replace(ck_path, stale)
+            for name in ("log.csv", "val.csv"):
+                if (out / name).exists():
+                    os.replace(out / name, out / (name + ".stale"))
+            log(f"settings {sorted(changed)} differ from {ck_path}: moved it to {stale.name}, training from scratch")
+        else:
+            model.load_state_dict(ck["model"])
+            optim.load_state_dict(ck["optimizer"])
+            step = int(ck["step"])
+            log(f"resumed from {ck_path} at step {step}")
     (out / "options.yaml").write_text(dump(opts))
     sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps)
     loader = torch.utils.data.DataLoader(EpochDataset(ds), batch_sampler=sampler, num_workers=opts.num_workers,

@@ -70,3 +70,13 @@ properties:
     properties:
       height: {type: integer, minimum: 16, description: training image height (paper 128)}
       width: {type: integer, minimum: 16, description: training image width (paper 416)}
+  train:
+    type: object
+    additionalProperties: false
+    properties:
+      setting: {type: string, description: YAML options file of train.options.Options}
+      default_variant: {enum: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]}
+      variants:
+        type: array
+        items: {enum: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]}
+      gpu: {type: boolean}
