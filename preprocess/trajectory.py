@@ -1,7 +1,8 @@
 """Trajectory alignment and error metrics (numpy). Poses are camera-to-world 4x4, metres.
 
-- ``umeyama``: the least-squares similarity (Sim(3)), rigid (SE(3)) or scale-only alignment of positions
-  (Umeyama 1991), as evo's ``align``/``align(correct_scale=True)`` do;
+- ``umeyama``: the least-squares similarity (Sim(3)) or rigid (SE(3)) alignment of positions (Umeyama 1991),
+  as evo's ``align``/``align(correct_scale=True)`` do; ``align(mode="scale")`` applies only the Sim(3) scale,
+  as evo's ``correct_only_scale``;
 - ``ate``: translation error per pose after alignment (rmse, mean, median, std, max);
 - ``relative_rotation_errors``: per consecutive pair, the angle of (R_gt_rel^T R_est_rel), degrees;
 - ``kitti_odometry_errors``: the KITTI devkit's t_rel (%) and r_rel (deg / 100 m) averaged over all
@@ -39,8 +40,8 @@ def align(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> tu
     p_est, p_gt = poses_est[:, :3, 3], poses_gt[:, :3, 3]
     if mode == "none":
         R, t, s = np.eye(3), np.zeros(3), 1.0
-    elif mode == "scale":
-        s = float((p_est * p_gt).sum() / max((p_est * p_est).sum(), 1e-300))
+    elif mode == "scale":  # as evo's correct_only_scale: the Sim(3) scale, applied alone
+        _, _, s = umeyama(p_est, p_gt, with_scale=True)
         R, t = np.eye(3), np.zeros(3)
     elif mode in ("sim3", "se3"):
         R, t, s = umeyama(p_est, p_gt, with_scale=mode == "sim3")
@@ -105,3 +106,17 @@ def kitti_odometry_errors(poses_est: np.ndarray, poses_gt: np.ndarray, lengths=(
         return None
     return dict(t_rel_percent=float(100 * np.mean(t_err)), r_rel_deg_per_100m=float(np.degrees(np.mean(r_err)) * 100),
                 segments=len(t_err))
+
+
+def rpe(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1, all_pairs: bool = False) -> dict:
+    """Relative pose error over pairs (k, k + delta), as evo's RPE: E = (Q_k^-1 Q_{k+d})^-1 (P_k^-1 P_{k+d});
+    translation part (metres) and rotation angle (degrees), each with its statistics. Like evo, the pairs
+    are k = 0, delta, 2 delta, ... unless ``all_pairs``."""
+    t_err, r_err = [], []
+    for k in range(0, len(poses_gt) - delta, 1 if all_pairs else delta):
+        q = np.linalg.inv(poses_gt[k]) @ poses_gt[k + delta]
+        p = np.linalg.inv(poses_est[k]) @ poses_est[k + delta]
+        E = np.linalg.inv(q) @ p
+        t_err.append(np.linalg.norm(E[:3, 3]))
+        r_err.append(_angle(E[:3, :3]))
+    return dict(delta=delta, translation_m=stats(np.array(t_err)), rotation_deg=stats(np.array(r_err)))

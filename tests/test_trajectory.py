@@ -61,6 +61,7 @@ def test_relative_rotation_errors_and_scale_alignment():
     est[:, :3, 3] *= 2.0
     aligned, tr = align(est, gt, "scale")
     assert tr["scale"] == pytest.approx(0.5)
+    np.testing.assert_allclose(aligned[:, :3, 3], gt[:, :3, 3], atol=1e-9)
 
 
 def test_kitti_metric_needs_length_and_sees_scale_drift():

@@ -1,0 +1,73 @@
+"""Benchmark: time per frame of the weak-pose stage against the matching stage, in one process.
+
+Runs ``match_pairs.main`` and ``weak_poses.main`` one after the other on the same cached features (imports
+done before timing), for the embedded dataset (stereo source) and, if present, the real KITTI sample (mono).
+The SIFT of the stereo partner belongs to the features stage (``extract_stereo_features``) and is not counted.
+
+    python bench/bench_weak_poses.py [--frames 40]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import yaml  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from preprocess import features, match_pairs, synthetic, weak_poses  # noqa: E402
+
+
+def run(name, man, ds, seq, tmp, stereo, frames):
+    features.main(man, ds, seq, tmp / f"{name}_f.h5", {})
+    if stereo:
+        features.main(man, ds, seq, tmp / f"{name}_fs.h5", {}, stereo=True)
+    t = time.perf_counter()
+    match_pairs.main(tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", {}, threads=2)
+    t_match = time.perf_counter() - t
+    t = time.perf_counter()
+    out = weak_poses.main(man, ds, seq, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", tmp / f"{name}_w.h5",
+                          tmp / f"{name}_w.txt", conf={}, stereo_h5=(tmp / f"{name}_fs.h5") if stereo else None)
+    t_weak = time.perf_counter() - t
+    ev = out["evaluation"] or {}
+    ate = (ev.get("ate_sim3") or {}).get("rmse", float("nan"))
+    return name, frames, 1e3 * t_match / frames, 1e3 * t_weak / frames, out["result"]["source"], ate
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, default=40, help="frames per sequence")
+    a = p.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        synthetic.generate_sequence(tmp / "data", "00", dict(seed=0, width=832, height=256, num_frames=a.frames))
+        man = tmp / "s.yaml"
+        man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(tmp / "data"),
+                                                          "sequences": ["00"], "camera": "image_2",
+                                                          "stereo_camera": "image_3", "splits": {"train": ["00"]}}}}))
+        rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames))
+        sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
+        if sample.is_dir():
+            km = tmp / "k.yaml"
+            km.write_text(yaml.safe_dump({"datasets": {"k": {"format": "kitti_odometry", "root": str(sample),
+                                                             "sequences": ["07"], "camera": "image_0",
+                                                             "frames": [40, 40 + a.frames], "splits": {"train": ["07"]}}}}))
+            rows.append(run("KITTI 07 1226x370", km, "k", "07", tmp, False, a.frames))
+    print("\n| data | frames | match + verify ms/frame | weak poses ms/frame | ratio | source | weak ATE Sim(3) RMSE m |")
+    print("|---|---|---|---|---|---|---|")
+    for name, n, tm, tw, src, ate in rows:
+        print(f"| {name} | {n} | {tm:.1f} | {tw:.1f} | {tw / tm:.0%} | {src} | {ate:.3f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""Our alignment, ATE and RPE against evo (a test-only reference, GPL) on real KITTI trajectory files."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from preprocess.kitti import read_poses_file, write_poses_file
+from preprocess.trajectory import ate, rpe
+from train.evaluate import chain_snippets, depth_metrics, snippet_ate
+from train.evaluate_trajectory import associate, evaluate, matrix_to_quat, quat_to_matrix, read_tum, write_tum
+
+from conftest import KITTI_SAMPLE, REPO
+
+evo_file = pytest.importorskip("evo.tools.file_interface")
+from evo.core import metrics, sync  # noqa: E402
+from evo.core.trajectory import PosePath3D, PoseTrajectory3D  # noqa: E402
+
+needs_sample = pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+
+
+def perturbed(gt, seed=0):
+    """A plausible estimate: scale 0.4, a rigid offset, a slow yaw drift and 5 cm noise."""
+    rng = np.random.default_rng(seed)
+    est = gt.copy()
+    for k in range(len(gt)):
+        a = 1e-3 * k
+        R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        est[k, :3, :3] = R @ gt[k, :3, :3]
+        est[k, :3, 3] = R @ gt[k, :3, 3] + rng.normal(0, 0.05, 3)
+    T = np.eye(4)
+    T[:3, :3] = quat_to_matrix([0.1, -0.2, 0.05, 0.97])
+    T[:3, 3] = [3.0, -1.0, 2.0]
+    est = T @ est
+    est[:, :3, 3] *= 0.4
+    return est
+
+
+@needs_sample
+@pytest.mark.parametrize("align, correct_scale, evo_align", [("sim3", True, True), ("se3", False, True),
+                                                             ("none", False, False)])
+def test_ape_matches_evo_on_real_kitti(tmp_path, align, correct_scale, evo_align):
+    gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
+    est = perturbed(gt)
+    write_poses_file(tmp_path / "est.txt", est)
+    ref = evo_file.read_kitti_poses_file(str(KITTI_SAMPLE / "poses" / "07.txt"))
+    e = evo_file.read_kitti_poses_file(str(tmp_path / "est.txt"))
+    if evo_align:
+        e.align(ref, correct_scale=correct_scale)
+    m = metrics.APE(metrics.PoseRelation.translation_part)
+    m.process_data((ref, e))
+    theirs = m.get_all_statistics()
+    ours = ate(read_poses_file(tmp_path / "est.txt"), gt, align)
+    for k in ("rmse", "median", "mean", "std", "max"):
+        assert ours[k] == pytest.approx(theirs[k], abs=1e-6), (k, ours[k], theirs[k])
+
+
+@needs_sample
+def test_scale_only_alignment_matches_evo(tmp_path):
+    gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
+    est = gt.copy()
+    est[:, :3, 3] = 0.37 * gt[:, :3, 3] + np.random.default_rng(1).normal(0, 0.02, (len(gt), 3))
+    ref, e = PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(est))
+    e.align(ref, correct_only_scale=True)
+    m = metrics.APE(metrics.PoseRelation.translation_part)
+    m.process_data((ref, e))
+    assert ate(est, gt, "scale")["rmse"] == pytest.approx(m.get_statistic(metrics.StatisticsType.rmse), abs=1e-6)
+
+
+@needs_sample
+@pytest.mark.parametrize("delta", [1, 10])
+def test_rpe_matches_evo(delta):
+    gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
+    est = perturbed(gt, seed=3)
+    ref, e = PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(est))
+    for relation, key in ((metrics.PoseRelation.translation_part, "translation_m"),
+                          (metrics.PoseRelation.rotation_angle_deg, "rotation_deg")):
+        m = metrics.RPE(relation, delta=delta, delta_unit=metrics.Unit.frames, all_pairs=False)
+        m.process_data((ref, e))
+        theirs = m.get_all_statistics()
+        ours = rpe(est, gt, delta)[key]
+        for k in ("rmse", "mean", "median", "max"):
+            assert ours[k] == pytest.approx(theirs[k], abs=1e-6), (key, k)
+
+
+@needs_sample
+def test_tum_association_and_cli_match_evo(tmp_path):
+    gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
+    stamps = np.loadtxt(KITTI_SAMPLE / "sequences" / "07" / "times.txt")
+    est = perturbed(gt, seed=5)
+    keep = np.ones(len(gt), bool)
+    keep[[10, 11, 50, 90]] = False  # the estimate lost a few frames and is stamped 3 ms late
+    write_tum(tmp_path / "gt.tum", stamps, gt)
+    write_tum(tmp_path / "est.tum", stamps[keep] + 0.003, est[keep])
+    ref = evo_file.read_tum_trajectory_file(str(tmp_path / "gt.tum"))
+    e = evo_file.read_tum_trajectory_file(str(tmp_path / "est.tum"))
+    ref, e = sync.associate_trajectories(ref, e, max_diff=0.01)
+    e.align(ref, correct_scale=True)
+    m = metrics.APE(metrics.PoseRelation.translation_part)
+    m.process_data((ref, e))
+    theirs = m.get_all_statistics()
+    sg, _ = read_tum(tmp_path / "gt.tum")
+    se, _ = read_tum(tmp_path / "est.tum")
+    ig, ie = associate(sg, se)
+    assert len(ig) == len(gt) - 4 and np.allclose(sg[ig], ref.timestamps)
+    r = subprocess.run([sys.executable, "-m", "train.evaluate_trajectory", str(tmp_path / "gt.tum"),
+                        str(tmp_path / "est.tum"), "--format", "tum", "--align", "sim3", "--protocol", "full"],
+                       capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    ours = json.loads(r.stdout)
+    for k in ("rmse", "median", "mean", "std", "max"):
+        assert ours[k] == pytest.approx(theirs[k], abs=1e-6), k
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        q = q if q[3] >= 0 else -q
+        np.testing.assert_allclose(matrix_to_quat(quat_to_matrix(q)), q, atol=1e-12)
+
+
+def line_trajectory(n, step=1.0, drift=0.0):
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    steps = step * (1 + drift * np.arange(n - 1))
+    poses[1:, 2, 3] = np.cumsum(steps)
+    poses[:, 0, 3] = 0.02 * np.arange(n) ** 1.5  # a gentle curve, so that Sim(3) is defined
+    return poses
+
+
+def test_scale_drift_hidden_by_snippets_shown_by_full_trajectory():
+    gt = line_trajectory(200)
+    est = gt.copy()  # the same path, but the step length grows by 0.4 % per frame
+    steps = np.diff(gt[:, :3, 3], axis=0) * (1 + 0.004 * np.arange(199))[:, None]
+    est[1:, :3, 3] = np.cumsum(steps, axis=0)
+    snip = evaluate(gt, est, protocol="snippet3")
+    full = evaluate(gt, est, align="sim3", protocol="full")
+    assert snip["mean"] < 1e-3  # per-snippet scale absorbs the drift
+    assert full["rmse"] > 2.0  # the whole trajectory cannot be scaled right (4.4 m here)
+
+
+def test_snippet_protocol_known_answer():
+    gt = line_trajectory(10)
+    windows = np.array([np.arange(k, k + 3) for k in range(8)])
+    exact = np.stack([np.linalg.inv(gt[w[0]]) @ gt[w] for w in windows]) * 1.0
+    exact[:, :, :3, 3] *= 3.0  # any global scale is removed per snippet
+    assert snippet_ate(exact, gt, windows)["mean"] < 1e-9
+    off = exact.copy()
+    off[:, 1, 0, 3] += 0.3  # the middle frame 0.3 m sideways (after scaling: 0.1 m)
+    r = snippet_ate(off, gt, windows)
+    assert 0.01 < r["mean"] < 0.1 and r["std"] < 1e-3
+
+
+def test_chaining_snippets_reproduces_the_trajectory():
+    gt = line_trajectory(12)
+    windows = np.array([np.arange(k, k + 3) for k in range(10)])
+    # target-to-source motions of each snippet: T_s_t = inv(G_s) G_t
+    poses = np.stack([np.stack([np.linalg.inv(gt[w[j]]) @ gt[w[1]] for j in (0, 2)]) for w in windows])
+    traj = chain_snippets(poses, windows, 12)
+    np.testing.assert_allclose(traj, np.linalg.inv(gt[0]) @ gt, atol=1e-9)
+
+
+def test_depth_metrics_known_answers():
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(2, 20, (3, 20, 30))
+    perfect = depth_metrics(gt * 4.0, gt)  # a constant scale error vanishes under median scaling
+    assert perfect["abs_rel"] < 1e-12 and perfect["a1"] == 1.0 and perfect["rmse"] < 1e-9
+    off = gt.copy()
+    off[0, 0, 0] = gt[0, 0, 0] * 3  # one outlier pixel
+    r = depth_metrics(off, gt)
+    assert r["abs_rel"] == pytest.approx(2.0 / (20 * 30) / 3, rel=1e-6)
+    assert r["a1"] == pytest.approx(1 - 1 / (20 * 30) / 3)
+    far = gt.copy()
+    far[:, :5] = 300.0  # beyond the cap: not evaluated
+    assert depth_metrics(far * 2.0, far, cap=50.0)["abs_rel"] < 1e-12
