@@ -120,6 +120,7 @@ def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> d
     out = {}
     if "gt_depth" in cache_arrays:
         out["depth"] = depth_metrics(pred["depth"], cache_arrays["gt_depth"], cap=cap)
+        out["depth_cap50"] = depth_metrics(pred["depth"], cache_arrays["gt_depth"], cap=50.0)
     if "poses" in pred and "gt_poses" in cache_arrays:
         sn = pred["snippets"]
         out["snippet_ate"] = snippet_ate(snippet_poses_from_predictions(pred["poses"]), cache_arrays["gt_poses"], sn)

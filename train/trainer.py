@@ -85,6 +85,20 @@ class EpochDataset(torch.utils.data.Dataset):
         return self.ds[k]
 
 
+def data_fingerprint(paths) -> str:
+    """Identity of the training data: each cache's settings, code version, snippet count and size."""
+    import hashlib
+
+    import h5py
+
+    h = hashlib.sha256()
+    for p in paths:
+        with h5py.File(p, "r") as f:
+            h.update(f"{f.attrs.get('settings')}|{f.attrs.get('code_version')}|{f.attrs.get('num_snippets')}".encode())
+        h.update(str(Path(p).stat().st_size).encode())
+    return h.hexdigest()[:16]
+
+
 def save_atomic(obj, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
@@ -142,34 +156,40 @@ def train(opts: Options, log=print) -> dict:
     model = DepthPoseModel(opts, num_sources).to(device)
     optim = torch.optim.Adam(model.parameters(), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
     step = 0
+    resumed_rows = ([], [])
+    fingerprint = data_fingerprint(opts.train_caches)
     ck_path = out / CHECKPOINT
     if ck_path.exists():
         ck = load_checkpoint(ck_path, opts)
         changed = {k for k, v in opts.to_dict().items() if k not in RUNTIME_OPTIONS and ck["options"].get(k) != v}
+        if ck.get("data") != fingerprint:
+            changed.add("training data")
         if changed:
             stale = ck_path.with_name(CHECKPOINT + ".stale")
             os.replace(ck_path, stale)
             for name in ("log.csv", "val.csv"):
                 if (out / name).exists():
                     os.replace(out / name, out / (name + ".stale"))
-            log(f"settings {sorted(changed)} differ from {ck_path}: moved it to {stale.name}, training from scratch")
+            log(f"{sorted(changed)} differ from {ck_path}'s: moved it to {stale.name}, training from scratch")
         else:
             model.load_state_dict(ck["model"])
             optim.load_state_dict(ck["optimizer"])
             step = int(ck["step"])
+            resumed_rows = (ck.get("log_rows", []), ck.get("val_rows", []))
             log(f"resumed from {ck_path} at step {step}")
     (out / "options.yaml").write_text(dump(opts))
     sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps)
     loader = torch.utils.data.DataLoader(EpochDataset(ds), batch_sampler=sampler, num_workers=opts.num_workers,
                                          collate_fn=collate, persistent_workers=False)
     log_path, val_path = out / "log.csv", out / "val.csv"
-    log_rows = _read_csv(log_path, upto=step)
-    val_rows = _read_csv(val_path, upto=step)
+    log_rows, val_rows = [list(r) for r in resumed_rows]  # the CSVs are rewritten from the checkpoint's copy
     use_amp = opts.amp and device.type == "cuda"
 
     def checkpoint(at):
         save_atomic(dict(model=model.state_dict(), optimizer=optim.state_dict(), step=at, variant=opts.variant,
-                         num_layers=opts.num_layers, options=opts.to_dict()), ck_path)
+                         num_layers=opts.num_layers, options=opts.to_dict(), log_rows=log_rows, val_rows=val_rows,
+                         data=fingerprint),
+                    ck_path)
         _write_csv(log_path, log_rows)
         _write_csv(val_path, val_rows)
 
@@ -199,19 +219,14 @@ def train(opts: Options, log=print) -> dict:
         raise TrainingError(f"stopped at step {step} of {opts.max_steps}")
     weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
                    pose=None if model.pose is None else model.pose.state_dict(), options=opts.to_dict(),
-                   num_sources=num_sources)
-    save_atomic(weights, out / "weights.pt")
+                   num_sources=num_sources, steps=step, device=str(device),
+                   device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu")
     if not ck_path.exists() or torch.load(ck_path, map_location="cpu", weights_only=False)["step"] != step:
         checkpoint(step)
+    _write_csv(log_path, log_rows)
+    _write_csv(val_path, val_rows)
+    save_atomic(weights, out / "weights.pt")
     return dict(step=step, last=log_rows[-1] if log_rows else {}, val=val_rows[-1] if val_rows else {})
-
-
-def _read_csv(path: Path, upto: int) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path) as f:
-        rows = [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
-    return [r for r in rows if r["step"] <= upto]
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

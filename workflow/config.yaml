@@ -54,3 +54,10 @@ train:
   variants: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]
   # give each training job one GPU (Snakemake resource gpu=1: run with --resources gpu=N to limit sharing)
   gpu: false
+ablation:
+  # settings swept on top of the default variant by `snakemake ablation`, e.g.
+  # sweeps: {mask_percentile: [0.9, 0.95, 0.99], num_matches: [50, 100]}
+  sweeps: {}
+report:
+  # extra trajectories for Table III, NAME: KITTI-format file of a test sequence (e.g. ORB-SLAM2's)
+  external: {}

@@ -23,11 +23,43 @@ def test_sequences(dataset):
     return ds["splits"].get("test") or ds["splits"].get("val") or ds["splits"]["train"]
 
 
-def trained_evaluations(variant):
-    return [f"results/train/{d}/{variant}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)]
+def trained_evaluations(run):
+    return [f"results/train/{d}/{run}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)]
+
+
+VARIANT_NAMES = "baseline_nomask|baseline_mask|pairwise_matching|prior_weak_pose|direct_weak_pose"
+
+
+def parse_run(run):
+    """A run is a variant, optionally with one swept setting: ``pairwise_matching@mask_percentile=0.95``."""
+    variant, _, override = run.partition("@")
+    if not override:
+        return variant, {}
+    key, _, value = override.partition("=")
+    return variant, {key: value}
+
+
+def run_flags(wildcards):
+    variant, override = parse_run(wildcards.run)
+    flags = f"--variant {variant}"
+    for k, v in override.items():
+        flags += f" --{k.replace('_', '-')} {v}"
+    return flags
+
+
+def sweep_runs():
+    """Runs of the ablation: every configured variant, plus each sweep value applied to the default variant."""
+    runs = list(config["train"]["variants"])
+    for key, values in (config.get("ablation") or {}).get("sweeps", {}).items():
+        runs += [f"{config['train']['default_variant']}@{key}={v}" for v in values]
+    return runs
 
 
 TRAIN_CODE = code_version(*sorted(str(p.relative_to(REPO)) for p in (REPO / "train").rglob("*.py")))
+
+
+wildcard_constraints:
+    run=f"({VARIANT_NAMES})(@[a-z_]+=[0-9.eE+-]+)?",
 
 
 rule train:
@@ -35,18 +67,17 @@ rule train:
         unpack(train_inputs),
         setting=config["train"]["setting"],
     output:
-        weights="results/train/{dataset}/{variant}/weights.pt",
-        options="results/train/{dataset}/{variant}/options.yaml",
-        log_csv="results/train/{dataset}/{variant}/log.csv",
-    wildcard_constraints:
-        variant="|".join(config["train"]["variants"]),
+        weights="results/train/{dataset}/{run}/weights.pt",
+        options="results/train/{dataset}/{run}/options.yaml",
+        log_csv="results/train/{dataset}/{run}/log.csv",
     params:
         val=val_arg,
+        flags=run_flags,
         code=TRAIN_CODE,
     log:
-        "logs/train/{dataset}/{variant}.log",
+        "logs/train/{dataset}/{run}.log",
     benchmark:
-        "benchmarks/train/{dataset}/{variant}.tsv"
+        "benchmarks/train/{dataset}/{run}.tsv"
     threads: 2
     resources:
         mem_mb=4000,
@@ -54,23 +85,23 @@ rule train:
         gpu=1 if config["train"]["gpu"] else 0,
     shell:
         logged(
-            "{PY} -m train.trainer --config {input.setting} --variant {wildcards.variant}"
+            "{PY} -m train.trainer --config {input.setting} {params.flags}"
             " --train-caches {input.train} {params.val} --threads {threads}"
-            " --out-dir results/train/{wildcards.dataset}/{wildcards.variant}"
+            " --out-dir results/train/{wildcards.dataset}/{wildcards.run}"
         )
 
 
 rule predict:
     input:
-        weights="results/train/{dataset}/{variant}/weights.pt",
+        weights="results/train/{dataset}/{run}/weights.pt",
         cache="results/{dataset}/{sequence}/train_cache.h5",
     output:
-        trained="results/train/{dataset}/{variant}/predictions/{sequence}.npz",
-        untrained="results/train/{dataset}/{variant}/predictions_untrained/{sequence}.npz",
+        trained="results/train/{dataset}/{run}/predictions/{sequence}.npz",
+        untrained="results/train/{dataset}/{run}/predictions_untrained/{sequence}.npz",
     params:
         code=TRAIN_CODE,
     log:
-        "logs/train/{dataset}/{variant}/predict_{sequence}.log",
+        "logs/train/{dataset}/{run}/predict_{sequence}.log",
     threads: 2
     resources:
         mem_mb=3000,
@@ -86,14 +117,14 @@ rule predict:
 rule evaluate:
     input:
         cache="results/{dataset}/{sequence}/train_cache.h5",
-        trained="results/train/{dataset}/{variant}/predictions/{sequence}.npz",
-        untrained="results/train/{dataset}/{variant}/predictions_untrained/{sequence}.npz",
+        trained="results/train/{dataset}/{run}/predictions/{sequence}.npz",
+        untrained="results/train/{dataset}/{run}/predictions_untrained/{sequence}.npz",
     output:
-        "results/train/{dataset}/{variant}/eval/{sequence}.json",
+        "results/train/{dataset}/{run}/eval/{sequence}.json",
     params:
         code=TRAIN_CODE,
     log:
-        "logs/train/{dataset}/{variant}/evaluate_{sequence}.log",
+        "logs/train/{dataset}/{run}/evaluate_{sequence}.log",
     threads: 1
     resources:
         mem_mb=2000,
@@ -103,3 +134,80 @@ rule evaluate:
             "{PY} -m train.evaluate --cache {input.cache} --pred {input.trained} --pred-untrained {input.untrained}"
             " --out {output}"
         )
+
+
+def report_inputs(runs):
+    def inputs(wildcards):
+        out = dict(evals=[], caches=[], weak=[])
+        for d in DATASETS:
+            if not trainable(d):
+                continue
+            for run in runs:
+                out["evals"] += [f"results/train/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
+            out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
+            out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
+        return out
+
+    return inputs
+
+
+def run_dirs(runs):
+    return " ".join(f"results/train/{d}/{r}" for d in DATASETS if trainable(d) for r in runs)
+
+
+def external_args():
+    ext = config.get("report", {}).get("external", {})
+    return ("--external " + " ".join(f"{k}={v}" for k, v in ext.items())) if ext else ""
+
+
+rule report:
+    input:
+        unpack(report_inputs([config["train"]["default_variant"]])),
+    output:
+        md="results/report.md",
+        traj="results/report_trajectories.png",
+        depth="results/report_depth.png",
+    params:
+        runs=run_dirs([config["train"]["default_variant"]]),
+        external=external_args(),
+        code=TRAIN_CODE,
+    log:
+        "logs/report.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        logged(
+            "{PY} -m train.report --out {output.md} --runs {params.runs} --caches {input.caches}"
+            " --weak {input.weak} {params.external} --title 'Report ({config[train][default_variant]}, `snakemake all`)'"
+        )
+
+
+rule ablation_report:
+    input:
+        unpack(report_inputs(sweep_runs())),
+    output:
+        md="results/ablation/report.md",
+        traj="results/ablation/report_trajectories.png",
+        depth="results/ablation/report_depth.png",
+    params:
+        runs=run_dirs(sweep_runs()),
+        external=external_args(),
+        code=TRAIN_CODE,
+    log:
+        "logs/ablation_report.log",
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        logged(
+            "{PY} -m train.report --out {output.md} --runs {params.runs} --caches {input.caches}"
+            " --weak {input.weak} {params.external} --title 'Ablation report (`snakemake ablation`)'"
+        )
+
+
+rule ablation:
+    input:
+        "results/ablation/report.md",

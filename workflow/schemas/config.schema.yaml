@@ -80,3 +80,16 @@ properties:
         type: array
         items: {enum: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]}
       gpu: {type: boolean}
+  ablation:
+    type: object
+    additionalProperties: false
+    properties:
+      sweeps:
+        type: object
+        description: setting name -> list of values, each trained on top of the default variant
+        additionalProperties: {type: array, items: {type: [number, integer]}}
+  report:
+    type: object
+    additionalProperties: false
+    properties:
+      external: {type: object, additionalProperties: {type: string}}
