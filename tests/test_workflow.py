@@ -1,5 +1,6 @@
 """End to end: the Snakemake workflow on a tiny synthetic manifest, and what a settings or code change reruns."""
 
+import json
 import shutil
 import subprocess
 import sys
@@ -39,7 +40,7 @@ def planned(out):
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory):
     wd = tmp_path_factory.mktemp("wf")
-    for name in ("Snakefile", "workflow", "preprocess"):
+    for name in ("Snakefile", "workflow", "preprocess", "train"):
         src = REPO / name
         (shutil.copytree if src.is_dir() else shutil.copy)(src, wd / name)
     manifest = {"datasets": {"tiny": {
@@ -47,9 +48,15 @@ def workdir(tmp_path_factory):
         "stereo_camera": "image_3", "splits": {"train": ["00"], "test": ["01"]},
         "synthetic": {"seed": 1, "width": 416, "height": 128, "num_frames": 6}}}}
     (wd / "manifest.yaml").write_text(yaml.safe_dump(manifest))
-    code, out = snakemake(wd, "--cores", "2", "all", "--config", "manifest=manifest.yaml")
+    (wd / "tiny_train.yaml").write_text("num_layers: 18\nbatch_size: 2\nmax_steps: 3\ncheckpoint_every: 1\n"
+                                        "val_every: 0\nlog_every: 1\nthreads: 2\n")
+    (wd / "tiny.yaml").write_text("cache: {height: 64, width: 208}\ntrain: {setting: tiny_train.yaml}\n")
+    code, out = snakemake(wd, "--cores", "2", "all", *TINY)
     assert code == 0, out[-3000:]
     return wd
+
+
+TINY = ("--config", "manifest=manifest.yaml", "--configfile", "tiny.yaml")
 
 
 def test_all_produces_caches(workdir):
@@ -70,17 +77,27 @@ def test_all_produces_caches(workdir):
         assert (d / "matches_summary.png").stat().st_size > 10000
     assert (workdir / "data" / "tiny" / "preview.png").is_file()
     assert not list((workdir / "results").rglob("*.tmp"))
+    for seq in ("00", "01"):
+        d = workdir / "results" / "tiny" / seq
+        assert len((d / "weak_poses.txt").read_text().splitlines()) == 6
+        assert json.loads((d / "weak_poses_eval.json").read_text())["source"] == "stereo"
+        with h5io.open_cache(d / "train_cache.h5", "train_cache") as f:
+            assert f["images"].shape == (6, 64, 208, 3)
+    run = workdir / "results" / "train" / "tiny" / "pairwise_matching"
+    assert (run / "weights.pt").is_file() and (run / "eval" / "01.json").is_file()
+    report = (workdir / "results" / "report.md").read_text()
+    assert "Table I" in report and "Table III" in report and "pairwise_matching" in report
 
 
 def test_nothing_to_do_when_unchanged(workdir):
-    code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml")
+    code, out = snakemake(workdir, "-n", "all", *TINY)
     assert code == 0 and "Nothing to be done" in out, out[-2000:]
 
 
 def test_matching_setting_change_reruns_matching_only(workdir, tmp_path):
     over = tmp_path / "over.yaml"
     over.write_text("ransac:\n  threshold: 1.5\nmatching:\n  ratio: 0.75\n")
-    code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml", "--configfile", str(over))
+    code, out = snakemake(workdir, "-n", "all", *TINY, str(over))
     jobs = planned(out)
     assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
 
@@ -90,7 +107,7 @@ def test_matching_code_change_reruns_matching_only(workdir):
     original = src.read_text()
     try:
         src.write_text(original + "\n# a change to the verification code\n")
-        code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml")
+        code, out = snakemake(workdir, "-n", "all", *TINY)
     finally:
         src.write_text(original)
     jobs = planned(out)
@@ -100,7 +117,7 @@ def test_matching_code_change_reruns_matching_only(workdir):
 def test_feature_setting_change_reruns_features_and_matching(workdir, tmp_path):
     over = tmp_path / "over.yaml"
     over.write_text("features:\n  contrast_threshold: 0.02\n")
-    code, out = snakemake(workdir, "-n", "all", "--config", "manifest=manifest.yaml", "--configfile", str(over))
+    code, out = snakemake(workdir, "-n", "all", *TINY, str(over))
     jobs = planned(out)
     assert jobs.get("extract_features") == 2 and jobs.get("match_pairs") == 2 and "generate_synthetic" not in jobs
 
@@ -114,7 +131,7 @@ def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
     man.write_text(yaml.safe_dump({"datasets": {"bad": {"format": "kitti_odometry", "root": str(root),
                                                         "sequences": ["00"], "camera": "image_0",
                                                         "splits": {"train": ["00"]}}}}))
-    code, out = snakemake(workdir, "--cores", "1", "all", "--config", f"manifest={man}")
+    code, out = snakemake(workdir, "--cores", "1", "all", "--config", f"manifest={man}", "--configfile", "tiny.yaml")
     assert code != 0
     assert "000002.png: image file is corrupt" in out
     assert not (workdir / "results" / "bad" / "00" / "sequence.json").exists()
@@ -128,11 +145,47 @@ def test_workflow_on_real_kitti_sample(workdir, tmp_path):
     man.write_text(yaml.safe_dump({"datasets": {"kitti07": {
         "format": "kitti_odometry", "root": str(KITTI_SAMPLE), "sequences": ["07"], "camera": "image_0",
         "frames": [40, 80], "splits": {"test": ["07"]}}}}))
-    code, out = snakemake(workdir, "--cores", "2", "all", "--config", f"manifest={man}")
+    code, out = snakemake(workdir, "--cores", "2", "all", "--config", f"manifest={man}", "--configfile", "tiny.yaml")
     assert code == 0, out[-3000:]
     d = workdir / "results" / "kitti07" / "07"
+    ev = json.loads((d / "weak_poses_eval.json").read_text())
+    assert ev["source"] == "mono" and ev["ate_sim3"]["rmse"] < 1.0  # 40 frames, about 25 m
     with h5io.open_cache(d / "matches.h5", "matches") as f:
         keys = h5io.pair_keys(f)
         assert len(keys) == 39 and keys[0] == ("000040", "000041")
         inl = [h5io.read_pair(f, a, b)["inliers"].sum() for a, b in keys]
         assert all(h5io.read_pair(f, a, b)["verified"] for a, b in keys) and np.median(inl) > 500
+
+
+def h5_digest(path):
+    """Hash of every dataset's bytes in an HDF5 file (attributes such as timestamps aside)."""
+    import hashlib
+
+    import h5py
+    h = hashlib.sha256()
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                h.update(name.encode())
+                h.update(np.ascontiguousarray(obj[()]).tobytes())
+        f.visititems(visit)
+    return h.hexdigest()
+
+
+def test_cluster_generic_executor_gives_the_same_results(workdir, tmp_path_factory):
+    """The same workflow through snakemake-executor-plugin-cluster-generic, jobs as separate processes."""
+    pytest.importorskip("snakemake_executor_plugin_cluster_generic")
+    wd2 = tmp_path_factory.mktemp("wf_cluster")
+    for name in ("Snakefile", "workflow", "preprocess", "train", "manifest.yaml", "tiny_train.yaml", "tiny.yaml"):
+        src = workdir / name
+        (shutil.copytree if src.is_dir() else shutil.copy)(src, wd2 / name)
+    code, out = snakemake(wd2, "--workflow-profile", "workflow/profiles/cluster-generic", "all", *TINY)
+    assert code == 0, out[-3000:]
+    for seq in ("00", "01"):
+        for f in ("features.h5", "matches.h5", "weak_poses.h5", "train_cache.h5"):
+            assert h5_digest(wd2 / "results/tiny" / seq / f) == h5_digest(workdir / "results/tiny" / seq / f), (seq, f)
+    import torch
+    a = torch.load(workdir / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
+    b = torch.load(wd2 / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
+    for k in a["encoder"]:
+        assert torch.equal(a["encoder"][k], b["encoder"][k]), k
