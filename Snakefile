@@ -34,4 +34,4 @@ rule all:
         [results(d, s, f) for d, s in SEQUENCES for f in ("weak_poses.txt", "weak_poses_eval.json", "weak_poses.png")],
         [results(d, s, "train_cache.h5") for d, s in SEQUENCES],
         trained_evaluations(config["train"]["default_variant"]),
-        "results/report.md",
+        ["results/report.md"] if any(trainable(d) for d in DATASETS) else [],
