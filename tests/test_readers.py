@@ -172,3 +172,27 @@ def test_real_sample_loads():
     assert s.K[0, 0] == pytest.approx(707.0912) and s.stereo_paths is None and s.depth_loader is None
     steps = np.linalg.norm(np.diff(s.poses[:, :3, 3], axis=0), axis=1)
     assert np.all(np.isfinite(s.poses)) and 0.0 < steps.mean() < 3.0
+
+
+def test_frames_of_different_sizes_are_refused(tmp_path):
+    import yaml
+    from preprocess import validate
+    root = make_odometry(tmp_path / "o", n=4)
+    write_image(root / "sequences" / "00" / "image_0" / "000002.png", w=60, h=30)
+    man = tmp_path / "m.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"k": odom_entry(str(root))}}))
+    with pytest.raises(DataError, match=r"000002.png: image is 60x30, the sequence's first frame is 64x32"):
+        validate.main(man, "k", "00", tmp_path / "sequence.json")
+    assert not (tmp_path / "sequence.json").exists()
+
+
+def test_textureless_frame_gives_an_unverified_pair():
+    from preprocess.features import extract, make_sift
+    from preprocess.match_pairs import match_pair, resolve_conf
+    flat = np.full((64, 128), 128, np.uint8)
+    f = extract(make_sift({}), flat)
+    assert f["keypoints"].shape == (0, 2) and f["descriptors"].shape == (0, 128)
+    rng = np.random.default_rng(0)
+    textured = extract(make_sift({}), rng.integers(0, 255, (64, 128), dtype=np.uint8))
+    res = match_pair(f, textured, "000000/000001", resolve_conf({}))
+    assert not res["verified"] and "fewer than 8 matches" in res["reason"] and np.all(np.isfinite(res["F"]))

@@ -176,16 +176,77 @@ def test_cluster_generic_executor_gives_the_same_results(workdir, tmp_path_facto
     """The same workflow through snakemake-executor-plugin-cluster-generic, jobs as separate processes."""
     pytest.importorskip("snakemake_executor_plugin_cluster_generic")
     wd2 = tmp_path_factory.mktemp("wf_cluster")
-    for name in ("Snakefile", "workflow", "preprocess", "train", "manifest.yaml", "tiny_train.yaml", "tiny.yaml"):
-        src = workdir / name
-        (shutil.copytree if src.is_dir() else shutil.copy)(src, wd2 / name)
+    copy_workdir(workdir, wd2)
     code, out = snakemake(wd2, "--workflow-profile", "workflow/profiles/cluster-generic", "all", *TINY)
     assert code == 0, out[-3000:]
+    assert_same_results(workdir, wd2, exact=True)
+
+
+def assert_same_results(ref, other, exact=False):
+    """Every HDF5 dataset of every sequence and the trained encoder weights are those of the reference run
+    (the weights bit for bit with ``exact``; a resumed run is allowed float round-off)."""
+    import torch
     for seq in ("00", "01"):
         for f in ("features.h5", "matches.h5", "weak_poses.h5", "train_cache.h5"):
-            assert h5_digest(wd2 / "results/tiny" / seq / f) == h5_digest(workdir / "results/tiny" / seq / f), (seq, f)
-    import torch
-    a = torch.load(workdir / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
-    b = torch.load(wd2 / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
+            assert h5_digest(other / "results/tiny" / seq / f) == h5_digest(ref / "results/tiny" / seq / f), (seq, f)
+    a = torch.load(ref / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
+    b = torch.load(other / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
     for k in a["encoder"]:
-        assert torch.equal(a["encoder"][k], b["encoder"][k]), k
+        if exact:
+            assert torch.equal(a["encoder"][k], b["encoder"][k]), k
+        else:
+            torch.testing.assert_close(a["encoder"][k], b["encoder"][k], rtol=1e-5, atol=1e-6)
+
+
+def copy_workdir(src, dst):
+    for name in ("Snakefile", "workflow", "preprocess", "train", "manifest.yaml", "tiny_train.yaml", "tiny.yaml"):
+        s = src / name
+        (shutil.copytree if s.is_dir() else shutil.copy)(s, dst / name)
+
+
+def wait_for(path, proc, timeout=300):
+    import time
+    t0 = time.time()
+    while not path.exists():
+        assert proc.poll() is None, "the run ended before the stage to interrupt"
+        assert time.time() - t0 < timeout, f"{path} did not appear"
+        time.sleep(0.2)
+
+
+@pytest.mark.parametrize("sig, stage_file", [
+    ("SIGINT", "results/tiny/00/features.h5"),  # during matching / stereo SIFT of the first sequence
+    ("SIGKILL", "results/train/tiny/pairwise_matching/checkpoint.pt"),  # during training
+])
+def test_interrupted_run_completes_to_identical_results(workdir, tmp_path_factory, sig, stage_file):
+    """Kill the whole run (process group) mid-stage, rerun `all`: every output equals the uninterrupted run's.
+    A second run started while the first holds the folder is refused by Snakemake's lock and changes nothing."""
+    import os
+    import signal
+    wd = tmp_path_factory.mktemp(f"wf_{sig}")
+    copy_workdir(workdir, wd)
+    proc = subprocess.Popen([sys.executable, "-m", "snakemake", "--cores", "2", "all", *TINY], cwd=wd,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        wait_for(wd / stage_file, proc)
+        if sig == "SIGINT":
+            code, out = snakemake(wd, "--cores", "1", "all", *TINY)  # concurrent run, same folder
+            assert code != 0 and "cannot be locked" in out, out[-1500:]
+        os.killpg(proc.pid, getattr(signal, sig))
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert not any(p.suffix == ".h5" and not h5_complete(p) for p in (wd / "results").rglob("*.h5"))
+    snakemake(wd, "--unlock", *TINY)
+    code, out = snakemake(wd, "--cores", "2", "all", "--rerun-incomplete", *TINY)
+    assert code == 0, out[-3000:]
+    assert_same_results(workdir, wd)
+
+
+def h5_complete(path):
+    """A finished cache: opens and carries complete=True (what every reader checks)."""
+    try:
+        with h5io.open_cache(path, __import__("h5py").File(path, "r").attrs["kind"]):
+            return True
+    except Exception:
+        return False
