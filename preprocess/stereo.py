@@ -24,6 +24,9 @@ def match_rectified(kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity
     order_r = np.argsort(kp_r[:, 1], kind="stable")
     yr = kp_r[order_r, 1]
     sq_r = (dr * dr).sum(1)
+    sq_l = (dl * dl).sum(1)
+    xl, yl = kp_l[:, 0].astype(np.float32), kp_l[:, 1].astype(np.float32)
+    xr32, yr32 = kp_r[:, 0].astype(np.float32), yr.astype(np.float32)
     out = []
     y0 = np.floor(kp_l[:, 1].min())
     y_end = kp_l[:, 1].max()
@@ -35,12 +38,15 @@ def match_rectified(kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity
             cand = order_r[lo:hi]
             if len(cand) >= 2:
                 D = sq_r[cand][None, :] - 2.0 * dl[rows_l] @ dr[cand].T  # + |l|^2, constant per row
-                dy = np.abs(kp_l[rows_l, 1][:, None] - kp_r[cand, 1][None, :])
-                disp = kp_l[rows_l, 0][:, None] - kp_r[cand, 0][None, :]
-                D[(dy > row_tolerance) | (disp < min_disparity)] = np.inf
-                D += (dl[rows_l] ** 2).sum(1)[:, None]
-                part = np.argsort(D, axis=1)[:, :2]
+                bad = np.abs(yl[rows_l][:, None] - yr32[lo:hi][None, :]) > row_tolerance
+                bad |= (xl[rows_l][:, None] - xr32[cand][None, :]) < min_disparity
+                D[bad] = np.inf
+                part = np.argpartition(D, 1, axis=1)[:, :2]
                 best = np.take_along_axis(D, part, 1)
+                swap = best[:, 1] < best[:, 0]
+                part[swap] = part[swap][:, ::-1]
+                best[swap] = best[swap][:, ::-1]
+                best += sq_l[rows_l][:, None]
                 ok = np.isfinite(best[:, 0]) & (np.sqrt(np.maximum(best[:, 0], 0)) < ratio * np.sqrt(np.maximum(best[:, 1], 0)))
                 out.append(np.c_[rows_l[ok], cand[part[ok, 0]]])
         y0 += band_rows

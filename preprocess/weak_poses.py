@@ -123,6 +123,15 @@ class WeakPoseEstimator:
         self.K = seq.K
         self.mono_map: dict[int, np.ndarray] = {}  # mono: frame-i keypoint index -> 3D point in camera i
         self.mono_scale = 1.0
+        self._feats: dict[tuple[str, str], dict] = {}  # the last few frames' features (each read once)
+
+    def features(self, fid: str, stereo_partner: bool = False) -> dict:
+        key = (fid, "stereo" if stereo_partner else "mono")
+        if key not in self._feats:
+            if len(self._feats) > 8:
+                self._feats.pop(next(iter(self._feats)))
+            self._feats[key] = h5io.read_frame_features(self.stereo_feats if stereo_partner else self.feats, fid)
+        return self._feats[key]
 
     def pair(self, i: int, j: int) -> dict:
         """Verified matches of frames i, j (indices into the sequence) from matches.h5, or matched now."""
@@ -130,16 +139,15 @@ class WeakPoseEstimator:
         if h5io.pair_key(a, b) in self.matches:
             p = h5io.read_pair(self.matches, a, b)
         else:
-            fa, fb = h5io.read_frame_features(self.feats, a), h5io.read_frame_features(self.feats, b)
-            p = match_pairs.match_pair(fa, fb, h5io.pair_key(a, b), self.match_conf)
+            p = match_pairs.match_pair(self.features(a), self.features(b), h5io.pair_key(a, b), self.match_conf)
         return p
 
     def points3d(self, i: int):
         """Metric 3D points of frame i (camera i, metres) and the keypoint indices they belong to."""
         fid = self.seq.frame_ids[i]
-        f = h5io.read_frame_features(self.feats, fid)
+        f = self.features(fid)
         if self.source == "stereo":
-            r = h5io.read_frame_features(self.stereo_feats, fid)
+            r = self.features(fid, stereo_partner=True)
             return stereo.stereo_points(f["keypoints"], f["descriptors"], r["keypoints"], r["descriptors"], self.K,
                                         self.seq.baseline, dict(self.conf["stereo"], max_depth=self.conf["max_depth"]))
         D = self.seq.depth(i)
@@ -152,8 +160,8 @@ class WeakPoseEstimator:
         return X, idx
 
     def _f_rotation(self, p, i, j):
-        fa = h5io.read_frame_features(self.feats, self.seq.frame_ids[i])["keypoints"]
-        fb = h5io.read_frame_features(self.feats, self.seq.frame_ids[j])["keypoints"]
+        fa = self.features(self.seq.frame_ids[i])["keypoints"]
+        fb = self.features(self.seq.frame_ids[j])["keypoints"]
         m = p["matches"][p["inliers"]]
         E = geometry.essential_from_fundamental(p["F"], self.K)
         R, t = geometry.pose_from_essential(E, fa[m[:, 0]], fb[m[:, 1]], self.K)
