@@ -176,3 +176,17 @@ def test_depth_metrics_known_answers():
     far = gt.copy()
     far[:, :5] = 300.0  # beyond the cap: not evaluated
     assert depth_metrics(far * 2.0, far, cap=50.0)["abs_rel"] < 1e-12
+
+
+def test_full_resolution_protocols_on_a_known_scene():
+    """A prediction at half resolution of a smooth depth ramp, off by a constant scale: both resize protocols
+    recover it; they differ (as in the literature) only through the interpolation of depth vs disparity."""
+
+    from train.evaluate import full_resolution_depth, resize_prediction
+    H, W = 64, 208
+    gt = np.tile(np.linspace(5, 40, H)[:, None], (1, W)).astype(np.float32)
+    small = 3.0 * gt[1::2, 1::2]  # half size, scale 3
+    seq = type("S", (), {"image_size": (W, H), "depth": lambda self, k: gt, "__len__": lambda self: 1})()
+    out = full_resolution_depth(small[None], seq, garg_crop=False)
+    assert out["disparity_resized_cap80"]["abs_rel"] < 0.01 and out["depth_resized_cap80"]["abs_rel"] < 0.01
+    assert resize_prediction(small, (W, H), "depth").shape == (H, W)

@@ -3,12 +3,16 @@
 Depth (``depth_metrics``): per image, ground truth in (min_depth, cap] (cap 80 m, or 50 m), optional Garg crop
 (KITTI), the prediction scaled by median(gt) / median(pred) (per-image median scaling) and clipped to
 [min_depth, cap]; Abs Rel, Sq Rel, RMSE, RMSE log, delta < 1.25, 1.25^2, 1.25^3, averaged over images. Here the
-ground truth is the cache's (training resolution; nearest-sampled from the full-resolution maps).
+``depth`` / ``depth_cap50`` use the cache's ground truth (training resolution; nearest-sampled from the
+full-resolution maps).
 
 Pose:
 - ``snippet_ate`` (protocol ``snippet{L}``): as SfMLearner / DeepMatchVO's ``compute_ate``: the snippet's
   camera positions relative to its first frame, one least-squares scale s = sum(gt . pred) / sum(pred^2), error
   sqrt(sum ||s pred - gt||^2) / L; mean and std over snippets.
+Depth is also evaluated against the dataset's ground truth at its own resolution (``full_resolution_depth``),
+with the prediction brought to that size in both ways the literature uses (disparity or depth resized), each
+named in the output, and the Garg crop on KITTI data.
 - ``full_trajectory`` (protocol ``full``): the snippets' relative motions of each adjacent pair averaged over
   the snippets that contain it ("simple motion averaging": translations averaged, rotations averaged as
   matrices and projected back onto SO(3)), chained into a trajectory, aligned to ground truth by Sim(3)
@@ -50,6 +54,33 @@ def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth
     if not rows:
         return dict(images=0)
     return dict(images=len(rows), cap_m=cap, garg_crop=garg_crop, **{k: float(np.mean([r[k] for r in rows])) for k in rows[0]})
+
+
+def resize_prediction(depth: np.ndarray, size, protocol: str) -> np.ndarray:
+    """Prediction (h, w) at the training size -> ground-truth size (W, H): ``disparity`` resizes 1/depth
+    bilinearly and inverts (monodepth2's protocol); ``depth`` resizes the depth itself (DeepMatchVO's)."""
+    import cv2
+
+    d = depth.astype(np.float32)
+    if protocol == "disparity":
+        return 1.0 / np.maximum(cv2.resize(1.0 / np.maximum(d, 1e-6), size, interpolation=cv2.INTER_LINEAR), 1e-6)
+    if protocol == "depth":
+        return cv2.resize(d, size, interpolation=cv2.INTER_LINEAR)
+    raise ValueError(f"unknown resize protocol {protocol!r}")
+
+
+def full_resolution_depth(pred_depth: np.ndarray, seq, garg_crop: bool) -> dict:
+    """Depth metrics against the dataset's own ground truth at its resolution, for both resize protocols and
+    both caps."""
+    out = {}
+    gts = [seq.depth(k) for k in range(len(seq))]
+    size = seq.image_size
+    for protocol in ("disparity", "depth"):
+        preds = np.stack([resize_prediction(p, size, protocol) for p in pred_depth])
+        for cap in (80.0, 50.0):
+            m = depth_metrics(preds, np.stack(gts), cap=cap, garg_crop=garg_crop)
+            out[f"{protocol}_resized_cap{cap:.0f}"] = dict(m, resize=protocol, resolution=f"{size[0]}x{size[1]}")
+    return out
 
 
 def snippet_poses_from_predictions(poses: np.ndarray) -> np.ndarray:
@@ -140,11 +171,29 @@ def main(argv=None):
     p.add_argument("--pred-untrained", type=Path, help="predictions .npz of untrained networks (reference)")
     p.add_argument("--cap", type=float, default=80.0, help="depth cap, metres (80 or 50)")
     p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
+    p.add_argument("--manifest", type=Path, help="with --dataset/--sequence: also evaluate depth against the "
+                                                 "dataset's ground truth at full resolution")
+    p.add_argument("--dataset", help="dataset name in the manifest")
+    p.add_argument("--sequence", help="sequence name")
     a = p.parse_args(argv)
     gt = load_cache_arrays(a.cache)
-    out = dict(trained=evaluate_predictions(dict(np.load(a.pred)), gt, a.cap))
-    if a.pred_untrained:
-        out["untrained"] = evaluate_predictions(dict(np.load(a.pred_untrained)), gt, a.cap)
+    seq = None
+    if a.manifest:
+        from preprocess.datasets import load_sequence
+        from preprocess.manifest import load_manifest
+
+        ds = load_manifest(a.manifest)["datasets"][a.dataset]
+        seq = load_sequence(ds, a.dataset, a.sequence)
+        seq = seq if seq.depth_loader is not None else None
+    out = {}
+    for which, path in (("trained", a.pred), ("untrained", a.pred_untrained)):
+        if path is None:
+            continue
+        pred = dict(np.load(path))
+        out[which] = evaluate_predictions(pred, gt, a.cap)
+        if seq is not None:
+            out[which]["depth_full_resolution"] = full_resolution_depth(pred["depth"], seq,
+                                                                        garg_crop=seq.format.startswith("kitti"))
     tmp = a.out.with_name(a.out.name + ".tmp")
     tmp.write_text(json.dumps(out, indent=1) + "\n")
     os.replace(tmp, a.out)

@@ -43,18 +43,31 @@ def seq_key(path) -> str:
     return f"{p.parent.parent.name}/{p.parent.name}"
 
 
+def _lookup(d: dict, key):
+    for k in (key if isinstance(key, tuple) else (key,)):
+        if not isinstance(d, dict) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
 def depth_table(runs, evals, key="depth") -> list[str]:
+    """One row per run: image-weighted means over the test sequences of the metrics at ``key`` (a name or a
+    path of names in the evaluation JSON)."""
     head = "| run | dataset | split (sequences) | protocol | steps | device | " + " | ".join(c for _, c in DEPTH_COLS) + " |"
     lines = [head, "|" + "---|" * (6 + len(DEPTH_COLS))]
     for r in runs:
         ev = evals[r["path"]]
-        ms = [e["trained"][key] for e in ev.values() if key in e["trained"] and e["trained"][key].get("images")]
+        ms = [m for m in (_lookup(e["trained"], key) for e in ev.values()) if m and m.get("images")]
         if not ms:
             continue
         n = sum(m["images"] for m in ms)
         vals = {c: sum(m[c] * m["images"] for m in ms) / n for c, _ in DEPTH_COLS}
         cap = ms[0]["cap_m"]
-        proto = f"median scaling, cap {cap:.0f} m, {n} images"
+        where = (f"full resolution {ms[0]['resolution']}, {ms[0]['resize']} resized" if "resize" in ms[0]
+                 else "training resolution")
+        crop = ", Garg crop" if ms[0].get("garg_crop") else ""
+        proto = f"median scaling, cap {cap:.0f} m{crop}, {where}, {n} images"
         lines.append(f"| {r['run']} | {r['dataset']} | test ({', '.join(k.split('/')[1] for k in ev)}) | {proto} | {r['steps']} | {r['device']} | "
                      + " | ".join(f"{vals[c]:.3f}" for c, _ in DEPTH_COLS) + " |")
     return lines
@@ -68,7 +81,7 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
             continue
         for seq, e in evals[r["path"]].items():
             for which in ("trained", "untrained"):
-                t = e[which]
+                t = e.get(which, {})
                 if "snippet_ate" not in t:
                     continue
                 name = r["run"] if which == "trained" else f"{r['run']} (untrained networks)"
@@ -196,9 +209,14 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report") -> 
     lines = [f"# {title}", "", f"Generated from the metrics files by `train/report.py` on {machine}. Training "
              "device per row. The embedded dataset is synthetic and the runs are short CPU runs: these numbers are "
              "not comparable with the paper's KITTI figures (see README).", ""]
-    lines += ["## Table I: ablation (depth, test split)", ""] + depth_table(runs, evals) + [""]
+    lines += ["## Table I: ablation (depth, test split)", ""]
+    lines += depth_table(runs, evals, ("depth_full_resolution", "disparity_resized_cap80")) + [""]
     default = [r for r in runs if r["run"] == runs[0]["run"]]
-    lines += ["## Table II: depth", ""] + depth_table(default, evals) + depth_table(default, evals, "depth_cap50")[2:] + [""]
+    table2 = depth_table(default, evals)
+    for key in ("depth_cap50", ("depth_full_resolution", "disparity_resized_cap80"),
+                ("depth_full_resolution", "disparity_resized_cap50"), ("depth_full_resolution", "depth_resized_cap80")):
+        table2 += depth_table(default, evals, key)[2:]
+    lines += ["## Table II: depth", ""] + table2 + [""]
     lines += ["## Table III: pose", "", "Snippet ATE: the field's protocol (3-frame windows, positions relative to the "
               "first frame, one least-squares scale per window; mean ± std). Full: snippet motions averaged and "
               "chained, Sim(3)-aligned to ground truth, translation error.", ""]

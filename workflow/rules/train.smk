@@ -55,7 +55,11 @@ def sweep_runs():
     return runs
 
 
-TRAIN_CODE = code_version(*sorted(str(p.relative_to(REPO)) for p in (REPO / "train").rglob("*.py")))
+TRAIN_CODE = code_version(*sorted(str(p.relative_to(REPO)) for p in (REPO / "train").rglob("*.py")
+                                  if p.name not in ("evaluate.py", "evaluate_trajectory.py", "report.py", "infer.py")))
+PREDICT_CODE = code_version("train/infer.py")
+EVAL_CODE = code_version("train/evaluate.py", "preprocess/trajectory.py")
+REPORT_CODE = code_version("train/report.py", "train/evaluate_trajectory.py", "train/evaluate.py")
 
 
 wildcard_constraints:
@@ -99,7 +103,7 @@ rule predict:
         trained="results/train/{dataset}/{run}/predictions/{sequence}.npz",
         untrained="results/train/{dataset}/{run}/predictions_untrained/{sequence}.npz",
     params:
-        code=TRAIN_CODE,
+        code=PREDICT_CODE,
     log:
         "logs/train/{dataset}/{run}/predict_{sequence}.log",
     threads: 2
@@ -122,7 +126,7 @@ rule evaluate:
     output:
         "results/train/{dataset}/{run}/eval/{sequence}.json",
     params:
-        code=TRAIN_CODE,
+        code=EVAL_CODE,
     log:
         "logs/train/{dataset}/{run}/evaluate_{sequence}.log",
     threads: 1
@@ -132,7 +136,7 @@ rule evaluate:
     shell:
         logged(
             "{PY} -m train.evaluate --cache {input.cache} --pred {input.trained} --pred-untrained {input.untrained}"
-            " --out {output}"
+            " --out {output} --manifest {MANIFEST_PATH} --dataset {wildcards.dataset} --sequence {wildcards.sequence}"
         )
 
 
@@ -170,7 +174,7 @@ rule report:
     params:
         runs=run_dirs([config["train"]["default_variant"]]),
         external=external_args(),
-        code=TRAIN_CODE,
+        code=REPORT_CODE,
     log:
         "logs/report.log",
     threads: 1
@@ -194,7 +198,7 @@ rule ablation_report:
     params:
         runs=run_dirs(sweep_runs()),
         external=external_args(),
-        code=TRAIN_CODE,
+        code=REPORT_CODE,
     log:
         "logs/ablation_report.log",
     threads: 1
