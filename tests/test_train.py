@@ -195,3 +195,33 @@ def test_options_layering(tmp_path):
     d = parse_options([])
     assert (d.learning_rate, d.batch_size, d.num_layers, d.mask_percentile, d.w_smooth) == (1e-4, 4, 50, 0.99, 0.1)
     assert d.w_geo == 0.001 and d.variant == "pairwise_matching"
+
+
+@pytest.mark.slow
+def test_two_processes_match_one_process_with_the_doubled_batch(small_cache, tmp_path):
+    """torchrun with 2 CPU processes (gloo, synchronised batch norm), batch 2 each, against one process with
+    batch 4: the same weights up to float round-off (difference under 0.1 % of the update itself)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump(dict(num_layers=18, max_steps=3, log_every=1, val_every=0, checkpoint_every=3,
+                                       threads=1, learning_rate=1e-4, seed=0, variant="pairwise_matching")))
+    common = ["--config", str(cfg), "--train-caches", str(small_cache)]
+    one = subprocess.run([sys.executable, "-m", "train.trainer", *common, "--batch-size", "4",
+                          "--out-dir", str(tmp_path / "one")], capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    assert one.returncode == 0, one.stderr[-2000:]
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+                          "-m", "train.trainer", *common, "--batch-size", "2", "--out-dir", str(tmp_path / "two")],
+                         capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    assert two.returncode == 0, two.stderr[-3000:]
+    a = torch.load(tmp_path / "one" / "weights.pt", weights_only=False)
+    b = torch.load(tmp_path / "two" / "weights.pt", weights_only=False)
+    assert b["processes"] == 2
+    torch.manual_seed(0)
+    init = DepthPoseModel(Options.from_dict(a["options"]))
+    for part, module in (("encoder", init.encoder), ("pose", init.pose)):
+        start = module.state_dict()
+        moved = sum((a[part][k].float() - start[k].float()).abs().sum() for k in start if start[k].is_floating_point())
+        diff = sum((a[part][k].float() - b[part][k].float()).abs().sum() for k in start if start[k].is_floating_point())
+        assert moved > 0 and diff < 1e-3 * moved, (part, float(diff), float(moved))  # measured: 3e-6 relative

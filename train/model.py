@@ -28,6 +28,10 @@ class DepthPoseModel(nn.Module):
         """Target-to-source motions (B, L - 1, 4, 4) from the pose network."""
         return pose_vec_to_matrix(self.pose(target, sources))
 
+    def forward(self, batch: dict):
+        """(total loss, terms) of a batch; the entry point DistributedDataParallel wraps."""
+        return batch_losses(self, batch, self.opts)
+
 
 def batch_losses(model: DepthPoseModel, batch: dict, opts: Options) -> tuple[torch.Tensor, dict]:
     """Total loss M(P_M) . L_img + w_s L_smooth [+ w_g L_geo] [+ w_p L_pose], and each term (floats).

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from . import distributed
 from .data import Augment, SnippetDataset
 from .model import DepthPoseModel, batch_losses
 from .options import Options, dump, parse_options
@@ -50,17 +51,20 @@ def collate(items: list[dict]) -> dict:
 
 
 class PlannedBatches(torch.utils.data.Sampler):
-    """Index lists for steps start..stop-1; each index carries its epoch as (epoch, index)."""
+    """Index lists for steps start..stop-1; each index carries its epoch as (epoch, index). With ``world``
+    processes the global batch is world x batch and process ``rank`` takes its rank-th slice of it."""
 
-    def __init__(self, n: int, batch: int, seed: int, start: int, stop: int):
+    def __init__(self, n: int, batch: int, seed: int, start: int, stop: int, rank: int = 0, world: int = 1):
         self.n, self.batch, self.seed, self.start, self.stop = n, batch, seed, start, stop
-        self.per_epoch = n // batch
+        self.rank, self.world = rank, world
+        self.per_epoch = n // (batch * world)
 
     def batch_indices(self, step: int) -> list[tuple[int, int]]:
         epoch, b = divmod(step, self.per_epoch)
         g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
-        perm = torch.randperm(self.n, generator=g)[b * self.batch:(b + 1) * self.batch]
-        return [(epoch, int(i)) for i in perm]
+        glob = self.batch * self.world
+        perm = torch.randperm(self.n, generator=g)[b * glob:(b + 1) * glob]
+        return [(epoch, int(i)) for i in perm[self.rank * self.batch:(self.rank + 1) * self.batch]]
 
     def __iter__(self):
         for step in range(self.start, self.stop):
@@ -138,22 +142,34 @@ def validate(model, ds: SnippetDataset, opts: Options, device, max_items: int = 
 
 
 def train(opts: Options, log=print) -> dict:
-    from tqdm import tqdm
-
+    """Train (one process, or one of ``torchrun``'s); returns the final step and the last log rows."""
     out = Path(opts.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    device = pick_device(opts.device)
+    ctx, ddp_device = distributed.setup(opts.device)
+    device = ddp_device or pick_device(opts.device)
+    try:
+        return _train(opts, out, device, ctx, log)
+    finally:
+        distributed.teardown(ctx)
+
+
+def _train(opts: Options, out: Path, device, ctx, log) -> dict:
+    from tqdm import tqdm
+
     if opts.threads:
         torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     np.random.seed(opts.seed)
     aug = Augment(photometric=True, scale_crop=True, flip=True) if opts.augment else Augment()
     ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
-    if len(ds) < opts.batch_size:
-        raise TrainingError(f"{len(ds)} training snippets, fewer than one batch of {opts.batch_size}")
+    if len(ds) < opts.batch_size * ctx.world:
+        raise TrainingError(f"{len(ds)} training snippets, fewer than one batch of {opts.batch_size * ctx.world}")
     val = SnippetDataset(opts.val_caches, opts.num_matches, None, opts.seed) if opts.val_caches else None
     num_sources = ds[0]["sources"].shape[0]
-    model = DepthPoseModel(opts, num_sources).to(device)
+    model = DepthPoseModel(opts, num_sources)
+    if ctx.world > 1:
+        model = distributed.convert_batchnorm(model, device)
+    model = model.to(device)
     optim = torch.optim.Adam(model.parameters(), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
     step = 0
     resumed_rows = ([], [])
@@ -177,8 +193,12 @@ def train(opts: Options, log=print) -> dict:
             step = int(ck["step"])
             resumed_rows = (ck.get("log_rows", []), ck.get("val_rows", []))
             log(f"resumed from {ck_path} at step {step}")
-    (out / "options.yaml").write_text(dump(opts))
-    sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps)
+    if ctx.main:
+        (out / "options.yaml").write_text(dump(opts))
+    runner = model
+    if ctx.world > 1:
+        runner = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+    sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps, ctx.rank, ctx.world)
     loader = torch.utils.data.DataLoader(EpochDataset(ds), batch_sampler=sampler, num_workers=opts.num_workers,
                                          collate_fn=collate, persistent_workers=False)
     log_path, val_path = out / "log.csv", out / "val.csv"
@@ -186,20 +206,28 @@ def train(opts: Options, log=print) -> dict:
     use_amp = opts.amp and device.type == "cuda"
 
     def checkpoint(at):
+        if not ctx.main:
+            distributed.barrier(ctx)
+            return
         save_atomic(dict(model=model.state_dict(), optimizer=optim.state_dict(), step=at, variant=opts.variant,
                          num_layers=opts.num_layers, options=opts.to_dict(), log_rows=log_rows, val_rows=val_rows,
                          data=fingerprint),
                     ck_path)
         _write_csv(log_path, log_rows)
         _write_csv(val_path, val_rows)
+        distributed.barrier(ctx)
 
-    bar = tqdm(total=opts.max_steps, initial=step, desc=f"train {opts.variant}", disable=None, mininterval=2.0)
+    bar = tqdm(total=opts.max_steps, initial=step, desc=f"train {opts.variant}", disable=None if ctx.main else True,
+               mininterval=2.0)
     t0 = time.perf_counter()
     for batch in loader:
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
-            loss, terms = batch_losses(model, batch, opts)
-        if not math.isfinite(loss.item()):
+            loss, terms = runner(batch) if ctx.world > 1 else batch_losses(model, batch, opts)
+        check = loss.detach().clone()
+        if ctx.world > 1:  # every process must stop together, or the others would wait for its gradients
+            torch.distributed.all_reduce(check)
+        if not math.isfinite(check.item()):
             raise TrainingError(f"step {step}: loss is {loss.item()} (terms {terms}); the last good checkpoint "
                                 f"{ck_path if ck_path.exists() else '(none yet)'} is kept")
         optim.zero_grad(set_to_none=True)
@@ -208,7 +236,7 @@ def train(opts: Options, log=print) -> dict:
         step += 1
         if step % opts.log_every == 0 or step == opts.max_steps:
             log_rows.append(dict(step=step, seconds=round(time.perf_counter() - t0, 3), **terms))
-        if val is not None and ((opts.val_every and step % opts.val_every == 0) or step == opts.max_steps):
+        if ctx.main and val is not None and ((opts.val_every and step % opts.val_every == 0) or step == opts.max_steps):
             val_rows.append(dict(step=step, **validate(model, val, opts, device)))
         bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
         bar.update(1)
@@ -219,13 +247,13 @@ def train(opts: Options, log=print) -> dict:
         raise TrainingError(f"stopped at step {step} of {opts.max_steps}")
     weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
                    pose=None if model.pose is None else model.pose.state_dict(), options=opts.to_dict(),
-                   num_sources=num_sources, steps=step, device=str(device),
+                   num_sources=num_sources, steps=step, device=str(device), processes=ctx.world,
                    device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu")
-    if not ck_path.exists() or torch.load(ck_path, map_location="cpu", weights_only=False)["step"] != step:
-        checkpoint(step)
-    _write_csv(log_path, log_rows)
-    _write_csv(val_path, val_rows)
-    save_atomic(weights, out / "weights.pt")
+    if ctx.main:  # the loop checkpointed the last step (or the run resumed at max_steps from that checkpoint)
+        _write_csv(log_path, log_rows)
+        _write_csv(val_path, val_rows)
+        save_atomic(weights, out / "weights.pt")
+    distributed.barrier(ctx)
     return dict(step=step, last=log_rows[-1] if log_rows else {}, val=val_rows[-1] if val_rows else {})
 
 
