@@ -62,9 +62,10 @@ def sampson_distance(F, x_i, x_j) -> np.ndarray:
 
 
 def rotation_angle_deg(R) -> float:
-    """Angle of a rotation matrix, degrees."""
-    c = (np.trace(R) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    """Angle of a rotation matrix, degrees (by atan2: accurate near 0 and 180 degrees, unlike arccos of the trace)."""
+    R = np.asarray(R, dtype=np.float64)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return float(np.degrees(np.arctan2(np.linalg.norm(v), np.trace(R) - 1.0)))
 
 
 def angle_between_deg(a, b) -> float:

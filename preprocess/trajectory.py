@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import rotation_angle_deg
+
 
 def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
     """R, t, s minimising sum ||dst - (s R src + t)||^2 for point sets (N, 3)."""
@@ -66,10 +68,7 @@ def ate(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> dict
     return dict(alignment=mode, **stats(err), transform=transform)
 
 
-def _angle(R) -> float:
-    """Rotation angle in degrees, by atan2 (accurate near 0 and 180 degrees, unlike arccos of the trace)."""
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return float(np.degrees(np.arctan2(np.linalg.norm(v), np.trace(R) - 1.0)))
+
 
 
 def relative_rotation_errors(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1) -> np.ndarray:
@@ -78,7 +77,7 @@ def relative_rotation_errors(poses_est: np.ndarray, poses_gt: np.ndarray, delta:
     for k in range(len(poses_gt) - delta):
         r_est = np.linalg.inv(poses_est[k]) @ poses_est[k + delta]
         r_gt = np.linalg.inv(poses_gt[k]) @ poses_gt[k + delta]
-        out.append(_angle(r_gt[:3, :3].T @ r_est[:3, :3]))
+        out.append(rotation_angle_deg(r_gt[:3, :3].T @ r_est[:3, :3]))
     return np.array(out)
 
 
@@ -101,7 +100,7 @@ def kitti_odometry_errors(poses_est: np.ndarray, poses_gt: np.ndarray, lengths=(
             d_est = np.linalg.inv(poses_est[first]) @ poses_est[last]
             E = np.linalg.inv(d_est) @ d_gt
             t_err.append(np.linalg.norm(E[:3, 3]) / L)
-            r_err.append(np.radians(_angle(E[:3, :3])) / L)
+            r_err.append(np.radians(rotation_angle_deg(E[:3, :3])) / L)
     if not t_err:
         return None
     return dict(t_rel_percent=float(100 * np.mean(t_err)), r_rel_deg_per_100m=float(np.degrees(np.mean(r_err)) * 100),
@@ -118,5 +117,5 @@ def rpe(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1, all_pairs: 
         p = np.linalg.inv(poses_est[k]) @ poses_est[k + delta]
         E = np.linalg.inv(q) @ p
         t_err.append(np.linalg.norm(E[:3, 3]))
-        r_err.append(_angle(E[:3, :3]))
+        r_err.append(rotation_angle_deg(E[:3, :3]))
     return dict(delta=delta, translation_m=stats(np.array(t_err)), rotation_deg=stats(np.array(r_err)))
