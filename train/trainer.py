@@ -217,6 +217,14 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
         _write_csv(val_path, val_rows)
         distributed.barrier(ctx)
 
+    board = None
+    if ctx.main:
+        try:  # TensorBoard when installed (pip install tensorboard); the CSV log is always written
+            from torch.utils.tensorboard import SummaryWriter
+
+            board = SummaryWriter(str(out / "tensorboard"))
+        except ImportError:
+            pass
     bar = tqdm(total=opts.max_steps, initial=step, desc=f"train {opts.variant}", disable=None if ctx.main else True,
                mininterval=2.0)
     t0 = time.perf_counter()
@@ -236,13 +244,21 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
         step += 1
         if step % opts.log_every == 0 or step == opts.max_steps:
             log_rows.append(dict(step=step, seconds=round(time.perf_counter() - t0, 3), **terms))
+            if board is not None:
+                for k, v in terms.items():
+                    board.add_scalar(f"train/{k}", v, step)
         if ctx.main and val is not None and ((opts.val_every and step % opts.val_every == 0) or step == opts.max_steps):
             val_rows.append(dict(step=step, **validate(model, val, opts, device)))
+            if board is not None:
+                for k, v in val_rows[-1].items():
+                    board.add_scalar(f"val/{k}", v, step)
         bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
         bar.update(1)
         if step % opts.checkpoint_every == 0 or step == opts.max_steps:
             checkpoint(step)
     bar.close()
+    if board is not None:
+        board.close()
     if step < opts.max_steps:
         raise TrainingError(f"stopped at step {step} of {opts.max_steps}")
     weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
