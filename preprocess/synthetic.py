@@ -138,7 +138,7 @@ def camera_path(rng: np.random.Generator, road: Road, num_frames: int, speed: fl
         roll = np.deg2rad(0.3) * np.sin(0.23 * t + phase[1])
         yaw = np.deg2rad(0.5) * np.sin(0.17 * t + phase[2])
         T[:3, :3] = rot_y(float(psi) + yaw) @ rot_x(pitch) @ rot_z(roll)
-        T[:3, 3] = pos + LANE * right_dir(psi) + np.array([0.0, 0.0, 0.0])
+        T[:3, 3] = pos + LANE * right_dir(psi)
         poses.append(T)
         k = float(np.interp(s, road.s, curvature))
         v = speed * (1.0 + 0.12 * np.sin(0.07 * t + phase[0])) / (1.0 + 12.0 * k)
