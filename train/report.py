@@ -183,7 +183,7 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
     return path.name
 
 
-def build(out: Path, run_dirs, caches, weak_files, external, title="Report") -> str:
+def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None) -> str:
     runs = []
     evals, preds = {}, {}
     for d in map(Path, run_dirs):
@@ -204,14 +204,16 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report") -> 
     ext = {k: Path(v) for k, v in external.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
     traj_png = trajectory_figure(runs, preds, weak, gt_by_seq, out.with_name(out.stem + "_trajectories.png"))
-    depth_png = depth_figure(runs[0], preds, cache_by_seq, out.with_name(out.stem + "_depth.png")) if runs else None
+    main_run = next((r for r in runs if r["run"] == default_run), runs[0] if runs else None)
+    depth_png = depth_figure(main_run, preds, cache_by_seq, out.with_name(out.stem + "_depth.png")) if runs else None
     machine = f"{platform.machine()}, {os.cpu_count()} CPU cores, torch {torch.__version__}"
     lines = [f"# {title}", "", f"Generated from the metrics files by `train/report.py` on {machine}. Training "
              "device per row. The embedded dataset is synthetic and the runs are short CPU runs: these numbers are "
              "not comparable with the paper's KITTI figures (see README).", ""]
-    lines += ["## Table I: ablation (depth, test split)", ""]
+    lines += ["## Table I: ablation (depth, test split)", "", "Depth at the ground truth's full resolution, the "
+              "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.", ""]
     lines += depth_table(runs, evals, ("depth_full_resolution", "disparity_resized_cap80")) + [""]
-    default = [r for r in runs if r["run"] == runs[0]["run"]]
+    default = [r for r in runs if r["run"] == (default_run or runs[0]["run"])]
     table2 = depth_table(default, evals)
     for key in ("depth_cap50", ("depth_full_resolution", "disparity_resized_cap80"),
                 ("depth_full_resolution", "disparity_resized_cap50"), ("depth_full_resolution", "depth_resized_cap80")):
@@ -240,9 +242,10 @@ def main(argv=None):
     p.add_argument("--weak", nargs="*", default=[], help="weak_poses.txt of the test sequences")
     p.add_argument("--external", nargs="*", default=[], help="NAME=KITTI_FILE extra trajectories (e.g. ORB-SLAM2)")
     p.add_argument("--title", default="Report", help="report title")
+    p.add_argument("--default-run", help="run of Table II and the depth figure (default: the first of --runs)")
     a = p.parse_args(argv)
     ext = dict(e.split("=", 1) for e in a.external)
-    build(a.out, a.runs, a.caches, a.weak, ext, a.title)
+    build(a.out, a.runs, a.caches, a.weak, ext, a.title, a.default_run)
 
 
 if __name__ == "__main__":

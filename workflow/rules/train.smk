@@ -185,6 +185,7 @@ rule report:
         logged(
             "{PY} -m train.report --out {output.md} --runs {params.runs} --caches {input.caches}"
             " --weak {input.weak} {params.external} --title 'Report ({config[train][default_variant]}, `snakemake all`)'"
+            " --default-run {config[train][default_variant]}"
         )
 
 
@@ -209,6 +210,7 @@ rule ablation_report:
         logged(
             "{PY} -m train.report --out {output.md} --runs {params.runs} --caches {input.caches}"
             " --weak {input.weak} {params.external} --title 'Ablation report (`snakemake ablation`)'"
+            " --default-run {config[train][default_variant]}"
         )
 
 
