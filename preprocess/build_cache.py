@@ -21,7 +21,6 @@ scaled the same way.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -32,7 +31,7 @@ import numpy as np
 
 from . import h5io
 from .datasets import load_sequence, read_image
-from .errors import DataError, cli_entry, get_logger
+from .errors import DataError, cli_entry, get_logger, sequence_parser
 from .manifest import load_manifest
 
 DEFAULT_CONF = dict(height=128, width=416, snippet_length=3)
@@ -140,10 +139,7 @@ def main(manifest_path, dataset, sequence, features_h5, matches_h5, weak_h5, out
 
 @cli_entry
 def cli(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
-    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
-    p.add_argument("--sequence", required=True, help="sequence or drive name")
+    p = sequence_parser(__doc__)
     p.add_argument("--features", type=Path, required=True, help="features.h5")
     p.add_argument("--matches", type=Path, required=True, help="matches.h5")
     p.add_argument("--weak-poses", type=Path, required=True, help="weak_poses.h5")

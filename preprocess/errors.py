@@ -30,6 +30,18 @@ def cli_entry(func):
     return wrapper
 
 
+def sequence_parser(doc: str):
+    """An argparse parser with the arguments every per-sequence stage takes: --manifest, --dataset, --sequence."""
+    import argparse
+    from pathlib import Path
+
+    p = argparse.ArgumentParser(description=doc.splitlines()[0])
+    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
+    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
+    p.add_argument("--sequence", required=True, help="sequence (odometry) or drive (raw) name")
+    return p
+
+
 def get_logger(name: str = "preprocess") -> logging.Logger:
     """The package logger: one handler on stderr, ``[time name level] message``."""
     logger = logging.getLogger(name)

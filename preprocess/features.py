@@ -7,7 +7,6 @@ contrast threshold of 0.01; OpenCV's SIFT reaches the 8000 cap on richly texture
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -17,7 +16,7 @@ import numpy as np
 
 from . import h5io
 from .datasets import load_sequence, read_image
-from .errors import DataError, cli_entry, get_logger
+from .errors import DataError, cli_entry, get_logger, sequence_parser
 from .manifest import load_manifest
 
 DEFAULT_CONF = dict(nfeatures=8000, contrast_threshold=0.01, edge_threshold=10.0, n_octave_layers=3, sigma=1.6)
@@ -83,10 +82,7 @@ def main(manifest_path, dataset: str, sequence: str, out_h5, conf: dict, stereo:
 
 @cli_entry
 def cli(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
-    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
-    p.add_argument("--sequence", required=True, help="sequence or drive name")
+    p = sequence_parser(__doc__)
     p.add_argument("--out", type=Path, required=True, help="features.h5 to write")
     p.add_argument("--conf", default="{}", help="SIFT settings as JSON (keys of DEFAULT_CONF)")
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads")

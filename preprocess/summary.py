@@ -3,7 +3,6 @@ matches of a few pairs and the inlier count along the sequence."""
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import numpy as np
 
 from . import h5io
 from .datasets import load_sequence, read_image
-from .errors import cli_entry, get_logger
+from .errors import cli_entry, get_logger, sequence_parser
 from .manifest import load_manifest
 
 
@@ -83,10 +82,7 @@ def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) 
 
 @cli_entry
 def cli(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
-    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
-    p.add_argument("--sequence", required=True, help="sequence or drive name")
+    p = sequence_parser(__doc__)
     p.add_argument("--features", type=Path, required=True, help="features.h5")
     p.add_argument("--matches", type=Path, required=True, help="matches.h5")
     p.add_argument("--tsv", type=Path, required=True, help="summary table to write")

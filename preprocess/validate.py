@@ -7,7 +7,6 @@ so rewriting it with unchanged data does not make Snakemake rerun downstream sta
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -16,7 +15,7 @@ import cv2
 import numpy as np
 
 from .datasets import Sequence, load_sequence
-from .errors import DataError, cli_entry, get_logger
+from .errors import DataError, cli_entry, get_logger, sequence_parser
 from .manifest import load_manifest
 
 
@@ -75,10 +74,7 @@ def main(manifest_path, dataset: str, sequence: str, out_json) -> dict:
 
 @cli_entry
 def cli(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
-    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
-    p.add_argument("--sequence", required=True, help="sequence (odometry) or drive (raw) name")
+    p = sequence_parser(__doc__)
     p.add_argument("--out", type=Path, required=True, help="sequence.json to write")
     a = p.parse_args(argv)
     cv2.setNumThreads(1)

@@ -27,7 +27,6 @@ import os
 
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -37,7 +36,7 @@ import numpy as np  # noqa: E402
 
 from . import geometry, h5io, match_pairs, stereo, trajectory  # noqa: E402
 from .datasets import Sequence, load_sequence  # noqa: E402
-from .errors import DataError, cli_entry, get_logger  # noqa: E402
+from .errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
 from .kitti import write_poses_file  # noqa: E402
 from .manifest import load_manifest  # noqa: E402
 
@@ -396,10 +395,7 @@ def main(manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_
 
 @cli_entry
 def cli(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--manifest", type=Path, required=True, help="data manifest (YAML)")
-    p.add_argument("--dataset", required=True, help="dataset name in the manifest")
-    p.add_argument("--sequence", required=True, help="sequence or drive name")
+    p = sequence_parser(__doc__)
     p.add_argument("--features", type=Path, required=True, help="features.h5 (monocular camera)")
     p.add_argument("--stereo-features", type=Path, help="features_stereo.h5 (stereo partner), for source stereo")
     p.add_argument("--matches", type=Path, required=True, help="matches.h5")

@@ -58,3 +58,28 @@ def odom_entry(root, **kw):
     d = dict(format="kitti_odometry", root=str(root), sequences=["00"], camera="image_0", splits={"train": ["00"]})
     d.update(kw)
     return d
+
+
+def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf: dict | None = None):
+    """Render one embedded sequence "00" under root/data and run the stages up to ``until`` (matches, weak,
+    cache) with the default settings. Files: features.h5, features_stereo.h5, matches.h5, w.h5, w.txt,
+    train_cache.h5 in root; returns (root, manifest path)."""
+    import yaml
+
+    from preprocess import build_cache, features, match_pairs, synthetic, weak_poses
+
+    synthetic.generate_sequence(root / "data", "00", conf)
+    man = root / "m.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
+                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
+                                                      "splits": {"train": ["00"]}}}}))
+    features.main(man, "s", "00", root / "features.h5", {})
+    features.main(man, "s", "00", root / "features_stereo.h5", {}, stereo=True)
+    match_pairs.main(root / "features.h5", root / "matches.h5", {})
+    if until in ("weak", "cache"):
+        weak_poses.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt",
+                        conf={}, stereo_h5=root / "features_stereo.h5")
+    if until == "cache":
+        build_cache.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5",
+                         root / "train_cache.h5", cache_conf or {})
+    return root, man

@@ -5,11 +5,13 @@ import pytest
 import torch
 import yaml
 
-from preprocess import build_cache, features, h5io, match_pairs, synthetic, weak_poses
+from preprocess import h5io
 from preprocess.build_cache import resize_depth, resize_matrix, resize_points
 from preprocess.datasets import load_sequence, read_image
 from preprocess.geometry import fundamental_from_pose, sampson_distance
 from train.data import Augment, SnippetDataset
+
+from conftest import synthetic_pipeline
 
 
 def test_resize_convention_maps_pixel_centres():
@@ -31,18 +33,7 @@ def test_resize_depth_dense_and_sparse():
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cache")
-    synthetic.generate_sequence(root / "data", "00", dict(seed=4, width=832, height=256, num_frames=8))
-    man = root / "m.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
-                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
-                                                      "splits": {"train": ["00"]}}}}))
-    features.main(man, "s", "00", root / "features.h5", {})
-    features.main(man, "s", "00", root / "features_stereo.h5", {}, stereo=True)
-    match_pairs.main(root / "features.h5", root / "matches.h5", {})
-    weak_poses.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt",
-                    conf={}, stereo_h5=root / "features_stereo.h5")
-    build_cache.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "train_cache.h5", {})
+    root, man = synthetic_pipeline(tmp_path_factory.mktemp("cache"), dict(seed=4, width=832, height=256, num_frames=8))
     seq = load_sequence(dict(yaml.safe_load(man.read_text())["datasets"]["s"]), "s", "00")
     return root, seq
 

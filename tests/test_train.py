@@ -6,7 +6,6 @@ import pytest
 import torch
 import yaml
 
-from preprocess import build_cache, features, match_pairs, synthetic, weak_poses
 from train import losses
 from train.data import SnippetDataset
 from train.geometry import (epipolar_distance, euler_to_matrix, fundamental_from_pose, inverse_warp, matrix_to_euler,
@@ -15,25 +14,16 @@ from train.model import DepthPoseModel, batch_losses
 from train.options import VARIANTS, Options, parse_options
 from train.trainer import TrainingError, collate, train
 
+from conftest import synthetic_pipeline
+
 
 @pytest.fixture(scope="module")
 def small_cache(tmp_path_factory):
     """An embedded sequence of 10 frames, cached at 64 x 208."""
-    root = tmp_path_factory.mktemp("train")
-    synthetic.generate_sequence(root / "data", "00", dict(seed=6, width=416, height=128, num_frames=10,
-                                                          moving_objects=False))
-    man = root / "m.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
-                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
-                                                      "splits": {"train": ["00"]}}}}))
-    features.main(man, "s", "00", root / "f.h5", {})
-    features.main(man, "s", "00", root / "fs.h5", {}, stereo=True)
-    match_pairs.main(root / "f.h5", root / "m.h5", {})
-    weak_poses.main(man, "s", "00", root / "f.h5", root / "m.h5", root / "w.h5", root / "w.txt", conf={},
-                    stereo_h5=root / "fs.h5")
-    build_cache.main(man, "s", "00", root / "f.h5", root / "m.h5", root / "w.h5", root / "cache.h5",
-                     dict(height=64, width=208))
-    return root / "cache.h5"
+    root, _ = synthetic_pipeline(tmp_path_factory.mktemp("train"), dict(seed=6, width=416, height=128, num_frames=10,
+                                                                      moving_objects=False),
+                                 cache_conf=dict(height=64, width=208))
+    return root / "train_cache.h5"
 
 
 def small_opts(cache, out, **kw):

@@ -13,7 +13,7 @@ from preprocess.features import extract, make_sift
 from preprocess.geometry import rotation_angle_deg
 from preprocess.stereo import stereo_points
 
-from conftest import KITTI_SAMPLE
+from conftest import KITTI_SAMPLE, synthetic_pipeline
 from test_ransac import K, rotation
 
 
@@ -49,16 +49,8 @@ def test_interpolate_half_composes_to_the_whole():
 
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory):
-    root = tmp_path_factory.mktemp("wp")
-    synthetic.generate_sequence(root / "data", "00", dict(seed=2, width=832, height=256, num_frames=12))
-    man = root / "m.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
-                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
-                                                      "splits": {"train": ["00"]}}}}))
-    features.main(man, "s", "00", root / "features.h5", {})
-    features.main(man, "s", "00", root / "features_stereo.h5", {}, stereo=True)
-    match_pairs.main(root / "features.h5", root / "matches.h5", {})
-    return root, man
+    return synthetic_pipeline(tmp_path_factory.mktemp("wp"), dict(seed=2, width=832, height=256, num_frames=12),
+                              until="matches")
 
 
 def test_stereo_depth_agrees_with_ground_truth(synth):

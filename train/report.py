@@ -104,6 +104,18 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
     return lines
 
 
+def save_figure(fig, path: Path) -> str:
+    """Write a matplotlib figure under a temporary name, rename it when complete, close it; returns the file name."""
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path.name
+
+
 def align_sim3(est, gt):
     from preprocess.trajectory import align
 
@@ -138,12 +150,7 @@ def trajectory_figure(runs, preds, weak, gt_by_seq, path: Path) -> str | None:
         ax.set_ylabel("z (m)")
         ax.set_title(f"sequence {seq}, seen from above (Sim(3) aligned)")
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path.name
+    return save_figure(fig, path)
 
 
 def depth_figure(run, preds, caches, path: Path) -> str | None:
@@ -175,12 +182,7 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
     axes[0, 1].set_title(f"predicted inverse depth ({run['run']})")
     if gt is not None:
         axes[0, 2].set_title("ground-truth inverse depth")
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path.name
+    return save_figure(fig, path)
 
 
 def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None) -> str:
