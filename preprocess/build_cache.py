@@ -102,7 +102,7 @@ def main(manifest_path, dataset, sequence, features_h5, matches_h5, weak_h5, out
                 images[k] = small[..., None] if C == 1 else small[..., ::-1]  # BGR -> RGB
             f.create_dataset("K", data=S @ seq.K)
             f.create_dataset("frame_ids", data=np.array(seq.frame_ids, dtype="S"))
-            pairs, offsets, rows, verified = [], [0], [], {}
+            pairs, offsets, rows, verified, keypoints = [], [0], [], {}, {}
             with h5io.open_cache(features_h5, "features") as ff:
                 for lo, hi in h5io.pair_keys(fm):
                     if lo not in index or hi not in index:
@@ -110,8 +110,10 @@ def main(manifest_path, dataset, sequence, features_h5, matches_h5, weak_h5, out
                     pr = h5io.read_pair(fm, lo, hi)
                     verified[(index[lo], index[hi])] = bool(pr["verified"])
                     m = pr["matches"][pr["inliers"]]
-                    ka = h5io.read_frame_features(ff, lo)["keypoints"][m[:, 0]]
-                    kb = h5io.read_frame_features(ff, hi)["keypoints"][m[:, 1]]
+                    for fid in (lo, hi):  # each frame is in several pairs: read its keypoints once
+                        if fid not in keypoints:
+                            keypoints[fid] = h5io.read_frame_features(ff, fid)["keypoints"]
+                    ka, kb = keypoints[lo][m[:, 0]], keypoints[hi][m[:, 1]]
                     rows.append(np.c_[resize_points(ka, seq.image_size, size), resize_points(kb, seq.image_size, size)])
                     pairs.append((index[lo], index[hi]))
                     offsets.append(offsets[-1] + len(m))

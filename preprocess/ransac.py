@@ -170,7 +170,8 @@ def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0,
             break
         F_new = eight_point(x_i[inl], x_j[inl])
         for _ in range(irls_steps):
-            w = 1.0 / np.sqrt(_sampson_denominator(F_new, x_i[inl], x_j[inl]) + 1e-12)
+            hi, hj = np.c_[x_i[inl], np.ones(inl.sum())], np.c_[x_j[inl], np.ones(inl.sum())]
+            w = 1.0 / np.sqrt(_sampson_terms(F_new, hi, hj)[1] + 1e-12)
             F_new = eight_point(x_i[inl], x_j[inl], weights=w)
         d_new = sampson_distance(F_new, x_i, x_j)
         inl_new = d_new < threshold
@@ -198,14 +199,6 @@ def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0,
                 num_inliers=count)
 
 
-def _sampson_denominator(F, x_i, x_j):
-    xi = np.c_[x_i, np.ones(len(x_i))]
-    xj = np.c_[x_j, np.ones(len(x_j))]
-    Fx = xi @ F.T
-    Ftx = xj @ F
-    return Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2
-
-
 def _rodrigues(w):
     a = np.linalg.norm(w)
     if a < 1e-15:
@@ -215,12 +208,20 @@ def _rodrigues(w):
     return np.eye(3) + np.sin(a) * S + (1 - np.cos(a)) * S @ S
 
 
-def _signed_sampson(F, xi, xj, with_jacobian=False):
-    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) and optionally dr/dF (N, 9), F row-major."""
+def _sampson_terms(F, xi, xj):
+    """For homogeneous pixels xi, xj (N, 3): the algebraic error a = x_j^T F x_i, the Sampson denominator
+    b = (F xi)_1^2 + (F xi)_2^2 + (F^T xj)_1^2 + (F^T xj)_2^2, and F xi, F^T xj."""
     Fx = xi @ F.T
     Ftx = xj @ F
     a = np.sum(xj * Fx, 1)
-    b = Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2 + 1e-300
+    b = Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2
+    return a, b, Fx, Ftx
+
+
+def _signed_sampson(F, xi, xj, with_jacobian=False):
+    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) and optionally dr/dF (N, 9), F row-major."""
+    a, b, Fx, Ftx = _sampson_terms(F, xi, xj)
+    b = b + 1e-300
     r = a / np.sqrt(b)
     if not with_jacobian:
         return r

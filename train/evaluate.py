@@ -95,15 +95,20 @@ def snippet_poses_from_predictions(poses: np.ndarray) -> np.ndarray:
     return np.linalg.inv(out[:, :1]) @ out
 
 
-def snippet_ate(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.ndarray) -> dict:
-    """The field's snippet ATE. pred_snippets (S, L, 4, 4) relative to each snippet's first frame."""
+def snippet_errors(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.ndarray) -> np.ndarray:
+    """Per-snippet ATE (S,): pred_snippets (S, L, 4, 4) relative to each snippet's first frame."""
     errs = []
     for P, idx in zip(pred_snippets, snippets):
         G = np.linalg.inv(gt_abs[idx[0]]) @ gt_abs[idx]
         p, g = P[:, :3, 3], G[:, :3, 3]
         s = (g * p).sum() / max((p * p).sum(), 1e-12)
         errs.append(np.sqrt(((s * p - g) ** 2).sum()) / len(idx))
-    errs = np.array(errs)
+    return np.array(errs)
+
+
+def snippet_ate(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.ndarray) -> dict:
+    """The field's snippet ATE: mean and std of ``snippet_errors`` over snippets."""
+    errs = snippet_errors(pred_snippets, gt_abs, snippets)
     return dict(protocol=f"snippet{snippets.shape[1]}", mean=float(errs.mean()), std=float(errs.std()),
                 snippets=len(errs))
 

@@ -26,7 +26,7 @@ from preprocess import trajectory
 from preprocess.errors import DataError
 from preprocess.kitti import read_poses_file
 
-from .evaluate import snippet_ate
+from .evaluate import snippet_ate, snippet_errors
 
 
 def quat_to_matrix(q) -> np.ndarray:
@@ -129,10 +129,7 @@ def evaluate(gt: np.ndarray, est: np.ndarray, align: str = "sim3", protocol: str
         L = int(protocol[-1])
         windows = np.array([np.arange(k, k + L) for k in range(len(gt) - L + 1)])
         pred = np.stack([np.linalg.inv(est[w[0]]) @ est[w] for w in windows])
-        per = []
-        for P, w in zip(pred, windows):
-            per.append(snippet_ate(P[None], gt, w[None])["mean"])
-        per = np.array(per)
+        per = snippet_errors(pred, gt, windows)
         out = snippet_ate(pred, gt, windows)
         return dict(out, alignment="per-snippet scale", poses=len(gt), **{k: v for k, v in trajectory.stats(per).items()
                                                                          if k != "min"})
