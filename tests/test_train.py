@@ -10,7 +10,7 @@ from train import losses
 from train.data import SnippetDataset
 from train.geometry import (epipolar_distance, euler_to_matrix, fundamental_from_pose, inverse_warp, matrix_to_euler,
                             pose_vec_to_matrix)
-from train.model import DepthPoseModel, batch_losses
+from train.model import DepthPoseModel, batch_losses, terms_to_floats
 from train.options import VARIANTS, Options, parse_options
 from train.trainer import TrainingError, collate, train
 
@@ -106,7 +106,7 @@ def test_every_loss_has_finite_gradients(small_cache):
         loss.backward()
         grads = [p.grad for p in model.parameters() if p.grad is not None]
         assert grads and all(torch.isfinite(g).all() for g in grads), variant
-        assert np.isfinite(list(terms.values())).all()
+        assert np.isfinite(list(terms_to_floats(terms).values())).all()
 
 
 def fixed_batch_loss(weights_or_none, opts, batch):
@@ -147,10 +147,10 @@ def test_resume_gives_the_same_weights(small_cache, tmp_path):
     train(resumed, log=lambda m: None)
     a = torch.load(tmp_path / "full" / "weights.pt", weights_only=False)
     b = torch.load(tmp_path / "part" / "weights.pt", weights_only=False)
-    for k in a["encoder"]:
-        torch.testing.assert_close(a["encoder"][k], b["encoder"][k], rtol=1e-5, atol=1e-6)
-    for k in a["pose"]:
-        torch.testing.assert_close(a["pose"][k], b["pose"][k], rtol=1e-5, atol=1e-6)
+    for part in ("encoder", "decoder", "pose"):
+        assert set(a[part]) == set(b[part]) and a[part]
+        for k in a[part]:
+            torch.testing.assert_close(a[part][k], b[part][k], rtol=1e-5, atol=1e-6, msg=f"{part}.{k}")
 
 
 def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch):
@@ -165,7 +165,7 @@ def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch)
 
     monkeypatch.setattr(tr, "batch_losses", poisoned)
     opts = small_opts(small_cache, tmp_path, max_steps=4, checkpoint_every=1)
-    with pytest.raises(TrainingError, match="step 2: loss is nan.*last good checkpoint"):
+    with pytest.raises(TrainingError, match="between steps 2 and 3 is not finite.*last good checkpoint"):
         train(opts, log=lambda m: None)
     ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     assert ck["step"] == 2 and all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
@@ -210,8 +210,144 @@ def test_two_processes_match_one_process_with_the_doubled_batch(small_cache, tmp
     assert b["processes"] == 2
     torch.manual_seed(0)
     init = DepthPoseModel(Options.from_dict(a["options"]))
-    for part, module in (("encoder", init.encoder), ("pose", init.pose)):
+    for part, module in (("encoder", init.encoder), ("decoder", init.decoder), ("pose", init.pose)):
         start = module.state_dict()
         moved = sum((a[part][k].float() - start[k].float()).abs().sum() for k in start if start[k].is_floating_point())
         diff = sum((a[part][k].float() - b[part][k].float()).abs().sum() for k in start if start[k].is_floating_point())
         assert moved > 0 and diff < 1e-3 * moved, (part, float(diff), float(moved))  # measured: 3e-6 relative
+
+
+def test_warp_validity_is_defined_by_pixel_centres():
+    """A fronto-parallel plane and a sideways translation shift the image by exactly 2.5 px: the valid pixels
+    are those whose sample lies between the source's outermost pixel centres, and every valid pixel is an
+    interpolation of real pixels only (border padding: no blend with zeros)."""
+    H, W, f, Z = 16, 24, 20.0, 4.0
+    img = torch.rand(1, 3, H, W, dtype=torch.float64) + 0.5  # no zero pixel: a blend with padding would show
+    K = torch.tensor([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]], dtype=torch.float64)[None]
+    T = torch.eye(4, dtype=torch.float64)[None]
+    T[0, 0, 3] = 2.5 * Z / f  # u_s = u_t + 2.5
+    warped, valid = inverse_warp(img, torch.full((1, 1, H, W), Z, dtype=torch.float64), T, K)
+    us = torch.arange(W, dtype=torch.float64) + 2.5
+    expect = ((us >= 0) & (us <= W - 1)).expand(H, W)
+    assert torch.equal(valid[0, 0].bool(), expect) and int(expect[0].sum()) == W - 3
+    ref = 0.5 * (img[..., 2:W - 1] + img[..., 3:W])  # u_s = u + 2.5 for u = 0..W-4
+    torch.testing.assert_close(warped[..., :W - 3], ref, atol=1e-12, rtol=0)
+    # SfMLearner's |grid| <= 1 test would also admit u_s in (W - 1, W - 0.5]: here the column u = W - 3
+    assert not valid[0, 0, :, W - 3].any()
+
+
+def test_window_valid_erodes_by_one_pixel():
+    valid = torch.ones(1, 1, 8, 10)
+    valid[..., 3, 4] = 0
+    valid[..., :, 9] = 0
+    w = losses.window_valid(valid)
+    expect = torch.ones(8, 10)
+    expect[2:5, 3:6] = 0
+    expect[:, 8:] = 0
+    assert torch.equal(w[0, 0], expect)  # the image edge itself does not erode (reflection padding in SSIM)
+
+
+def test_percentile_mask_equals_a_per_image_reference():
+    torch.manual_seed(1)
+    loss = torch.rand(3, 1, 20, 30)
+    valid = (torch.rand(3, 1, 20, 30) > 0.3).float()
+    valid[2] = 0  # an image with no valid pixel keeps nothing
+    m = losses.percentile_mask(loss, valid, 0.9)
+    for b in range(3):
+        vals = loss[b][valid[b] > 0]
+        if vals.numel() == 0:
+            assert m[b].sum() == 0
+            continue
+        thr = torch.kthvalue(vals, max(1, round(0.9 * vals.numel()))).values
+        assert torch.equal(m[b].bool(), (valid[b] > 0) & (loss[b] <= thr))
+
+
+def test_epipolar_loss_is_invariant_to_the_length_of_t():
+    rng = np.random.default_rng(3)
+    K = torch.tensor([[240.0, 0, 208.0], [0, 240.0, 64.0], [0, 0, 1]], dtype=torch.float64)[None]
+    for trial in range(5):
+        vec = torch.tensor(np.r_[rng.normal(0, 0.3, 3), rng.normal(0, 0.02, 3)], dtype=torch.float64)
+        m = torch.tensor(rng.uniform([0, 0, 0, 0], [416, 128, 416, 128], (1, 40, 4)), dtype=torch.float64)
+        v = torch.ones(1, 40, dtype=torch.bool)
+        T1 = pose_vec_to_matrix(vec)[None]
+        T100 = T1.clone()
+        T100[:, :3, 3] *= 100
+        T_small = T1.clone()
+        T_small[:, :3, 3] *= 1e-4
+        a = losses.geometric_loss(T1, K, m, v)
+        assert a > 1.0  # random matches: far from the lines
+        for other in (T100, T_small):
+            torch.testing.assert_close(losses.geometric_loss(other, K, m, v), a, atol=1e-6, rtol=0)
+
+
+def test_pose_prior_is_zero_at_the_weak_pose_and_positive_elsewhere():
+    vec = torch.tensor([[0.1, -0.05, 0.9, 0.01, -0.02, 0.005], [0.0, 0.0, -1.0, 0.0, 0.03, 0.0]], dtype=torch.float64)
+    T = pose_vec_to_matrix(vec)
+    valid = torch.ones(2, dtype=torch.bool)
+    assert losses.pose_prior_loss(T, T, valid) < 1e-12
+    scaled = T.clone()
+    scaled[:, :3, 3] *= 7.0  # the prior compares translation directions only
+    assert losses.pose_prior_loss(scaled, T, valid) < 1e-12
+    off = pose_vec_to_matrix(vec + torch.tensor([0, 0, 0, 0.0, 0.01, 0], dtype=torch.float64))
+    assert losses.pose_prior_loss(off, T, valid) == pytest.approx(0.01, rel=1e-6)
+    assert losses.pose_prior_loss(off, T, torch.zeros(2, dtype=torch.bool)) == 0
+
+
+def test_direct_weak_pose_skips_invalid_weak_poses(small_cache):
+    """A source whose weak pose is a fallback contributes nothing: replacing that pose by garbage leaves the
+    loss unchanged, and with no valid weak pose the photometric term is zero."""
+    ds = SnippetDataset([small_cache])
+    batch = collate([ds[2], ds[3]])
+    opts = small_opts(small_cache, "unused", variant="direct_weak_pose")
+    torch.manual_seed(0)
+    model = DepthPoseModel(opts)
+    batch["weak_valid"][:] = True
+    batch["weak_valid"][0, 1] = False
+    with torch.no_grad():
+        base = batch_losses(model, batch, opts)[1]
+        garbage = dict(batch, weak_pose=batch["weak_pose"].clone())
+        garbage["weak_pose"][0, 1, :3, 3] = torch.tensor([5.0, -3.0, 40.0])
+        changed = terms_to_floats(batch_losses(model, garbage, opts)[1])
+        for k in ("photometric", "mask_kept", "smoothness", "total"):  # geometric_px is a log of the pose only
+            assert changed[k] == float(base[k]), k
+        valid_garbage = dict(garbage, weak_valid=torch.ones_like(batch["weak_valid"]))
+        assert batch_losses(model, valid_garbage, opts)[1]["photometric"] != base["photometric"]
+        none = dict(batch, weak_valid=torch.zeros_like(batch["weak_valid"]))
+        assert float(batch_losses(model, none, opts)[1]["photometric"]) == 0.0
+
+
+def test_direct_weak_pose_starts_at_a_metric_depth(small_cache):
+    """Direct-Weak-Pose warps with metric weak poses: its decoder starts near init_depth (10 m) everywhere;
+    the pose-network variants warp with a depth whose mean inverse is 1 per image."""
+    ds = SnippetDataset([small_cache])
+    batch = collate([ds[0], ds[1]])
+    opts = small_opts(small_cache, "unused", variant="direct_weak_pose")
+    assert opts.init_depth == 10.0 and opts.depth_normalization == "none"
+    torch.manual_seed(0)
+    with torch.no_grad():
+        disp, depth = DepthPoseModel(opts).depth(batch["target"])
+    assert 8.0 < depth.median() < 12.5 and depth.min() > 5.0 and depth.max() < 20.0
+    po = small_opts(small_cache, "unused", variant="pairwise_matching")
+    model = DepthPoseModel(po)
+    with torch.no_grad():
+        disp, depth = model.depth(batch["target"])
+        wd = model.warp_depth(disp, depth)
+    torch.testing.assert_close(wd.reciprocal().mean((1, 2, 3)), torch.ones(2), atol=1e-5, rtol=0)
+
+
+def test_snippet_ate_scores_a_reversed_trajectory_badly():
+    from train.evaluate import snippet_errors
+    rng = np.random.default_rng(0)
+    gt = np.tile(np.eye(4), (6, 1, 1))
+    gt[:, :3, 3] = np.cumsum(np.c_[rng.normal(0, 0.05, 6), rng.normal(0, 0.02, 6), np.ones(6)], 0)
+    sn = np.array([[0, 1, 2], [2, 3, 4], [3, 4, 5]])
+    rel = np.stack([np.linalg.inv(gt[i[0]]) @ gt[i] for i in sn])
+    good = snippet_errors(rel, gt, sn)
+    rev = rel.copy()
+    rev[:, :, :3, 3] *= -1
+    still = rel.copy()
+    still[:, :, :3, 3] = 0
+    assert good.max() < 1e-12
+    bad, none = snippet_errors(rev, gt, sn), snippet_errors(still, gt, sn)
+    np.testing.assert_allclose(bad, none)  # no better than predicting no motion at all
+    assert bad.min() > 0.3

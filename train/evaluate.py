@@ -8,11 +8,14 @@ full-resolution maps).
 
 Pose:
 - ``snippet_ate`` (protocol ``snippet{L}``): as SfMLearner / DeepMatchVO's ``compute_ate``: the snippet's
-  camera positions relative to its first frame, one least-squares scale s = sum(gt . pred) / sum(pred^2), error
+  camera positions relative to its first frame, one least-squares scale s = sum(gt . pred) / sum(pred^2),
+  clamped at 0 (the original's unclamped scale lets a reversed translation score like a correct one), error
   sqrt(sum ||s pred - gt||^2) / L; mean and std over snippets.
 Depth is also evaluated against the dataset's ground truth at its own resolution (``full_resolution_depth``),
 with the prediction brought to that size in both ways the literature uses (disparity or depth resized), each
-named in the output, and the Garg crop on KITTI data.
+named in the output, and the Garg crop on KITTI data. ``constant_depth`` (``_cap50``,
+``constant_depth_full_resolution``) scores one constant depth per image under the same protocols: the reference
+a depth network must beat.
 - ``full_trajectory`` (protocol ``full``): the snippets' relative motions of each adjacent pair averaged over
   the snippets that contain it ("simple motion averaging": translations averaged, rotations averaged as
   matrices and projected back onto SO(3)), chained into a trajectory, aligned to ground truth by Sim(3)
@@ -56,6 +59,34 @@ def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth
     return dict(images=len(rows), cap_m=cap, garg_crop=garg_crop, **{k: float(np.mean([r[k] for r in rows])) for k in rows[0]})
 
 
+def border_interior_abs_rel(pred: np.ndarray, gt: np.ndarray, border: int = 4, cap: float = 80.0,
+                            min_depth: float = 1e-3) -> dict:
+    """Abs Rel of the outer ``border`` pixels and of the interior, separately, after the same per-image median
+    scaling as ``depth_metrics`` (over the whole image): the check that the image edges learn like the rest."""
+    out = {"border_px": border}
+    region = np.zeros(gt.shape[1:], bool)
+    region[:border], region[-border:], region[:, :border], region[:, -border:] = True, True, True, True
+    sums = {"border": [], "interior": []}
+    for p, g in zip(pred.astype(np.float64), gt.astype(np.float64)):
+        mask = (g > min_depth) & (g < cap)
+        if mask.sum() < 10:
+            continue
+        scaled = np.clip(p * np.median(g[mask]) / np.median(p[mask]), min_depth, cap)
+        rel = np.abs(g - scaled) / np.where(mask, g, 1.0)
+        for name, sel in (("border", region), ("interior", ~region)):
+            m = mask & sel
+            if m.any():
+                sums[name].append(rel[m].mean())
+    for name, v in sums.items():
+        out[f"{name}_abs_rel"] = float(np.mean(v)) if v else float("nan")
+    return out
+
+
+def constant_depth_metrics(gt: np.ndarray, cap: float = 80.0, garg_crop: bool = False) -> dict:
+    """The reference a depth network must beat: one constant depth per image, median-scaled."""
+    return depth_metrics(np.ones_like(gt, dtype=np.float32), gt, cap=cap, garg_crop=garg_crop)
+
+
 def resize_prediction(depth: np.ndarray, size, protocol: str) -> np.ndarray:
     """Prediction (h, w) at the training size -> ground-truth size (W, H): ``disparity`` resizes 1/depth
     bilinearly and inverts (monodepth2's protocol); ``depth`` resizes the depth itself (DeepMatchVO's)."""
@@ -83,6 +114,15 @@ def full_resolution_depth(pred_depth: np.ndarray, seq, garg_crop: bool) -> dict:
     return out
 
 
+def full_resolution_constant_depth(seq, garg_crop: bool) -> dict:
+    """``constant_depth_metrics`` against the dataset's ground truth at its resolution, caps 80 m and 50 m (a
+    constant resized is the same constant: one reference for both resize protocols)."""
+    gts = np.stack([seq.depth(k) for k in range(len(seq))])
+    size = seq.image_size
+    return {f"cap{cap:.0f}": dict(constant_depth_metrics(gts, cap, garg_crop), resolution=f"{size[0]}x{size[1]}")
+            for cap in (80.0, 50.0)}
+
+
 def snippet_poses_from_predictions(poses: np.ndarray) -> np.ndarray:
     """(S, L - 1, 4, 4) target-to-source motions -> (S, L, 4, 4) camera-to-first-frame poses of each snippet."""
     S, n, _, _ = poses.shape
@@ -101,7 +141,7 @@ def snippet_errors(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.n
     for P, idx in zip(pred_snippets, snippets):
         G = np.linalg.inv(gt_abs[idx[0]]) @ gt_abs[idx]
         p, g = P[:, :3, 3], G[:, :3, 3]
-        s = (g * p).sum() / max((p * p).sum(), 1e-12)
+        s = max((g * p).sum(), 0.0) / max((p * p).sum(), 1e-12)  # a negative scale would reverse the motion
         errs.append(np.sqrt(((s * p - g) ** 2).sum()) / len(idx))
     return np.array(errs)
 
@@ -157,6 +197,9 @@ def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> d
     if "gt_depth" in cache_arrays:
         out["depth"] = depth_metrics(pred["depth"], cache_arrays["gt_depth"], cap=cap)
         out["depth_cap50"] = depth_metrics(pred["depth"], cache_arrays["gt_depth"], cap=50.0)
+        out["depth_border"] = border_interior_abs_rel(pred["depth"], cache_arrays["gt_depth"], cap=cap)
+        out["constant_depth"] = constant_depth_metrics(cache_arrays["gt_depth"], cap=cap)
+        out["constant_depth_cap50"] = constant_depth_metrics(cache_arrays["gt_depth"], cap=50.0)
     if "poses" in pred and "gt_poses" in cache_arrays:
         sn = pred["snippets"]
         out["snippet_ate"] = snippet_ate(snippet_poses_from_predictions(pred["poses"]), cache_arrays["gt_poses"], sn)
@@ -191,14 +234,16 @@ def main(argv=None):
         seq = load_sequence(ds, a.dataset, a.sequence)
         seq = seq if seq.depth_loader is not None else None
     out = {}
+    garg_crop = seq is not None and seq.format.startswith("kitti")
+    constant_full = full_resolution_constant_depth(seq, garg_crop) if seq is not None else None
     for which, path in (("trained", a.pred), ("untrained", a.pred_untrained)):
         if path is None:
             continue
         pred = dict(np.load(path))
         out[which] = evaluate_predictions(pred, gt, a.cap)
         if seq is not None:
-            out[which]["depth_full_resolution"] = full_resolution_depth(pred["depth"], seq,
-                                                                        garg_crop=seq.format.startswith("kitti"))
+            out[which]["depth_full_resolution"] = full_resolution_depth(pred["depth"], seq, garg_crop=garg_crop)
+            out[which]["constant_depth_full_resolution"] = constant_full
     tmp = a.out.with_name(a.out.name + ".tmp")
     tmp.write_text(json.dumps(out, indent=1) + "\n")
     os.replace(tmp, a.out)

@@ -52,7 +52,9 @@ def pixel_grid(h: int, w: int, device=None, dtype=torch.float32) -> torch.Tensor
 def inverse_warp(source: torch.Tensor, depth: torch.Tensor, T: torch.Tensor, K: torch.Tensor):
     """Synthesise the target view from ``source`` (B, C, H, W) with the target's ``depth`` (B, 1, H, W) and the
     target-to-source pose ``T`` (B, 4, 4); K (B, 3, 3) pixels. Returns (warped (B, C, H, W), valid (B, 1, H, W))
-    where valid marks pixels that project in front of the source camera and inside its image."""
+    where valid marks pixels that project in front of the source camera and within its pixel centres
+    (0 <= u <= W - 1, 0 <= v <= H - 1); outside them the sample is the border pixel (border padding), never a
+    blend with zeros."""
     B, _, H, W = source.shape
     pix = pixel_grid(H, W, source.device, source.dtype)
     cam = (torch.linalg.inv(K) @ pix) * depth.view(B, 1, -1)  # (B, 3, HW) target camera
@@ -63,8 +65,13 @@ def inverse_warp(source: torch.Tensor, depth: torch.Tensor, T: torch.Tensor, K: 
     gx = (2 * uv[:, 0] + 1) / W - 1
     gy = (2 * uv[:, 1] + 1) / H - 1
     grid = torch.stack([gx, gy], -1).view(B, H, W, 2)
-    warped = F.grid_sample(source, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-    valid = ((gx.abs() <= 1) & (gy.abs() <= 1) & (cam_s[:, 2] > 1e-3)).view(B, 1, H, W)
+    warped = F.grid_sample(source, grid, mode="bilinear", padding_mode="border", align_corners=False)
+    # valid: the sample lies between the outermost pixel centres, so bilinear interpolation reads only real
+    # pixels (for align_corners=False, |g| <= 1 would admit the half-pixel band outside the centres)
+    u, v = uv[:, 0], uv[:, 1]
+    tol = 1e-3  # pixels: the round-off of K^-1 K in float32, far below any interpolation weight that matters
+    valid = ((u >= -tol) & (u <= W - 1 + tol) & (v >= -tol) & (v <= H - 1 + tol) & (cam_s[:, 2] > 1e-3))
+    valid = valid.view(B, 1, H, W)
     return warped, valid.to(source.dtype)
 
 
@@ -81,9 +88,14 @@ def fundamental_from_pose(T: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     return Kinv.transpose(-1, -2) @ skew(T[..., :3, 3]) @ T[..., :3, :3] @ Kinv
 
 
-def epipolar_distance(F_: torch.Tensor, p: torch.Tensor, q: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
-    """Distance (pixels) from q (..., N, 2) in the source to the epipolar line F p of p (..., N, 2) in the target."""
+def epipolar_distance(F_: torch.Tensor, p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """Distance (pixels) from q (..., N, 2) in the source to the epipolar line F p of p (..., N, 2) in the target.
+
+    Invariant to the scale of F (so to the length of t in ``fundamental_from_pose``): F is divided by its
+    Frobenius norm first and the line norm is only guarded against exact zero, never offset by a constant."""
+    F_ = F_ / F_.flatten(-2).norm(dim=-1).clamp(min=torch.finfo(F_.dtype).tiny)[..., None, None]
     ph = torch.cat([p, torch.ones_like(p[..., :1])], -1)
     qh = torch.cat([q, torch.ones_like(q[..., :1])], -1)
     lines = ph @ F_.transpose(-1, -2)  # (..., N, 3) = (F p)^T
-    return (lines * qh).sum(-1).abs() / (lines[..., :2].norm(dim=-1) + eps)
+    norm = lines[..., :2].norm(dim=-1).clamp(min=torch.finfo(F_.dtype).tiny)
+    return (lines * qh).sum(-1).abs() / norm

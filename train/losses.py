@@ -35,19 +35,28 @@ def image_loss(target: torch.Tensor, warped: torch.Tensor, alpha: float = 0.85) 
 
 
 def percentile_mask(loss: torch.Tensor, valid: torch.Tensor, p: float = 0.99) -> torch.Tensor:
-    """Mask (B, 1, H, W): valid pixels whose loss is at most the p-quantile of the image's valid losses."""
+    """Mask (B, 1, H, W): valid pixels whose loss is at most the p-quantile of the image's valid losses.
+
+    The quantile is the k-th smallest valid loss, k = max(1, round(p * n_valid)) per image, found on the
+    loss's device by one sort (invalid pixels sorted last as +inf), in float32, with no copy to the host."""
     if p >= 1.0:
         return valid
-    out = torch.zeros_like(valid)
-    flat_l, flat_v = loss.detach().flatten(1), valid.flatten(1) > 0
-    for b in range(loss.shape[0]):
-        vals = flat_l[b][flat_v[b]]
-        if vals.numel() == 0:
-            continue
-        k = max(1, int(round(p * vals.numel())))  # keep the k smallest: exactly the top (1 - p) dropped
-        thr = torch.kthvalue(vals.float().cpu(), k).values.to(loss.dtype).to(loss.device)
-        out.view(out.shape[0], -1)[b] = (flat_v[b] & (flat_l[b] <= thr)).to(out.dtype)
-    return out
+    flat_l = loss.detach().float().flatten(1)
+    flat_v = valid.flatten(1) > 0
+    n = flat_v.sum(1)
+    ordered = torch.where(flat_v, flat_l, torch.full_like(flat_l, float("inf"))).sort(1).values
+    k = (p * n.to(torch.float64)).round().to(torch.long).clamp(min=1)
+    thr = ordered.gather(1, (k - 1).clamp(max=flat_l.shape[1] - 1)[:, None])
+    keep = flat_v & (flat_l <= thr) & (n[:, None] > 0)
+    return keep.view_as(valid).to(valid.dtype)
+
+
+def window_valid(valid: torch.Tensor, size: int = 3) -> torch.Tensor:
+    """Pixels whose whole size x size window is valid (an erosion of ``valid``, (B, 1, H, W) in {0, 1}), so
+    that the SSIM term never sees a window that touches an invalid (out-of-view) pixel. Windows running over
+    the image edge count their in-image pixels only, as the SSIM's reflection padding does."""
+    r = size // 2
+    return -F.max_pool2d(-F.pad(valid, (r, r, r, r), mode="replicate"), size, 1)
 
 
 def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -73,12 +82,17 @@ def geometric_loss(T: torch.Tensor, K: torch.Tensor, matches: torch.Tensor, vali
     return (d * v).sum() / v.sum().clamp(min=1.0)
 
 
+def unit(t: torch.Tensor) -> torch.Tensor:
+    """t / |t| along the last axis, exact for every length (the norm is only guarded against zero)."""
+    return t / t.norm(dim=-1, keepdim=True).clamp(min=torch.finfo(t.dtype).tiny)
+
+
 def pose_prior_loss(T_pred: torch.Tensor, T_weak: torch.Tensor, valid: torch.Tensor, w_r: float = 1.0,
                     w_t: float = 1.0) -> torch.Tensor:
     """w_r ||euler_pred - euler_weak|| + w_t ||t_pred/|t_pred| - t_weak/|t_weak| ||, mean over valid samples."""
     r = (matrix_to_euler(T_pred[..., :3, :3]) - matrix_to_euler(T_weak[..., :3, :3])).norm(dim=-1)
-    tp = T_pred[..., :3, 3] / (T_pred[..., :3, 3].norm(dim=-1, keepdim=True) + 1e-8)
-    tw = T_weak[..., :3, 3] / (T_weak[..., :3, 3].norm(dim=-1, keepdim=True) + 1e-8)
+    tp = unit(T_pred[..., :3, 3])
+    tw = unit(T_weak[..., :3, 3])
     per = w_r * r + w_t * (tp - tw).norm(dim=-1)
     v = valid.to(per.dtype)
     return (per * v).sum() / v.sum().clamp(min=1.0)

@@ -20,7 +20,8 @@ VARIANTS = {
     "baseline_mask": dict(use_mask=True, w_geo=0.0, w_pose=0.0, pose_source="network"),
     "pairwise_matching": dict(use_mask=True, w_geo=0.001, w_pose=0.0, pose_source="network"),
     "prior_weak_pose": dict(use_mask=True, w_geo=0.0, w_pose=0.1, pose_source="network"),
-    "direct_weak_pose": dict(use_mask=True, w_geo=0.0, w_pose=0.0, pose_source="weak"),
+    "direct_weak_pose": dict(use_mask=True, w_geo=0.0, w_pose=0.0, pose_source="weak", depth_normalization="none",
+                             init_depth=10.0),
 }
 
 
@@ -41,6 +42,13 @@ class Options:
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])
     min_depth: float = opt(0.1, "lower bound of the predicted depth (sigmoid range), metres")
     max_depth: float = opt(100.0, "upper bound of the predicted depth, metres")
+    depth_normalization: str = opt("mean", "depth the warp uses: mean = 1 / (disp / mean(disp)) per image (the "
+                                   "original code's, scale-free); none = the network's depth (Direct-Weak-Pose, "
+                                   "metric weak poses)", choices=["mean", "none"])
+    init_depth: float = opt(0.0, "initial depth of the decoder everywhere, metres (0 = default initialisation; "
+                            "Direct-Weak-Pose: 10 m, the metric range of a driving scene)")
+    pose_rotation_scale: float = opt(0.01, "factor on the pose network's Euler angles (radians; SfMLearner: 0.01)")
+    pose_translation_scale: float = opt(0.01, "factor on the pose network's translation (the warp depth's units)")
     # loss
     alpha: float = opt(0.85, "SSIM weight in the image loss")
     use_mask: bool = opt(True, "percentile mask on the image loss (set by the variant)")
@@ -59,7 +67,9 @@ class Options:
     beta2: float = opt(0.999, "Adam beta2")
     max_steps: int = opt(200000, "optimizer steps to train")
     seed: int = opt(0, "seed of weights, sampling order and match sampling")
-    amp: bool = opt(False, "mixed precision (bfloat16 autocast) on CUDA")
+    precision: str = opt("fp32", "networks' forward passes: fp32, bf16 (autocast; warp, mask and losses stay "
+                         "float32) or auto (bf16 where the device has bfloat16 units: a CUDA GPU or a CPU with "
+                         "AMX / AVX-512 BF16)", choices=["auto", "fp32", "bf16"])
     device: str = opt("auto", "auto (CUDA if present, else CPU), cpu or cuda")
     threads: int = opt(0, "CPU threads for torch (0 = torch's default)")
     # logging and checkpoints

@@ -12,7 +12,6 @@ training continues to the same weights.
 from __future__ import annotations
 
 import csv
-import math
 import os
 import sys
 import time
@@ -23,7 +22,7 @@ import torch
 
 from . import distributed
 from .data import Augment, SnippetDataset
-from .model import DepthPoseModel, batch_losses
+from .model import DepthPoseModel, batch_losses, terms_to_floats
 from .options import Options, dump, parse_options
 
 CHECKPOINT = "checkpoint.pt"
@@ -34,6 +33,19 @@ RUNTIME_OPTIONS = {"max_steps", "log_every", "val_every", "checkpoint_every", "o
 
 class TrainingError(RuntimeError):
     pass
+
+
+def resolve_precision(name: str, device: torch.device) -> str:
+    """fp32 or bf16: ``auto`` is bf16 on CUDA GPUs that support it and on CPUs with bfloat16 matrix units."""
+    if name != "auto":
+        return name
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "fp32"
+    return "bf16" if ("amx_bf16" in flags or "avx512_bf16" in flags) else "fp32"
 
 
 def pick_device(name: str) -> torch.device:
@@ -126,13 +138,14 @@ def validate(model, ds: SnippetDataset, opts: Options, device, max_items: int = 
     for k0 in range(0, len(idx), opts.batch_size):
         batch = {k: v.to(device) for k, v in collate([ds[int(i)] for i in idx[k0:k0 + opts.batch_size]]).items()}
         _, terms = batch_losses(model, batch, opts)
-        rows.append(terms)
+        rows.append(terms_to_floats(terms))
         if "gt_pose" in batch and model.pose is not None:
             T = model.poses(batch["target"], batch["sources"])
             gt = batch["gt_pose"]
-            # translation error after a least-squares scale per snippet (the predicted scale is arbitrary)
+            # translation error after a least-squares scale per snippet (the predicted scale is arbitrary;
+            # never negative, so a reversed motion scores as badly as no motion at all)
             tp, tg = T[..., :3, 3], gt[..., :3, 3]
-            s = (tp * tg).sum((1, 2)) / (tp * tp).sum((1, 2)).clamp(min=1e-12)
+            s = ((tp * tg).sum((1, 2)) / (tp * tp).sum((1, 2)).clamp(min=1e-12)).clamp(min=0)
             pose_err.append((s[:, None, None] * tp - tg).norm(dim=-1).mean(1))
     model.train()
     out = {f"val_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}
@@ -170,6 +183,8 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
     if ctx.world > 1:
         model = distributed.convert_batchnorm(model, device)
     model = model.to(device)
+    model.precision = resolve_precision(opts.precision, device)
+    log(f"networks run in {model.precision} on {device}")
     optim = torch.optim.Adam(model.parameters(), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
     step = 0
     resumed_rows = ([], [])
@@ -201,9 +216,9 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
     sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps, ctx.rank, ctx.world)
     loader = torch.utils.data.DataLoader(EpochDataset(ds), batch_sampler=sampler, num_workers=opts.num_workers,
                                          collate_fn=collate, persistent_workers=False)
+    start_step = step
     log_path, val_path = out / "log.csv", out / "val.csv"
     log_rows, val_rows = [list(r) for r in resumed_rows]  # the CSVs are rewritten from the checkpoint's copy
-    use_amp = opts.amp and device.type == "cuda"
 
     def checkpoint(at):
         if not ctx.main:
@@ -230,19 +245,26 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
     t0 = time.perf_counter()
     for batch in loader:
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_amp):
-            loss, terms = runner(batch) if ctx.world > 1 else batch_losses(model, batch, opts)
-        check = loss.detach().clone()
-        if ctx.world > 1:  # every process must stop together, or the others would wait for its gradients
-            torch.distributed.all_reduce(check)
-        if not math.isfinite(check.item()):
-            raise TrainingError(f"step {step}: loss is {loss.item()} (terms {terms}); the last good checkpoint "
-                                f"{ck_path if ck_path.exists() else '(none yet)'} is kept")
+        loss, terms = runner(batch) if ctx.world > 1 else batch_losses(model, batch, opts)
         optim.zero_grad(set_to_none=True)
         loss.backward()
+        # a non-finite loss skips the update on the device (no host sync); it is raised at the next log step
+        finite = torch.isfinite(loss.detach()).float()
+        if ctx.world > 1:  # every process must skip and stop together
+            torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
+        bad_steps = finite if step == start_step else torch.minimum(bad_steps, finite)
+        for p in model.parameters():
+            if p.grad is not None:
+                p.grad.mul_(finite).nan_to_num_(0.0)
         optim.step()
         step += 1
+        if step % opts.log_every == 0 or step % opts.checkpoint_every == 0 or step == opts.max_steps:
+            if bad_steps.item() < 1.0:
+                raise TrainingError(f"a loss between steps {max(start_step, step - opts.log_every)} and {step} is "
+                                    f"not finite (terms {terms_to_floats(terms)}); the last good checkpoint "
+                                    f"{ck_path if ck_path.exists() else '(none yet)'} is kept")
         if step % opts.log_every == 0 or step == opts.max_steps:
+            terms = terms_to_floats(terms)
             log_rows.append(dict(step=step, seconds=round(time.perf_counter() - t0, 3), **terms))
             if board is not None:
                 for k, v in terms.items():
@@ -252,7 +274,7 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
             if board is not None:
                 for k, v in val_rows[-1].items():
                     board.add_scalar(f"val/{k}", v, step)
-        bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
+            bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
         bar.update(1)
         if step % opts.checkpoint_every == 0 or step == opts.max_steps:
             checkpoint(step)

@@ -8,6 +8,8 @@ encoder feature of that scale, 3x3 conv + ELU; a 3x3 conv + sigmoid gives the di
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -29,6 +31,20 @@ class DepthDecoder(nn.Module):
             skip = self.num_ch_enc[i - 1] if i > 0 else 0
             self.up1.append(conv_elu(num_ch_dec[i] + skip, num_ch_dec[i]))
         self.disp = nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(num_ch_dec[0], 1, 3))
+
+    def init_depth(self, depth: float, min_depth: float, max_depth: float) -> None:
+        """Start at ``depth`` (metres) everywhere: the disparity head's bias is set to the logit of that depth's
+        sigmoid value and its weights shrunk 10x (0 = keep PyTorch's default initialisation)."""
+        if not depth:
+            return
+        if not min_depth < depth < max_depth:
+            raise ValueError(f"init_depth {depth} must lie in (min_depth, max_depth) = ({min_depth}, {max_depth})")
+        lo, hi = 1.0 / max_depth, 1.0 / min_depth
+        s = (1.0 / depth - lo) / (hi - lo)
+        conv = self.disp[1]
+        with torch.no_grad():
+            conv.weight.mul_(0.1)
+            conv.bias.fill_(math.log(s / (1.0 - s)))
 
     def forward(self, feats: list[torch.Tensor]) -> torch.Tensor:
         """Sigmoid disparity (B, 1, H, W) at the input resolution (twice the first feature map)."""

@@ -1,0 +1,108 @@
+"""Learning curve of one training setting: depth and pose metrics on a held-out sequence against steps.
+
+Trains in stages (the trainer resumes exactly from its checkpoint), and after each stage predicts the test
+sequence and evaluates it with the workflow's own metrics (``train.evaluate``): Abs Rel and delta < 1.25
+(median scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE and the full trajectory's
+median error after Sim(3). Prints one table row per stage, the constant-depth and untrained references first,
+and writes ``curve.json`` and ``curve.png`` in --out.
+
+    python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
+        --train-caches results/synthetic/0{0,1}/train_cache.h5 --test-cache results/synthetic/03/train_cache.h5 \\
+        -- --config train/configs/cpu_small.yaml --variant pairwise_matching
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from train.evaluate import evaluate_predictions, load_cache_arrays  # noqa: E402
+from train.infer import predict  # noqa: E402
+from train.model import DepthPoseModel  # noqa: E402
+from train.options import parse_options  # noqa: E402
+from train.trainer import load_model, resolve_precision, train  # noqa: E402
+
+
+def row(name, steps, seconds, m):
+    d, b = m.get("depth", {}), m.get("depth_border", {})
+    sn, full = m.get("snippet_ate", {}), m.get("full_trajectory", {})
+    return dict(name=name, steps=steps, seconds=seconds, abs_rel=d.get("abs_rel"), a1=d.get("a1"),
+                border=b.get("border_abs_rel"), interior=b.get("interior_abs_rel"), snippet_ate=sn.get("mean"),
+                full_median=full.get("median"))
+
+
+def fmt(r):
+    cells = [f"{r['name']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
+    for k in ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median"):
+        v = r[k]
+        cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
+    return " ".join(cells)
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    own, _, rest = (argv[:argv.index("--")], None, argv[argv.index("--") + 1:]) if "--" in argv else (argv, None, [])
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True, help="folder of the run, curve.json and curve.png")
+    p.add_argument("--steps", type=int, nargs="+", required=True, help="evaluate after these step counts")
+    p.add_argument("--train-caches", nargs="+", required=True, help="train_cache.h5 files to train on")
+    p.add_argument("--val-caches", nargs="*", default=[], help="train_cache.h5 files to validate on")
+    p.add_argument("--test-cache", type=Path, required=True, help="train_cache.h5 of the held-out sequence")
+    a = p.parse_args(own)
+    gt = load_cache_arrays(a.test_cache)
+    rows = []
+    header = " ".join(f"{h:>{w}}" for h, w in (("what", 12), ("steps", 6), ("seconds", 7), ("abs_rel", 10),
+                                                ("d<1.25", 10), ("border", 10), ("interior", 10),
+                                                ("snippetATE", 10), ("full_med_m", 10)))
+    print(header, flush=True)
+    const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
+    rows.append(row("constant", 0, 0.0, const))
+    print(fmt(rows[-1]), flush=True)
+    t0 = time.perf_counter()
+    for k, steps in enumerate(sorted(a.steps)):
+        opts = parse_options(rest + ["--train-caches", *a.train_caches, "--out-dir", str(a.out),
+                                     "--max-steps", str(steps)] + (["--val-caches", *a.val_caches] if a.val_caches else []))
+        if k == 0:
+            torch.manual_seed(opts.seed)
+            untrained = DepthPoseModel(opts, 2).eval()
+            untrained.precision = resolve_precision(opts.precision, torch.device("cpu"))
+            rows.append(row("untrained", 0, 0.0, evaluate_predictions(predict(untrained, a.test_cache), gt)))
+            print(fmt(rows[-1]), flush=True)
+        train(opts, log=lambda m: None)
+        model = load_model(a.out / "weights.pt")
+        model.precision = resolve_precision(opts.precision, torch.device("cpu"))
+        pred = predict(model, a.test_cache)
+        rows.append(row("trained", steps, time.perf_counter() - t0, evaluate_predictions(pred, gt)))
+        print(fmt(rows[-1]), flush=True)
+    (a.out / "curve.json").write_text(json.dumps(dict(options=rest, rows=rows), indent=1) + "\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = [r for r in rows if r["name"] == "trained"]
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
+    for axis, key, title in ((ax[0], "abs_rel", "Abs Rel (03)"), (ax[1], "snippet_ate", "snippet ATE, m"),
+                             (ax[2], "full_median", "full trajectory median, m")):
+        axis.plot([r["steps"] for r in tr], [r[key] for r in tr], "o-", label="trained")
+        for ref, style in (("constant", "k--"), ("untrained", "r:")):
+            v = next((r[key] for r in rows if r["name"] == ref), None)
+            if v is not None:
+                axis.axhline(v, color=style[0], linestyle=style[1:], label=ref)
+        axis.set_title(title)
+        axis.set_xlabel("steps")
+        axis.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(a.out / "curve.png", dpi=90)
+
+
+if __name__ == "__main__":
+    main()
