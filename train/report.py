@@ -2,18 +2,26 @@
 
 Every number is read from the evaluation JSON files (``results/train/{dataset}/{run}/eval/{sequence}.json``),
 the weak-pose trajectories and the training runs' saved options; nothing is typed by hand. Each row says the
-dataset, the split and sequences, the protocol, the steps trained and the device.
+dataset, the split and sequences, the protocol, the steps trained and the device. Beside the networks stand
+the references they must beat, each named by what it is: a constant depth per image (median-scaled), the
+networks as training starts (freshly initialised with the run's options and seed), the weak poses, the
+ground-truth poses (zero error: the protocols' sanity row) and a straight line at constant speed.
+
+With ``--ablation`` the runs are also grouped over seeds (the run name without its ``@seed=N`` part): mean ±
+std over seeds, and the paper's claims checked on these numbers.
 
     python -m train.report --out results/report.md --runs RUN_DIR [RUN_DIR ...] --caches CACHE [...] \
-        --weak WEAK_TXT [...] [--external NAME=KITTI_FILE ...]
+        --weak WEAK_TXT [...] [--external NAME=KITTI_FILE ...] [--ablation]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import re
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +37,18 @@ DEPTH_COLS = [("abs_rel", "Abs Rel"), ("sq_rel", "Sq Rel"), ("rmse", "RMSE"), ("
               ("a1", "δ<1.25"), ("a2", "δ<1.25²"), ("a3", "δ<1.25³")]
 
 
+TABLE1_KEY = ("depth_full_resolution", "disparity_resized_cap80")  # the protocol of Table I and the ablation
+TABLE2_KEYS = ("depth", "depth_cap50", TABLE1_KEY, ("depth_full_resolution", "disparity_resized_cap50"),
+               ("depth_full_resolution", "depth_resized_cap80"))
+CONSTANT_DEPTH = "constant depth (median-scaled)"
+INITIAL = "(initial networks, as training starts)"
+
+
 def run_info(run_dir: Path) -> dict:
     w = torch.load(run_dir / "weights.pt", map_location="cpu", weights_only=False)
     o = w["options"]
-    return dict(run=run_dir.name, dataset=run_dir.parent.name, steps=w.get("steps", o["max_steps"]),
+    return dict(run=run_dir.name, group=re.sub(r"@seed=\d+", "", run_dir.name), seed=o["seed"],
+                dataset=run_dir.parent.name, steps=w.get("steps", o["max_steps"]),
                 device=w.get("device_name", w.get("device", "?")), encoder=f"ResNet-{o['num_layers']}",
                 variant=o["variant"], has_pose=w["pose"] is not None)
 
@@ -51,31 +67,127 @@ def _lookup(d: dict, key):
     return d
 
 
+def constant_key(key):
+    """Where an evaluation JSON keeps the constant-depth reference of the depth protocol at ``key``: the same
+    ground truth and cap (a constant resized is the same constant: both resize protocols share one)."""
+    if isinstance(key, tuple):
+        return ("constant_depth_full_resolution", "cap" + key[1].rsplit("cap", 1)[1])
+    return "constant_depth" + key[len("depth"):]
+
+
+def mean_depth(ev: dict, which: str, key) -> dict | None:
+    """Image-weighted means over the test sequences of the depth metrics at ``key`` (a name or a path of names)
+    in ``ev[sequence][which]``, with the first sequence's protocol fields; None where no sequence has them."""
+    ms = [m for m in (_lookup(e.get(which), key) for e in ev.values()) if m and m.get("images")]
+    if not ms:
+        return None
+    n = sum(m["images"] for m in ms)
+    return dict(ms[0], images=n, **{c: sum(m[c] * m["images"] for m in ms) / n for c, _ in DEPTH_COLS})
+
+
+def depth_protocol(m: dict) -> str:
+    if "resize" in m:
+        where = f"full resolution {m['resolution']}, {m['resize']} resized"
+    elif "resolution" in m:
+        where = f"full resolution {m['resolution']}"
+    else:
+        where = "training resolution"
+    crop = ", Garg crop" if m.get("garg_crop") else ""
+    return f"median scaling, cap {m['cap_m']:.0f} m{crop}, {where}, {m['images']} images"
+
+
+def first_run_per_dataset(runs) -> dict:
+    out = {}
+    for r in runs:
+        out.setdefault(r["dataset"], r)
+    return out
+
+
 def depth_table(runs, evals, key="depth") -> list[str]:
-    """One row per run: image-weighted means over the test sequences of the metrics at ``key`` (a name or a
-    path of names in the evaluation JSON)."""
+    """Rows at the protocol ``key`` (a name or a path of names in the evaluation JSON), image-weighted means over
+    the test sequences: each run, each run's initial networks, and the constant depth of each dataset."""
     head = "| run | dataset | split (sequences) | protocol | steps | device | " + " | ".join(c for _, c in DEPTH_COLS) + " |"
     lines = [head, "|" + "---|" * (6 + len(DEPTH_COLS))]
-    for r in runs:
+
+    def row(name, dataset, ev, m, steps, device):
+        seqs = ", ".join(k.split("/")[1] for k in ev)
+        lines.append(f"| {name} | {dataset} | test ({seqs}) | {depth_protocol(m)} | {steps} | {device} | "
+                     + " | ".join(f"{m[c]:.3f}" for c, _ in DEPTH_COLS) + " |")
+
+    for which in ("trained", "untrained"):
+        for r in runs:
+            ev = evals[r["path"]]
+            m = mean_depth(ev, which, key)
+            if m is None:
+                continue
+            if which == "trained":
+                row(r["run"], r["dataset"], ev, m, r["steps"], r["device"])
+            else:
+                row(f"{r['run']} {INITIAL}", r["dataset"], ev, m, 0, "-")
+    for dataset, r in first_run_per_dataset(runs).items():
         ev = evals[r["path"]]
-        ms = [m for m in (_lookup(e["trained"], key) for e in ev.values()) if m and m.get("images")]
-        if not ms:
-            continue
-        n = sum(m["images"] for m in ms)
-        vals = {c: sum(m[c] * m["images"] for m in ms) / n for c, _ in DEPTH_COLS}
-        cap = ms[0]["cap_m"]
-        where = (f"full resolution {ms[0]['resolution']}, {ms[0]['resize']} resized" if "resize" in ms[0]
-                 else "training resolution")
-        crop = ", Garg crop" if ms[0].get("garg_crop") else ""
-        proto = f"median scaling, cap {cap:.0f} m{crop}, {where}, {n} images"
-        lines.append(f"| {r['run']} | {r['dataset']} | test ({', '.join(k.split('/')[1] for k in ev)}) | {proto} | {r['steps']} | {r['device']} | "
-                     + " | ".join(f"{vals[c]:.3f}" for c, _ in DEPTH_COLS) + " |")
+        m = mean_depth(ev, "trained", constant_key(key))
+        if m is not None:
+            row(CONSTANT_DEPTH, dataset, ev, m, "-", "-")
     return lines
 
 
+def border_table(runs, evals) -> list[str]:
+    """Abs Rel of the outer pixels and of the interior of each trained run's depth (training resolution, the
+    cap of ``depth``), image-weighted over the test sequences."""
+    lines = ["| run | dataset | border width (px) | border Abs Rel | interior Abs Rel |", "|---|---|---|---|---|"]
+    for r in runs:
+        parts = [(e["trained"]["depth_border"], e["trained"]["depth"]["images"]) for e in evals[r["path"]].values()
+                 if "depth_border" in e.get("trained", {})]
+        if not parts:
+            continue
+        n = sum(w for _, w in parts)
+        border = sum(b["border_abs_rel"] * w for b, w in parts) / n
+        interior = sum(b["interior_abs_rel"] * w for b, w in parts) / n
+        lines.append(f"| {r['run']} | {r['dataset']} | {parts[0][0]['border_px']} | {border:.3f} | {interior:.3f} |")
+    return lines
+
+
+def weak_label(path: Path) -> str:
+    """``weak poses (SOURCE)``: the source of the 3D points (stereo, depth, mono) as weak_poses_eval.json beside
+    the trajectory file records it."""
+    return f"weak poses ({json.loads(path.with_name('weak_poses_eval.json').read_text())['source']})"
+
+
+def straight_line(gt: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) poses that start at the first ground-truth pose and move, never turning, along the mean of the
+    ground truth's frame-to-frame displacements at its mean speed (metres per frame): the trajectory of a pose
+    network that learned the forward motion and no turns."""
+    steps = np.diff(gt[:, :3, 3], axis=0)
+    direction = steps.mean(0) / max(np.linalg.norm(steps.mean(0)), 1e-12)
+    speed = np.linalg.norm(steps, axis=1).mean()
+    out = np.repeat(gt[:1], len(gt), axis=0)
+    out[:, :3, 3] = gt[0, :3, 3] + np.arange(len(gt))[:, None] * speed * direction
+    return out
+
+
+def straight_line_full(gt: np.ndarray) -> dict:
+    """The full protocol's translation error (metres) of any straight line at constant speed, ``straight_line``'s
+    included: its Sim(3) alignment maps frame k to t + k u for any vector u, so the best alignment is the least-
+    squares fit of the ground-truth positions by t + k u (Umeyama's solution is not unique for collinear points:
+    the rotation about the line is free)."""
+    frames = np.stack([np.ones(len(gt)), np.arange(len(gt))], axis=1)
+    fit, *_ = np.linalg.lstsq(frames, gt[:, :3, 3], rcond=None)
+    err = np.linalg.norm(gt[:, :3, 3] - frames @ fit, axis=1)
+    return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err ** 2))))
+
+
 def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
+    """Each run and its initial networks (their predicted snippets), then for each test sequence the reference
+    trajectories: the weak poses, the ground truth itself, the straight line; external files on the first."""
     lines = ["| trajectory | dataset | sequence | steps | device | snippet ATE (m), protocol snippet3 | "
              "full: median (m) | full: RMSE (m) |", "|---|---|---|---|---|---|---|---|"]
+
+    def row(name, seq, steps, device, sn, full):
+        ds, s = seq.split("/")
+        lines.append(f"| {name} | {ds} | {s} | {steps} | {device} | {sn['mean']:.4f} ± {sn['std']:.4f} | "
+                     f"{full['median']:.3f} | {full['rmse']:.3f} |")
+
     for r in runs:
         if not r["has_pose"]:
             continue
@@ -84,23 +196,169 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
                 t = e.get(which, {})
                 if "snippet_ate" not in t:
                     continue
-                name = r["run"] if which == "trained" else f"{r['run']} (untrained networks)"
-                lines.append(f"| {name} | {r['dataset']} | {seq.split('/')[1]} | {r['steps'] if which == 'trained' else 0} | "
-                             f"{r['device']} | {t['snippet_ate']['mean']:.4f} ± {t['snippet_ate']['std']:.4f} | "
-                             f"{t['full_trajectory']['median']:.3f} | {t['full_trajectory']['rmse']:.3f} |")
-    for label, path in list(weak.items()) + list(external.items()):
-        key = seq_key(path) if label.startswith("weak") else next(iter(gt_by_seq), None)
-        if key not in gt_by_seq:
-            continue
-        gt = gt_by_seq[key]
-        est = read_poses_file(path)
-        if len(est) != len(gt):
-            continue
-        sn = evaluate_traj(gt, est, protocol="snippet3")
-        full = evaluate_traj(gt, est, align="sim3", protocol="full")
-        ds, seq = key.split("/")
-        lines.append(f"| {label} | {ds} | {seq} | - | CPU (geometry) | {sn['mean']:.4f} ± {sn['std']:.4f} | "
-                     f"{full['median']:.3f} | {full['rmse']:.3f} |")
+                if which == "trained":
+                    row(r["run"], seq, r["steps"], r["device"], t["snippet_ate"], t["full_trajectory"])
+                else:
+                    row(f"{r['run']} {INITIAL}", seq, 0, "-", t["snippet_ate"], t["full_trajectory"])
+
+    def reference(label, seq, est, device):
+        gt = gt_by_seq.get(seq)
+        if gt is not None and len(est) == len(gt):
+            row(label, seq, "-", device, evaluate_traj(gt, est, protocol="snippet3"),
+                evaluate_traj(gt, est, align="sim3", protocol="full"))
+
+    for seq, gt in gt_by_seq.items():
+        for label, path in weak:
+            if seq_key(path) == seq:
+                reference(label, seq, read_poses_file(path), "CPU (geometry)")
+        reference("ground-truth poses", seq, gt, "-")
+        line = evaluate_traj(gt, straight_line(gt), protocol="snippet3")
+        row("straight line at constant speed", seq, "-", "-", line, straight_line_full(gt))
+    for label, path in external.items():
+        reference(label, next(iter(gt_by_seq), None), read_poses_file(path), "-")
+    return lines
+
+
+# ablation column -> (heading, decimals, which side is better)
+SUMMARY_COLS = {"abs_rel": ("Abs Rel", 3, "lower"), "a1": ("δ<1.25", 3, "higher"),
+                "snippet_ate": ("snippet ATE (m)", 4, "lower"), "full_median": ("full: median (m)", 3, "lower")}
+CLAIMS = [
+    ("(a) the mask helps", "baseline_mask", "baseline_nomask", ("abs_rel", "snippet_ate")),
+    ("(b) Pairwise-Matching beats the baseline", "pairwise_matching", "baseline_mask", ("abs_rel", "snippet_ate")),
+    ("(c) Pairwise-Matching beats Prior-Weak-Pose", "pairwise_matching", "prior_weak_pose", ("abs_rel", "snippet_ate")),
+    ("(c) Pairwise-Matching beats Direct-Weak-Pose (no pose network: depth only)", "pairwise_matching",
+     "direct_weak_pose", ("abs_rel",)),
+]
+
+
+def run_summary(ev: dict, which: str) -> dict:
+    """A run's ablation numbers on the test sequences (None where not measured): Abs Rel and δ<1.25 at Table
+    I's protocol (image-weighted), the snippet ATE (metres, snippet-weighted mean) and the full trajectory's
+    median error (metres, mean over the sequences)."""
+    depth = mean_depth(ev, which, TABLE1_KEY)
+    poses = [e[which] for e in ev.values() if "snippet_ate" in e.get(which, {})]
+    snippets = sum(p["snippet_ate"]["snippets"] for p in poses)
+    return dict(abs_rel=None if depth is None else depth["abs_rel"], a1=None if depth is None else depth["a1"],
+                snippet_ate=sum(p["snippet_ate"]["mean"] * p["snippet_ate"]["snippets"] for p in poses) / snippets
+                if poses else None,
+                full_median=float(np.mean([p["full_trajectory"]["median"] for p in poses])) if poses else None)
+
+
+def seed_stats(values) -> dict | None:
+    """mean, std over seeds (ddof=1; None with one value) and n of the measured values; None if none is."""
+    v = [x for x in values if x is not None]
+    if not v:
+        return None
+    return dict(mean=float(np.mean(v)), std=float(np.std(v, ddof=1)) if len(v) > 1 else None, n=len(v))
+
+
+def seed_groups(runs, evals, which="trained") -> dict:
+    """(dataset, run name without ``@seed=N``) -> dict(runs, seeds, and ``seed_stats`` of each summary column)."""
+    members = {}
+    for r in runs:
+        members.setdefault((r["dataset"], r["group"]), []).append(r)
+    out = {}
+    for key, rs in members.items():
+        per = [run_summary(evals[r["path"]], which) for r in rs]
+        out[key] = dict(runs=rs, seeds=[r["seed"] for r in rs],
+                        **{c: seed_stats([p[c] for p in per]) for c in SUMMARY_COLS})
+    return out
+
+
+def format_stat(s: dict | None, digits: int) -> str:
+    if s is None:
+        return "not measured"
+    if s["std"] is None:
+        return f"{s['mean']:.{digits}f} (n=1, no std)"
+    return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
+
+
+def seed_tables(runs, evals) -> list[str]:
+    """The grouped table (mean ± std over seeds, trained and initial networks, the constant depth) and the
+    per-seed rows."""
+    cols = " | ".join(name for name, _, _ in SUMMARY_COLS.values())
+    lines = [f"| runs (seeds pooled) | dataset | n | seeds | {cols} |", "|" + "---|" * (4 + len(SUMMARY_COLS))]
+    for which, suffix in (("trained", ""), ("untrained", f" {INITIAL}")):
+        for (dataset, group), g in seed_groups(runs, evals, which).items():
+            lines.append(f"| {group}{suffix} | {dataset} | {len(g['runs'])} | {', '.join(map(str, g['seeds']))} | "
+                         + " | ".join(format_stat(g[c], d) for c, (_, d, _) in SUMMARY_COLS.items()) + " |")
+    for dataset, r in first_run_per_dataset(runs).items():
+        m = mean_depth(evals[r["path"]], "trained", constant_key(TABLE1_KEY))
+        if m is not None:
+            cells = [f"{m[c]:.{d}f}" if c in m else "-" for c, (_, d, _) in SUMMARY_COLS.items()]
+            lines.append(f"| {CONSTANT_DEPTH} | {dataset} | - | - | " + " | ".join(cells) + " |")
+    lines += ["", "Per seed:", "", f"| run | dataset | seed | steps | device | {cols} |",
+              "|" + "---|" * (5 + len(SUMMARY_COLS))]
+    for r in runs:
+        s = run_summary(evals[r["path"]], "trained")
+        cells = ["not measured" if s[c] is None else f"{s[c]:.{d}f}" for c, (_, d, _) in SUMMARY_COLS.items()]
+        lines.append(f"| {r['run']} | {r['dataset']} | {r['seed']} | {r['steps']} | {r['device']} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
+def compare(better: dict | None, other: dict | None, metric: str) -> dict:
+    """One claim on one metric: ``better``'s mean over seeds against ``other``'s. difference = better - other
+    (metric units); in pooled std = difference / sqrt((s1² + s2²) / 2), None without two stds."""
+    a, b = (better or {}).get(metric), (other or {}).get(metric)
+    if a is None or b is None:
+        return dict(verdict="not measured", difference=None, pooled=None, n=None)
+    diff = a["mean"] - b["mean"]
+    lower = SUMMARY_COLS[metric][2] == "lower"
+    pooled = math.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2) if a["std"] is not None and b["std"] is not None else None
+    return dict(verdict="holds" if (diff < 0 if lower else diff > 0) else "does not hold", difference=diff,
+                pooled=pooled, n=(a["n"], b["n"]))
+
+
+def claim_verdict(rows) -> str:
+    """A claim over its metrics: does not hold if it fails on one, holds if it holds on all, else not measured."""
+    verdicts = [r["verdict"] for r in rows]
+    if "does not hold" in verdicts:
+        return "does not hold"
+    return "holds" if all(v == "holds" for v in verdicts) else "not measured"
+
+
+def claims_section(runs, evals) -> list[str]:
+    """The paper's claims checked on the seed groups of each dataset; every word follows from the numbers."""
+    groups = seed_groups(runs, evals)
+    lines = ["A claim holds on a metric when the claimed-better variant's mean over seeds is better (lower Abs Rel "
+             "and snippet ATE, Table I's depth protocol, the test sequences); difference = claimed-better minus "
+             "other, in the metric's units and in units of the pooled standard deviation sqrt((s1² + s2²) / 2) of "
+             "the two groups (std over seeds, ddof=1).", "",
+             "| claim | dataset | claimed better vs other | metric | difference of means | in pooled std | n | verdict |",
+             "|---|---|---|---|---|---|---|---|"]
+    summary, small, with_std = [], 0, 0
+    for dataset in dict.fromkeys(r["dataset"] for r in runs):
+        for claim, better, other, metrics in CLAIMS:
+            rows = [compare(groups.get((dataset, better)), groups.get((dataset, other)), m) for m in metrics]
+            details = []
+            for metric, c in zip(metrics, rows):
+                name, digits, _ = SUMMARY_COLS[metric]
+                if c["difference"] is None:
+                    details.append(f"{name}: {c['verdict']}")
+                    lines.append(f"| {claim} | {dataset} | {better} vs {other} | {name} | - | - | - | {c['verdict']} |")
+                    continue
+                diff, n = f"{c['difference']:+.{digits}f}", f"{c['n'][0]} vs {c['n'][1]}"
+                if c["pooled"] is None:
+                    units, said = "no std (n=1)", "no std (n=1)"
+                elif c["pooled"] == 0:
+                    units, said = "pooled std 0", "pooled std 0"
+                else:
+                    units = f"{c['difference'] / c['pooled']:+.2f}"
+                    said = f"{units} pooled std"
+                    with_std += 1
+                    small += abs(c["difference"]) < c["pooled"]
+                details.append(f"{name}: {c['verdict']}, {diff}, {said}")
+                lines.append(f"| {claim} | {dataset} | {better} vs {other} | {name} | {diff} | {units} | {n} "
+                             f"| {c['verdict']} |")
+            summary.append(f"- {claim} ({dataset}): **{claim_verdict(rows)}** ({'; '.join(details)}).")
+    lines += [""] + summary + [""]
+    if with_std:
+        lines.append(f"Of the {with_std} measured differences with a pooled std, {small} are smaller than one pooled "
+                     "standard deviation (within the spread over seeds).")
+    else:
+        lines.append("No difference has a pooled standard deviation (one seed per variant): the verdicts do not "
+                     "separate the variants from seed-to-seed noise.")
     return lines
 
 
@@ -141,7 +399,7 @@ def trajectory_figure(runs, preds, weak, gt_by_seq, path: Path) -> str | None:
                 continue
             traj = align_sim3(chain_snippets(p["poses"], p["snippets"], len(gt)), gt)
             ax.plot(traj[:, 0, 3], traj[:, 2, 3], "-", lw=1.2, label=r["run"])
-        for label, wpath in weak.items():
+        for label, wpath in weak:
             if seq_key(wpath) == seq:
                 w = align_sim3(read_poses_file(wpath), gt)
                 ax.plot(w[:, 0, 3], w[:, 2, 3], "--", lw=1.2, label=label)
@@ -185,7 +443,8 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
     return save_figure(fig, path)
 
 
-def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None) -> str:
+def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None,
+          ablation=False) -> str:
     runs = []
     evals, preds = {}, {}
     for d in map(Path, run_dirs):
@@ -202,7 +461,7 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         with open_cache(c, "train_cache") as f:
             if "gt_poses" in f:
                 gt_by_seq[seq] = f["gt_poses"][()]
-    weak = {f"weak poses ({seq_key(w)})": Path(w) for w in weak_files}
+    weak = [(weak_label(Path(w)), Path(w)) for w in weak_files]
     ext = {k: Path(v) for k, v in external.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
     traj_png = trajectory_figure(runs, preds, weak, gt_by_seq, out.with_name(out.stem + "_trajectories.png"))
@@ -211,20 +470,35 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
     machine = f"{platform.machine()}, {os.cpu_count()} CPU cores, torch {torch.__version__}"
     lines = [f"# {title}", "", f"Generated from the metrics files by `train/report.py` on {machine}. Training "
              "device per row. The embedded dataset is synthetic and the runs are short CPU runs: these numbers are "
-             "not comparable with the paper's KITTI figures (see README).", ""]
+             "not comparable with the paper's KITTI figures (see README). Reference rows: "
+             f"\"{CONSTANT_DEPTH}\" predicts one depth for every pixel (what a depth network must beat); \"RUN "
+             f"{INITIAL}\" are the freshly initialised networks of the run (its options and seed), before any step.",
+             ""]
     lines += ["## Table I: ablation (depth, test split)", "", "Depth at the ground truth's full resolution, the "
               "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.", ""]
-    lines += depth_table(runs, evals, ("depth_full_resolution", "disparity_resized_cap80")) + [""]
+    lines += depth_table(runs, evals, TABLE1_KEY) + [""]
     default = [r for r in runs if r["run"] == (default_run or runs[0]["run"])]
-    table2 = depth_table(default, evals)
-    for key in ("depth_cap50", ("depth_full_resolution", "disparity_resized_cap80"),
-                ("depth_full_resolution", "disparity_resized_cap50"), ("depth_full_resolution", "depth_resized_cap80")):
+    table2 = depth_table(default, evals, TABLE2_KEYS[0])
+    for key in TABLE2_KEYS[1:]:
         table2 += depth_table(default, evals, key)[2:]
     lines += ["## Table II: depth", ""] + table2 + [""]
+    lines += ["Border and interior (Abs Rel of the outer pixels and of the rest, training resolution, the same "
+              "median scaling):", ""] + border_table(runs, evals) + [""]
     lines += ["## Table III: pose", "", "Snippet ATE: the field's protocol (3-frame windows, positions relative to the "
               "first frame, one least-squares scale per window; mean ± std). Full: snippet motions averaged and "
-              "chained, Sim(3)-aligned to ground truth, translation error.", ""]
+              "chained, Sim(3)-aligned to ground truth, translation error. The reference trajectories are scored "
+              "over every 3-frame window: the ground truth itself (zero error: the protocols' sanity check) and "
+              "a straight line at the ground truth's mean speed along its mean direction, never turning (the full "
+              "trajectory of a pose network that learned no turns; its Sim(3) alignment is the least-squares line "
+              "fit of the ground truth).", ""]
     lines += pose_rows(runs, evals, weak, ext, gt_by_seq) + [""]
+    if ablation:
+        lines += ["## Ablation over seeds", "", "Runs grouped by name without `@seed=N`: mean ± std over seeds "
+                  "(std with ddof=1; n seeds). Depth at Table I's protocol, image-weighted over the test sequences; "
+                  "snippet ATE snippet-weighted; full: the full trajectory's median error, mean over the test "
+                  "sequences.", ""]
+        lines += seed_tables(runs, evals) + [""]
+        lines += ["## Claims", ""] + claims_section(runs, evals) + [""]
     if traj_png:
         lines += [f"![trajectories]({traj_png})", ""]
     if depth_png:
@@ -241,13 +515,15 @@ def main(argv=None):
     p.add_argument("--out", type=Path, required=True, help="report .md to write (figures beside it)")
     p.add_argument("--runs", nargs="+", required=True, help="training run folders (results/train/DATASET/RUN)")
     p.add_argument("--caches", nargs="+", required=True, help="train_cache.h5 of the test sequences")
-    p.add_argument("--weak", nargs="*", default=[], help="weak_poses.txt of the test sequences")
+    p.add_argument("--weak", nargs="*", default=[], help="weak_poses.txt of the test sequences (the "
+                                                         "weak_poses_eval.json beside each names its source)")
     p.add_argument("--external", nargs="*", default=[], help="NAME=KITTI_FILE extra trajectories (e.g. ORB-SLAM2)")
     p.add_argument("--title", default="Report", help="report title")
     p.add_argument("--default-run", help="run of Table II and the depth figure (default: the first of --runs)")
+    p.add_argument("--ablation", action="store_true", help="add the runs grouped over seeds and the claims")
     a = p.parse_args(argv)
     ext = dict(e.split("=", 1) for e in a.external)
-    build(a.out, a.runs, a.caches, a.weak, ext, a.title, a.default_run)
+    build(a.out, a.runs, a.caches, a.weak, ext, a.title, a.default_run, a.ablation)
 
 
 if __name__ == "__main__":

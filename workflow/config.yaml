@@ -55,6 +55,9 @@ train:
   # give each training job one GPU (Snakemake resource gpu=1: run with --resources gpu=N to limit sharing)
   gpu: false
 ablation:
+  # `snakemake ablation` trains every run with each seed: the first seed, if it is the default 0, as the plain
+  # run name (pairwise_matching), every other as pairwise_matching@seed=N; the report gives mean ± std over seeds
+  seeds: [0, 1, 2]
   # settings swept on top of the default variant by `snakemake ablation`, e.g.
   # sweeps: {mask_percentile: [0.9, 0.95, 0.99], num_matches: [50, 100]}
   sweeps: {}

@@ -31,12 +31,9 @@ VARIANT_NAMES = "baseline_nomask|baseline_mask|pairwise_matching|prior_weak_pose
 
 
 def parse_run(run):
-    """A run is a variant, optionally with one swept setting: ``pairwise_matching@mask_percentile=0.95``."""
-    variant, _, override = run.partition("@")
-    if not override:
-        return variant, {}
-    key, _, value = override.partition("=")
-    return variant, {key: value}
+    """A run is a variant, optionally with settings: ``pairwise_matching@mask_percentile=0.95@seed=1``."""
+    variant, *overrides = run.split("@")
+    return variant, dict(o.split("=", 1) for o in overrides)
 
 
 def run_flags(wildcards):
@@ -47,12 +44,29 @@ def run_flags(wildcards):
     return flags
 
 
-def sweep_runs():
-    """Runs of the ablation: every configured variant, plus each sweep value applied to the default variant."""
+DEFAULT_SEED = 0  # train.options.Options.seed's default: the seed of a run named without @seed=N
+
+
+def seeded_runs(run):
+    """``run`` with each ablation seed: the name itself for the first seed where that seed is the default one,
+    ``run@seed=N`` for the others."""
+    seeds = config["ablation"]["seeds"]
+    return [run if k == 0 and seed == DEFAULT_SEED else f"{run}@seed={seed}" for k, seed in enumerate(seeds)]
+
+
+def ablation_runs():
+    """Runs of the ablation: every configured variant, plus each sweep value applied to the default variant,
+    each trained with every seed of ``ablation.seeds``."""
     runs = list(config["train"]["variants"])
-    for key, values in (config.get("ablation") or {}).get("sweeps", {}).items():
+    for key, values in config["ablation"].get("sweeps", {}).items():
         runs += [f"{config['train']['default_variant']}@{key}={v}" for v in values]
-    return runs
+    return [seeded for run in runs for seeded in seeded_runs(run)]
+
+
+TRAINED_DATASETS = [d for d in DATASETS if trainable(d)]
+# one ablation report per set of trained datasets: the default and the mono-weak-pose manifests keep their own
+ABLATION_NAME = "+".join(TRAINED_DATASETS)
+ABLATION_DIR = f"results/ablation/{ABLATION_NAME}"
 
 
 TRAIN_CODE = code_version(*sorted(str(p.relative_to(REPO)) for p in (REPO / "train").rglob("*.py")
@@ -63,7 +77,7 @@ REPORT_CODE = code_version("train/report.py", "train/evaluate_trajectory.py", "t
 
 
 wildcard_constraints:
-    run=f"({VARIANT_NAMES})(@[a-z_]+=[0-9.eE+-]+)?",
+    run=f"({VARIANT_NAMES})(@[a-z_]+=[0-9.eE+-]+)*",
 
 
 rule train:
@@ -142,7 +156,7 @@ rule evaluate:
 
 def report_inputs(runs):
     def inputs(wildcards):
-        out = dict(evals=[], caches=[], weak=[])
+        out = dict(evals=[], caches=[], weak=[], weak_eval=[])
         for d in DATASETS:
             if not trainable(d):
                 continue
@@ -150,6 +164,7 @@ def report_inputs(runs):
                 out["evals"] += [f"results/train/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
             out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
             out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
+            out["weak_eval"] += [results(d, s, "weak_poses_eval.json") for s in test_sequences(d)]
         return out
 
     return inputs
@@ -191,17 +206,18 @@ rule report:
 
 rule ablation_report:
     input:
-        unpack(report_inputs(sweep_runs())),
+        unpack(report_inputs(ablation_runs())),
     output:
-        md="results/ablation/report.md",
-        traj="results/ablation/report_trajectories.png",
-        depth="results/ablation/report_depth.png",
+        md=f"{ABLATION_DIR}/report.md",
+        traj=f"{ABLATION_DIR}/report_trajectories.png",
+        depth=f"{ABLATION_DIR}/report_depth.png",
     params:
-        runs=run_dirs(sweep_runs()),
+        runs=run_dirs(ablation_runs()),
+        datasets=", ".join(TRAINED_DATASETS),
         external=external_args(),
         code=REPORT_CODE,
     log:
-        "logs/ablation_report.log",
+        f"logs/ablation/{ABLATION_NAME}/report.log",
     threads: 1
     resources:
         mem_mb=2000,
@@ -209,11 +225,11 @@ rule ablation_report:
     shell:
         logged(
             "{PY} -m train.report --out {output.md} --runs {params.runs} --caches {input.caches}"
-            " --weak {input.weak} {params.external} --title 'Ablation report (`snakemake ablation`)'"
-            " --default-run {config[train][default_variant]}"
+            " --weak {input.weak} {params.external} --title 'Ablation report ({params.datasets}, `snakemake ablation`)'"
+            " --default-run {config[train][default_variant]} --ablation"
         )
 
 
 rule ablation:
     input:
-        "results/ablation/report.md",
+        f"{ABLATION_DIR}/report.md",

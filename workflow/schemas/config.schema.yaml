@@ -84,6 +84,12 @@ properties:
     type: object
     additionalProperties: false
     properties:
+      seeds:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: integer, minimum: 0}
+        description: training seeds of every ablation run (mean ± std over them in the ablation report)
       sweeps:
         type: object
         description: setting name -> list of values, each trained on top of the default variant

@@ -1,0 +1,261 @@
+"""The report from tiny hand-made run folders: the reference rows, the grouping over seeds and the claims."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from preprocess import h5io
+from preprocess.kitti import write_poses_file
+from preprocess.manifest import load_manifest
+from train import evaluate, report
+from train.evaluate_trajectory import evaluate as evaluate_traj
+
+from conftest import REPO
+
+N_FRAMES, H, W = 6, 8, 12
+
+
+def curved_gt(n=N_FRAMES) -> np.ndarray:
+    """Camera-to-world poses (n, 4, 4) of a path that turns: forward 1 m per frame, drifting sideways as k^2."""
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    k = np.arange(n, dtype=float)
+    poses[:, 0, 3], poses[:, 2, 3] = 0.1 * k ** 2, k
+    return poses
+
+
+def write_cache(path: Path, gt_poses: np.ndarray) -> None:
+    rng = np.random.default_rng(0)
+    with h5io.atomic_h5(path, {}, "test", "train_cache") as f:
+        f["images"] = rng.integers(0, 255, (N_FRAMES, H, W, 3), dtype=np.uint8)
+        f["gt_depth"] = rng.uniform(5.0, 20.0, (N_FRAMES, H, W)).astype(np.float32)
+        f["gt_poses"] = gt_poses
+        f["snippets"] = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
+
+
+def depth_entry(abs_rel, a1, cap=80.0, **protocol) -> dict:
+    return dict(images=N_FRAMES, cap_m=cap, garg_crop=False, abs_rel=abs_rel, sq_rel=0.5, rmse=2.0, rmse_log=0.3,
+                a1=a1, a2=0.9, a3=0.95, **protocol)
+
+
+def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
+    """One ``eval/{sequence}.json`` entry (trained or untrained) in the layout train/evaluate.py writes."""
+    full = {f"{resize}_resized_cap{cap}": depth_entry(abs_rel, a1, cap, resize=resize, resolution="24x16")
+            for resize in ("disparity", "depth") for cap in (80, 50)}
+    out = dict(depth=depth_entry(abs_rel + 0.01, a1), depth_cap50=depth_entry(abs_rel + 0.02, a1, 50.0),
+               depth_border=dict(border_px=4, border_abs_rel=abs_rel + 0.1, interior_abs_rel=abs_rel - 0.1),
+               constant_depth=depth_entry(0.61, 0.31), constant_depth_cap50=depth_entry(0.60, 0.30, 50.0),
+               depth_full_resolution=full,
+               constant_depth_full_resolution={"cap80": depth_entry(0.62, 0.32, resolution="24x16"),
+                                               "cap50": depth_entry(0.63, 0.33, 50.0, resolution="24x16")})
+    if pose:
+        out["snippet_ate"] = dict(protocol="snippet3", mean=ate, std=0.001, snippets=N_FRAMES - 2)
+        out["full_trajectory"] = dict(protocol="full", alignment="sim3", median=median, rmse=1.2 * median)
+    return out
+
+
+def write_run(run_dir: Path, variant: str, seed: int, trained: dict, untrained: dict, pose=True) -> None:
+    """weights.pt with the keys ``report.run_info`` reads, the test sequence's evaluation and predictions."""
+    run_dir.mkdir(parents=True)
+    torch.save(dict(options=dict(variant=variant, seed=seed, num_layers=18, max_steps=5), pose={} if pose else None,
+                    steps=5, device_name="cpu"), run_dir / "weights.pt")
+    (run_dir / "eval").mkdir()
+    (run_dir / "eval" / "03.json").write_text(json.dumps(dict(trained=trained, untrained=untrained)))
+    (run_dir / "predictions").mkdir()
+    snippets = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
+    pred = dict(depth=np.ones((N_FRAMES, H, W), np.float16), snippets=snippets)
+    if pose:
+        step = np.eye(4)  # target-to-source: the source one frame back, one metre behind, turned by 0.05 rad
+        step[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.05, 0.0]))[0]
+        step[2, 3] = -1.0
+        pred["poses"] = np.stack([np.stack([step, np.linalg.inv(step)])] * len(snippets))
+    np.savez(run_dir / "predictions" / "03.npz", **pred)
+
+
+def build_report(tmp_path, numbers, seeds=(0, 1, 2), ablation=True) -> tuple[str, np.ndarray]:
+    """numbers: variant -> per-seed lists of (abs_rel, a1, snippet ATE, full median). Returns the report text
+    and the ground-truth poses of the test sequence."""
+    res = tmp_path / "results"
+    gt = curved_gt()
+    write_cache(res / "synthetic" / "03" / "train_cache.h5", gt)
+    write_poses_file(res / "synthetic" / "03" / "weak_poses.txt", gt)
+    (res / "synthetic" / "03" / "weak_poses_eval.json").write_text(json.dumps(dict(source="stereo")))
+    runs = []
+    for variant, rows in numbers.items():
+        for k, (seed, (abs_rel, a1, ate, median)) in enumerate(zip(seeds, rows)):
+            name = variant if k == 0 and seed == 0 else f"{variant}@seed={seed}"
+            write_run(res / "train" / "synthetic" / name, variant, seed, evaluation(abs_rel, a1, ate, median),
+                      evaluation(0.9 + 0.01 * seed, 0.1, 0.5, 3.0))
+            runs.append(res / "train" / "synthetic" / name)
+    text = report.build(res / "ablation" / "report.md", runs, [res / "synthetic" / "03" / "train_cache.h5"],
+                        [res / "synthetic" / "03" / "weak_poses.txt"], {}, default_run="baseline_mask",
+                        ablation=ablation)
+    return text, gt
+
+
+MASK_HELPS = {
+    "baseline_nomask": [(0.50, 0.60, 0.030, 2.0), (0.52, 0.62, 0.032, 2.1), (0.54, 0.64, 0.034, 2.2)],
+    "baseline_mask": [(0.40, 0.70, 0.020, 1.0), (0.43, 0.71, 0.021, 1.1), (0.46, 0.72, 0.022, 1.2)],
+}
+
+
+def row_of(text: str, start: str) -> list[str]:
+    """Cells of the first table row whose first cell is ``start``."""
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("|") and cells[0] == start:
+            return cells
+    raise AssertionError(f"no row {start!r}")
+
+
+def rows_of(text: str, start: str) -> list[list[str]]:
+    return [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines()
+            if line.startswith(f"| {start} |")]
+
+
+def test_seed_groups_mean_std_and_per_seed_rows(tmp_path):
+    text, _ = build_report(tmp_path, MASK_HELPS)
+    section = text.split("## Ablation over seeds")[1].split("## Claims")[0]
+    grouped, per_seed = section.split("Per seed:")
+    mask = row_of(grouped, "baseline_mask")
+    assert mask[1:4] == ["synthetic", "3", "0, 1, 2"]
+    assert mask[4:] == ["0.430 ± 0.030", "0.710 ± 0.010", "0.0210 ± 0.0010", "1.100 ± 0.100"]
+    assert row_of(grouped, "baseline_nomask")[4] == "0.520 ± 0.020"
+    initial = row_of(grouped, f"baseline_mask {report.INITIAL}")
+    assert initial[2] == "3" and initial[4] == f"0.910 ± {np.std([0.90, 0.91, 0.92], ddof=1):.3f}"
+    assert row_of(grouped, report.CONSTANT_DEPTH)[4:] == ["0.620", "0.320", "-", "-"]
+    assert row_of(per_seed, "baseline_mask@seed=2")[1:] == ["synthetic", "2", "5", "cpu", "0.460", "0.720", "0.0220",
+                                                            "1.200"]
+    assert row_of(per_seed, "baseline_mask")[2] == "0"
+
+
+def test_claim_holds_with_difference_in_pooled_std(tmp_path):
+    text, _ = build_report(tmp_path, MASK_HELPS)
+    claims = text.split("## Claims")[1]
+    abs_rel, ate = rows_of(claims, "(a) the mask helps")
+    pooled = math.sqrt((0.03 ** 2 + 0.02 ** 2) / 2)
+    assert abs_rel[2:] == ["baseline_mask vs baseline_nomask", "Abs Rel", "-0.090", f"{-0.09 / pooled:+.2f}", "3 vs 3",
+                           "holds"]
+    assert ate[3:] == ["snippet ATE (m)", "-0.0110", f"{-0.011 / math.sqrt((0.001 ** 2 + 0.002 ** 2) / 2):+.2f}",
+                       "3 vs 3", "holds"]
+    assert (f"- (a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.090, {abs_rel[5]} pooled std; "
+            f"snippet ATE (m): holds, -0.0110, {ate[5]} pooled std).") in claims
+    assert ("- (b) Pairwise-Matching beats the baseline (synthetic): **not measured** (Abs Rel: not measured; "
+            "snippet ATE (m): not measured).") in claims
+    assert all(r[-1] == "not measured" for r in rows_of(claims, "(c) Pairwise-Matching beats Prior-Weak-Pose"))
+    direct = rows_of(claims, "(c) Pairwise-Matching beats Direct-Weak-Pose (no pose network: depth only)")
+    assert [r[3] for r in direct] == ["Abs Rel"]  # compared on depth only
+    assert "Of the 2 measured differences with a pooled std, 0 are smaller than one pooled standard" in claims
+
+
+def test_claim_does_not_hold_when_one_metric_is_worse(tmp_path):
+    numbers = dict(MASK_HELPS, baseline_mask=[(a, d, ate + 0.02, m) for a, d, ate, m in MASK_HELPS["baseline_mask"]])
+    text, _ = build_report(tmp_path, numbers)
+    claims = text.split("## Claims")[1]
+    abs_rel, ate = rows_of(claims, "(a) the mask helps")
+    assert abs_rel[-1] == "holds" and ate[4] == "+0.0090" and ate[-1] == "does not hold"
+    assert "- (a) the mask helps (synthetic): **does not hold** (Abs Rel: holds, -0.090," in claims
+    assert "snippet ATE (m): does not hold, +0.0090," in claims
+
+
+def test_one_seed_has_no_std(tmp_path):
+    text, _ = build_report(tmp_path, {v: rows[:1] for v, rows in MASK_HELPS.items()}, seeds=(0,))
+    assert row_of(text.split("## Ablation over seeds")[1], "baseline_mask")[4] == "0.400 (n=1, no std)"
+    abs_rel, _ = rows_of(text.split("## Claims")[1], "(a) the mask helps")
+    assert abs_rel[4:] == ["-0.100", "no std (n=1)", "1 vs 1", "holds"]
+    assert "(a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.100, no std (n=1);" in text
+    assert "No difference has a pooled standard deviation (one seed per variant)" in text
+
+
+def test_reference_rows_of_depth_and_pose_tables(tmp_path):
+    text, gt = build_report(tmp_path, MASK_HELPS, ablation=False)
+    assert "## Ablation over seeds" not in text and "## Claims" not in text
+    table1 = text.split("## Table I")[1].split("## Table II")[0]
+    const = row_of(table1, report.CONSTANT_DEPTH)
+    assert const[3] == "median scaling, cap 80 m, full resolution 24x16, 6 images"
+    assert const[4:6] == ["-", "-"] and const[6] == "0.620" and const[10] == "0.320"
+    initial = row_of(table1, f"baseline_mask@seed=1 {report.INITIAL}")
+    assert initial[4:7] == ["0", "-", "0.910"]
+    assert row_of(table1, "baseline_mask@seed=1")[6] == "0.430"
+    table2 = text.split("## Table II")[1].split("## Table III")[0]
+    consts = rows_of(table2, report.CONSTANT_DEPTH)  # training resolution cap 80, cap 50, then full resolution
+    assert [r[6] for r in consts] == ["0.610", "0.600", "0.620", "0.630", "0.620"]
+    assert "training resolution" in consts[0][3] and "cap 50 m" in consts[1][3]
+    assert row_of(table2, f"baseline_mask {report.INITIAL}")[6] == "0.910"  # the default run's, training resolution
+    assert row_of(table2, "baseline_mask")[1:3] == ["synthetic", "test (03)"]
+    border = row_of(text.split("Border and interior")[1], "baseline_mask@seed=2")
+    assert border[2:] == ["4", "0.560", "0.360"]
+
+    pose = text.split("## Table III")[1]
+    assert row_of(pose, "ground-truth poses")[1:] == ["synthetic", "03", "-", "-", "0.0000 ± 0.0000", "0.000", "0.000"]
+    assert row_of(pose, "weak poses (stereo)")[4:] == ["CPU (geometry)", "0.0000 ± 0.0000", "0.000", "0.000"]
+    sn, full = evaluate_traj(gt, report.straight_line(gt), protocol="snippet3"), report.straight_line_full(gt)
+    assert full["median"] > 0.01 and sn["mean"] > 1e-4  # the ground truth turns, the line does not
+    assert row_of(pose, "straight line at constant speed")[5:] == [f"{sn['mean']:.4f} ± {sn['std']:.4f}",
+                                                                   f"{full['median']:.3f}", f"{full['rmse']:.3f}"]
+    assert row_of(pose, f"baseline_mask {report.INITIAL}")[3:] == ["0", "-", "0.5000 ± 0.0010", "3.000", "3.600"]
+    assert (tmp_path / "results" / "ablation" / "report_trajectories.png").stat().st_size > 1000
+    assert not list((tmp_path / "results").rglob("*.tmp*"))
+
+
+def test_straight_line_moves_along_the_mean_direction_at_the_mean_speed():
+    gt = curved_gt()
+    steps = np.diff(gt[:, :3, 3], axis=0)
+    line = report.straight_line(gt)
+    moved = np.diff(line[:, :3, 3], axis=0)
+    np.testing.assert_allclose(np.linalg.norm(moved, axis=1), np.linalg.norm(steps, axis=1).mean())
+    direction = steps.sum(0) / np.linalg.norm(steps.sum(0))  # the net displacement's direction
+    np.testing.assert_allclose(moved / np.linalg.norm(moved, axis=1, keepdims=True), np.tile(direction, (5, 1)),
+                               atol=1e-12)
+    np.testing.assert_array_equal(line[:, :3, :3], np.tile(gt[0, :3, :3], (N_FRAMES, 1, 1)))  # never turns
+
+
+def test_straight_line_full_error_is_the_best_sim3_alignment():
+    """The closed-form line fit equals Umeyama's Sim(3) alignment of a line bent just enough to be defined."""
+    gt = curved_gt(12)
+    bent = report.straight_line(gt)
+    bent[:, 1, 3] += 1e-6 * np.arange(12) ** 2
+    umeyama = evaluate_traj(gt, bent, align="sim3", protocol="full")
+    line = report.straight_line_full(gt)
+    assert line["median"] == pytest.approx(umeyama["median"], abs=1e-5)
+    assert line["rmse"] == pytest.approx(umeyama["rmse"], abs=1e-5)
+
+
+def test_constant_depth_of_two_depths_per_image():
+    """Half the pixels at 10 m, half at 20 m: the median-scaled constant is 15 m, Abs Rel (5/10 + 5/20) / 2."""
+    gt = np.concatenate([np.full((3, 4, 8), 10.0), np.full((3, 4, 8), 20.0)], axis=1)
+
+    class Seq:
+        image_size = (8, 8)
+
+        def __len__(self):
+            return 3
+
+        def depth(self, k):
+            return gt[k]
+
+    out = evaluate.full_resolution_constant_depth(Seq(), garg_crop=False)
+    assert set(out) == {"cap80", "cap50"} and out["cap80"]["resolution"] == "8x8"
+    assert out["cap80"]["abs_rel"] == pytest.approx(0.375) and out["cap50"]["a1"] == 0.0
+    arrays = dict(gt_depth=gt.astype(np.float32))
+    ev = evaluate.evaluate_predictions(dict(depth=np.ones_like(gt)), arrays)
+    assert report.constant_key("depth") in ev and report.constant_key("depth_cap50") in ev
+    assert ev["constant_depth"]["abs_rel"] == pytest.approx(0.375)
+    assert report.constant_key(report.TABLE1_KEY) == ("constant_depth_full_resolution", "cap80")
+
+
+def test_mono_manifest_renders_the_same_synthetic_frames():
+    """The mono-weak-pose manifest names the default dataset's folder and generator settings: the workflow reuses
+    the rendered frames instead of rendering (or overwriting) them with other settings."""
+    default = load_manifest(REPO / "data_manifest.yaml")["datasets"]["synthetic"]
+    mono = load_manifest(REPO / "workflow" / "manifests" / "synthetic_mono.yaml")["datasets"]["synthetic_mono"]
+    assert mono["root"] == default["root"] and mono["synthetic"] == default["synthetic"]
+    assert mono["sequences"] == default["sequences"] and mono["splits"] == default["splits"]
+    assert mono["weak_pose_source"] == "mono" and "stereo_camera" not in mono
+
