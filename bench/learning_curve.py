@@ -31,18 +31,37 @@ from train.options import parse_options  # noqa: E402
 from train.trainer import load_model, resolve_precision, train  # noqa: E402
 
 
-def row(name, steps, seconds, m):
+def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
+    """Median rotation angle (deg) of the predicted and ground-truth target-to-source motions, and of their
+    difference: whether the pose network has learned the turns."""
+    from preprocess.geometry import rotation_angle_deg
+
+    if "poses" not in pred:
+        return {}
+    sn = pred["snippets"]
+    mid = sn.shape[1] // 2
+    pa, ga, err = [], [], []
+    for P, idx in zip(pred["poses"], sn):
+        for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
+            G = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
+            pa.append(rotation_angle_deg(P[k][:3, :3]))
+            ga.append(rotation_angle_deg(G[:3, :3]))
+            err.append(rotation_angle_deg(P[k][:3, :3] @ G[:3, :3].T))
+    return dict(rot_pred=float(np.median(pa)), rot_gt=float(np.median(ga)), rot_err=float(np.median(err)))
+
+
+def row(name, steps, seconds, m, rot=None):
     d, b = m.get("depth", {}), m.get("depth_border", {})
     sn, full = m.get("snippet_ate", {}), m.get("full_trajectory", {})
     return dict(name=name, steps=steps, seconds=seconds, abs_rel=d.get("abs_rel"), a1=d.get("a1"),
                 border=b.get("border_abs_rel"), interior=b.get("interior_abs_rel"), snippet_ate=sn.get("mean"),
-                full_median=full.get("median"))
+                full_median=full.get("median"), **(rot or {}))
 
 
 def fmt(r):
     cells = [f"{r['name']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
-    for k in ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median"):
-        v = r[k]
+    for k in ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median", "rot_pred", "rot_err"):
+        v = r.get(k)
         cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
     return " ".join(cells)
 
@@ -61,7 +80,8 @@ def main(argv=None):
     rows = []
     header = " ".join(f"{h:>{w}}" for h, w in (("what", 12), ("steps", 6), ("seconds", 7), ("abs_rel", 10),
                                                 ("d<1.25", 10), ("border", 10), ("interior", 10),
-                                                ("snippetATE", 10), ("full_med_m", 10)))
+                                                ("snippetATE", 10), ("full_med_m", 10), ("rot_deg", 10),
+                                                ("rot_err_deg", 10)))
     print(header, flush=True)
     const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
     rows.append(row("constant", 0, 0.0, const))
@@ -74,13 +94,16 @@ def main(argv=None):
             torch.manual_seed(opts.seed)
             untrained = DepthPoseModel(opts, 2).eval()
             untrained.precision = resolve_precision(opts.precision, torch.device("cpu"))
-            rows.append(row("untrained", 0, 0.0, evaluate_predictions(predict(untrained, a.test_cache), gt)))
+            p0 = predict(untrained, a.test_cache)
+            rows.append(row("untrained", 0, 0.0, evaluate_predictions(p0, gt), rotation_stats(p0, gt["gt_poses"])))
+            print(f"ground-truth rotation per pair, median {rows[-1].get('rot_gt', float('nan')):.3f} deg", flush=True)
             print(fmt(rows[-1]), flush=True)
         train(opts, log=lambda m: None)
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(opts.precision, torch.device("cpu"))
         pred = predict(model, a.test_cache)
-        rows.append(row("trained", steps, time.perf_counter() - t0, evaluate_predictions(pred, gt)))
+        rows.append(row("trained", steps, time.perf_counter() - t0, evaluate_predictions(pred, gt),
+                        rotation_stats(pred, gt["gt_poses"])))
         print(fmt(rows[-1]), flush=True)
     (a.out / "curve.json").write_text(json.dumps(dict(options=rest, rows=rows), indent=1) + "\n")
     import matplotlib

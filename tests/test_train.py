@@ -351,3 +351,32 @@ def test_snippet_ate_scores_a_reversed_trajectory_badly():
     bad, none = snippet_errors(rev, gt, sn), snippet_errors(still, gt, sn)
     np.testing.assert_allclose(bad, none)  # no better than predicting no motion at all
     assert bad.min() > 0.3
+
+
+@pytest.mark.slow
+def test_short_training_beats_a_constant_depth(small_cache, tmp_path):
+    """Learning, not only a falling loss: after a short training the predicted depth of the sequence is closer
+    to the ground truth (Abs Rel after per-image median scaling) than a constant depth, and than the
+    initial networks; the outer 4 pixels learn like the interior (the border-validity defect made them 10x worse)."""
+    from train.evaluate import border_interior_abs_rel, constant_depth_metrics, depth_metrics
+    from train.infer import predict
+    from train.trainer import load_model
+
+    opts = small_opts(small_cache, tmp_path, max_steps=60, batch_size=4, learning_rate=3e-4, log_every=10,
+                      checkpoint_every=60)
+    train(opts, log=lambda m: None)
+    gt = load_cache_arrays_for_test(small_cache)
+    trained = predict(load_model(tmp_path / "weights.pt"), small_cache)["depth"].astype(np.float32)
+    torch.manual_seed(opts.seed)
+    initial = predict(DepthPoseModel(opts).eval(), small_cache)["depth"].astype(np.float32)
+    const = constant_depth_metrics(gt)["abs_rel"]
+    got = depth_metrics(trained, gt)["abs_rel"]
+    assert got < 0.8 * const and got < 0.8 * depth_metrics(initial, gt)["abs_rel"], (got, const)
+    b = border_interior_abs_rel(trained, gt)
+    assert b["border_abs_rel"] < 2.0 * b["interior_abs_rel"], b
+
+
+def load_cache_arrays_for_test(cache):
+    import h5py
+    with h5py.File(cache, "r") as f:
+        return f["gt_depth"][()]

@@ -48,7 +48,9 @@ class Options:
     init_depth: float = opt(0.0, "initial depth of the decoder everywhere, metres (0 = default initialisation; "
                             "Direct-Weak-Pose: 10 m, the metric range of a driving scene)")
     pose_rotation_scale: float = opt(0.01, "factor on the pose network's Euler angles (radians; SfMLearner: 0.01)")
-    pose_translation_scale: float = opt(0.01, "factor on the pose network's translation (the warp depth's units)")
+    pose_translation_scale: float = opt(0.1, "factor on the pose network's translation, in the units of the "
+                                        "mean-normalised warp depth (one frame of driving is about 0.1 of them: "
+                                        "1 m over a mean inverse depth of 0.1 / m; SfMLearner's 0.01 stalls)")
     # loss
     alpha: float = opt(0.85, "SSIM weight in the image loss")
     use_mask: bool = opt(True, "percentile mask on the image loss (set by the variant)")
@@ -63,6 +65,8 @@ class Options:
     # optimisation
     batch_size: int = opt(4, "snippets per step")
     learning_rate: float = opt(1e-4, "Adam learning rate")
+    lr_schedule: str = opt("constant", "constant (the paper), or step: the learning rate x 0.1 for the last 20 % "
+                           "of max_steps", choices=["constant", "step"])
     beta1: float = opt(0.9, "Adam beta1")
     beta2: float = opt(0.999, "Adam beta2")
     max_steps: int = opt(200000, "optimizer steps to train")

@@ -48,6 +48,13 @@ def resolve_precision(name: str, device: torch.device) -> str:
     return "bf16" if ("amx_bf16" in flags or "avx512_bf16" in flags) else "fp32"
 
 
+def learning_rate_at(opts: Options, step: int) -> float:
+    """The learning rate of optimizer step ``step`` (0-based): a function of the step only, so resuming is exact."""
+    if opts.lr_schedule == "step" and step >= int(0.8 * opts.max_steps):
+        return 0.1 * opts.learning_rate
+    return opts.learning_rate
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -195,6 +202,8 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
         changed = {k for k, v in opts.to_dict().items() if k not in RUNTIME_OPTIONS and ck["options"].get(k) != v}
         if ck.get("data") != fingerprint:
             changed.add("training data")
+        if int(ck["step"]) > opts.max_steps:  # resuming would give weights of more steps than asked for
+            changed.add(f"max_steps (the checkpoint is at step {ck['step']})")
         if changed:
             stale = ck_path.with_name(CHECKPOINT + ".stale")
             os.replace(ck_path, stale)
@@ -256,6 +265,8 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
         for p in model.parameters():
             if p.grad is not None:
                 p.grad.mul_(finite).nan_to_num_(0.0)
+        for group in optim.param_groups:
+            group["lr"] = learning_rate_at(opts, step)
         optim.step()
         step += 1
         if step % opts.log_every == 0 or step % opts.checkpoint_every == 0 or step == opts.max_steps:
