@@ -3,7 +3,8 @@
 Trains in stages (the trainer resumes exactly from its checkpoint), and after each stage predicts the test
 sequence and evaluates it with the workflow's own metrics (``train.evaluate``): Abs Rel and delta < 1.25
 (median scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE and the full trajectory's
-median error after Sim(3). Prints one table row per stage, the constant-depth and untrained references first,
+median error after Sim(3). Prints one table row per stage, the references first (constant depth with constant forward motion, and
+the untrained networks),
 and writes ``curve.json`` and ``curve.png`` in --out.
 
     python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
@@ -24,7 +25,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from train.evaluate import evaluate_predictions, load_cache_arrays  # noqa: E402
+from train.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate  # noqa: E402
 from train.infer import predict  # noqa: E402
 from train.model import DepthPoseModel  # noqa: E402
 from train.options import parse_options  # noqa: E402
@@ -48,6 +49,15 @@ def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
             ga.append(rotation_angle_deg(G[:3, :3]))
             err.append(rotation_angle_deg(P[k][:3, :3] @ G[:3, :3].T))
     return dict(rot_pred=float(np.median(pa)), rot_gt=float(np.median(ga)), rot_err=float(np.median(err)))
+
+
+def constant_forward_snippets(snippets: np.ndarray) -> np.ndarray:
+    """(S, L, 4, 4) snippet poses of a camera driving one unit per frame along its own axis, never rotating:
+    the pose reference row ("constant": constant depth and constant forward motion)."""
+    S, L = snippets.shape
+    out = np.tile(np.eye(4), (S, L, 1, 1))
+    out[:, :, 2, 3] = np.arange(L)
+    return out
 
 
 def row(name, steps, seconds, m, rot=None):
@@ -84,6 +94,7 @@ def main(argv=None):
                                                 ("rot_err_deg", 10)))
     print(header, flush=True)
     const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
+    const["snippet_ate"] = snippet_ate(constant_forward_snippets(gt["snippets"]), gt["gt_poses"], gt["snippets"])
     rows.append(row("constant", 0, 0.0, const))
     print(fmt(rows[-1]), flush=True)
     t0 = time.perf_counter()

@@ -259,3 +259,16 @@ def test_mono_manifest_renders_the_same_synthetic_frames():
     assert mono["sequences"] == default["sequences"] and mono["splits"] == default["splits"]
     assert mono["weak_pose_source"] == "mono" and "stereo_camera" not in mono
 
+
+
+def test_constant_forward_motion_is_exact_on_a_straight_drive_and_not_on_a_turn():
+    from train.evaluate_trajectory import evaluate as evaluate_traj
+    n = 12
+    straight = report.constant_forward_motion(n)
+    straight[:, 2, 3] *= 0.9  # any speed: each window fits its own scale
+    assert evaluate_traj(straight, report.constant_forward_motion(n), protocol="snippet3")["mean"] < 1e-12
+    turn = np.tile(np.eye(4), (n, 1, 1))
+    yaw = np.deg2rad(3.0) * np.arange(n)
+    turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2] = np.cos(yaw), np.sin(yaw), -np.sin(yaw), np.cos(yaw)
+    turn[:, :3, 3] = np.cumsum(turn[:, :3, 2], axis=0)  # one metre per frame along the turning optical axis
+    assert evaluate_traj(turn, report.constant_forward_motion(n), protocol="snippet3")["mean"] > 1e-3

@@ -65,6 +65,7 @@ class Options:
     # optimisation
     batch_size: int = opt(4, "snippets per step")
     learning_rate: float = opt(1e-4, "Adam learning rate")
+    pose_learning_rate: float = opt(0.0, "Adam learning rate of the pose network (0 = learning_rate)")
     lr_schedule: str = opt("constant", "constant (the paper), or step: the learning rate x 0.1 for the last 20 % "
                            "of max_steps", choices=["constant", "step"])
     beta1: float = opt(0.9, "Adam beta1")

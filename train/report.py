@@ -166,6 +166,16 @@ def straight_line(gt: np.ndarray) -> np.ndarray:
     return out
 
 
+def constant_forward_motion(n: int) -> np.ndarray:
+    """(n, 4, 4) camera-to-world poses of a camera that moves one unit along its own optical axis per frame and
+    never rotates: what a pose network predicts when it has learned only a constant forward motion. Its snippet
+    ATE is the floor a pose network must beat on the snippet protocol (each window fits its own scale, and the
+    motion is expressed in the window's first camera); its full trajectory is a straight line."""
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, 2, 3] = np.arange(n)
+    return out
+
+
 def straight_line_full(gt: np.ndarray) -> dict:
     """The full protocol's translation error (metres) of any straight line at constant speed, ``straight_line``'s
     included: its Sim(3) alignment maps frame k to t + k u for any vector u, so the best alignment is the least-
@@ -214,6 +224,8 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
         reference("ground-truth poses", seq, gt, "-")
         line = evaluate_traj(gt, straight_line(gt), protocol="snippet3")
         row("straight line at constant speed", seq, "-", "-", line, straight_line_full(gt))
+        forward = evaluate_traj(gt, constant_forward_motion(len(gt)), protocol="snippet3")
+        row("constant forward motion, no rotation", seq, "-", "-", forward, straight_line_full(gt))
     for label, path in external.items():
         reference(label, next(iter(gt_by_seq), None), read_poses_file(path), "-")
     return lines
@@ -490,7 +502,9 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
               "over every 3-frame window: the ground truth itself (zero error: the protocols' sanity check) and "
               "a straight line at the ground truth's mean speed along its mean direction, never turning (the full "
               "trajectory of a pose network that learned no turns; its Sim(3) alignment is the least-squares line "
-              "fit of the ground truth).", ""]
+              "fit of the ground truth), and a constant forward motion along the camera's own axis with no "
+              "rotation (the snippet-protocol floor: a pose network that learned nothing but driving forward; "
+              "its full trajectory is a straight line too).", ""]
     lines += pose_rows(runs, evals, weak, ext, gt_by_seq) + [""]
     if ablation:
         lines += ["## Ablation over seeds", "", "Runs grouped by name without `@seed=N`: mean ± std over seeds "

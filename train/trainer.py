@@ -48,11 +48,20 @@ def resolve_precision(name: str, device: torch.device) -> str:
     return "bf16" if ("amx_bf16" in flags or "avx512_bf16" in flags) else "fp32"
 
 
-def learning_rate_at(opts: Options, step: int) -> float:
+def parameter_groups(model: DepthPoseModel, opts: Options) -> list[dict]:
+    """Adam parameter groups: the depth networks, then the pose network (its own learning rate, if set)."""
+    depth = [p for n, p in model.named_parameters() if not n.startswith("pose.")]
+    groups = [dict(params=depth, base_lr=opts.learning_rate)]
+    if model.pose is not None:
+        groups.append(dict(params=list(model.pose.parameters()), base_lr=opts.pose_learning_rate or opts.learning_rate))
+    return groups
+
+
+def learning_rate_at(base_lr: float, opts: Options, step: int) -> float:
     """The learning rate of optimizer step ``step`` (0-based): a function of the step only, so resuming is exact."""
     if opts.lr_schedule == "step" and step >= int(0.8 * opts.max_steps):
-        return 0.1 * opts.learning_rate
-    return opts.learning_rate
+        return 0.1 * base_lr
+    return base_lr
 
 
 def pick_device(name: str) -> torch.device:
@@ -192,7 +201,7 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
     model = model.to(device)
     model.precision = resolve_precision(opts.precision, device)
     log(f"networks run in {model.precision} on {device}")
-    optim = torch.optim.Adam(model.parameters(), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
+    optim = torch.optim.Adam(parameter_groups(model, opts), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
     step = 0
     resumed_rows = ([], [])
     fingerprint = data_fingerprint(opts.train_caches)
@@ -266,7 +275,7 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
             if p.grad is not None:
                 p.grad.mul_(finite).nan_to_num_(0.0)
         for group in optim.param_groups:
-            group["lr"] = learning_rate_at(opts, step)
+            group["lr"] = learning_rate_at(group["base_lr"], opts, step)
         optim.step()
         step += 1
         if step % opts.log_every == 0 or step % opts.checkpoint_every == 0 or step == opts.max_steps:
