@@ -156,12 +156,13 @@ rule evaluate:
 
 def report_inputs(runs):
     def inputs(wildcards):
-        out = dict(evals=[], caches=[], weak=[], weak_eval=[])
+        out = dict(evals=[], weights=[], caches=[], weak=[], weak_eval=[])
         for d in DATASETS:
             if not trainable(d):
                 continue
             for run in runs:
                 out["evals"] += [f"results/train/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
+                out["weights"].append(f"results/train/{d}/{run}/weights.pt")  # the report reads steps and options
             out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
             out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
             out["weak_eval"] += [results(d, s, "weak_poses_eval.json") for s in test_sequences(d)]
