@@ -60,7 +60,10 @@ def window_valid(valid: torch.Tensor, size: int = 3) -> torch.Tensor:
 
 
 def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    return (x * mask).sum() / mask.sum().clamp(min=1.0)
+    """Mean of x over each image's masked pixels, then over the batch: every image weighs the same (as in the
+    original code's mean over B x H x W), so N processes with batch b average to exactly one process with N b."""
+    dims = tuple(range(1, x.dim()))
+    return ((x * mask).sum(dims) / mask.sum(dims).clamp(min=1.0)).mean()
 
 
 def smoothness_loss(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
@@ -79,7 +82,7 @@ def geometric_loss(T: torch.Tensor, K: torch.Tensor, matches: torch.Tensor, vali
     F_ = fundamental_from_pose(T, K)
     d = epipolar_distance(F_, matches[..., :2], matches[..., 2:])
     v = valid.to(d.dtype)
-    return (d * v).sum() / v.sum().clamp(min=1.0)
+    return ((d * v).sum(-1) / v.sum(-1).clamp(min=1.0)).mean()  # per pair, then over the batch
 
 
 def unit(t: torch.Tensor) -> torch.Tensor:
