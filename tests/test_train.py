@@ -380,3 +380,16 @@ def load_cache_arrays_for_test(cache):
     import h5py
     with h5py.File(cache, "r") as f:
         return f["gt_depth"][()]
+
+
+def test_checkpoint_of_other_training_code_is_set_aside(small_cache, tmp_path, monkeypatch):
+    """The workflow reruns training when its code changes; the trainer must then not resume the old code's
+    checkpoint (it would return the old weights)."""
+    import train.trainer as tr
+    train(small_opts(small_cache, tmp_path, max_steps=2, checkpoint_every=1), log=lambda m: None)
+    monkeypatch.setattr(tr, "code_fingerprint", lambda: "edited")
+    said = []
+    train(small_opts(small_cache, tmp_path, max_steps=2, checkpoint_every=1), log=said.append)
+    assert any("training code" in m and "from scratch" in m for m in said), said
+    assert (tmp_path / "checkpoint.pt.stale").exists()
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["code"] == "edited"

@@ -131,6 +131,19 @@ def data_fingerprint(paths) -> str:
     return h.hexdigest()[:16]
 
 
+def code_fingerprint() -> str:
+    """Identity of the training code: the source of the modules a training step runs (this package without its
+    evaluation, inference and report commands). A checkpoint written by other code is not resumed."""
+    import hashlib
+
+    here = Path(__file__).resolve().parent
+    skip = {"evaluate.py", "evaluate_trajectory.py", "report.py", "infer.py"}
+    h = hashlib.sha256()
+    for f in sorted(p for p in here.rglob("*.py") if p.name not in skip):
+        h.update(f.relative_to(here).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def save_atomic(obj, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp")
     torch.save(obj, tmp)
@@ -205,12 +218,15 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
     step = 0
     resumed_rows = ([], [])
     fingerprint = data_fingerprint(opts.train_caches)
+    code = code_fingerprint()
     ck_path = out / CHECKPOINT
     if ck_path.exists():
         ck = load_checkpoint(ck_path, opts)
         changed = {k for k, v in opts.to_dict().items() if k not in RUNTIME_OPTIONS and ck["options"].get(k) != v}
         if ck.get("data") != fingerprint:
             changed.add("training data")
+        if ck.get("code") != code:
+            changed.add("training code")
         if int(ck["step"]) > opts.max_steps:  # resuming would give weights of more steps than asked for
             changed.add(f"max_steps (the checkpoint is at step {ck['step']})")
         if changed:
@@ -244,7 +260,7 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
             return
         save_atomic(dict(model=model.state_dict(), optimizer=optim.state_dict(), step=at, variant=opts.variant,
                          num_layers=opts.num_layers, options=opts.to_dict(), log_rows=log_rows, val_rows=val_rows,
-                         data=fingerprint),
+                         data=fingerprint, code=code),
                     ck_path)
         _write_csv(log_path, log_rows)
         _write_csv(val_path, val_rows)
