@@ -331,7 +331,7 @@ def test_direct_weak_pose_starts_at_a_metric_depth(small_cache):
     model = DepthPoseModel(po)
     with torch.no_grad():
         disp, depth = model.depth(batch["target"])
-        wd = model.warp_depth(disp, depth)
+        wd = model.warp_depth(depth)
     torch.testing.assert_close(wd.reciprocal().mean((1, 2, 3)), torch.ones(2), atol=1e-5, rtol=0)
 
 

@@ -47,10 +47,11 @@ class DepthPoseModel(nn.Module):
         disp = disp.float()
         return disp, disp_to_depth(disp, self.opts.min_depth, self.opts.max_depth)
 
-    def warp_depth(self, disp: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """The depth the warp uses: ``depth`` as is, or 1 / (disp / mean(disp)) per image (``mean``)."""
+    def warp_depth(self, depth: torch.Tensor) -> torch.Tensor:
+        """The depth the warp uses: ``depth`` as is, or 1 / (disp / mean(disp)) per image (``mean``), with
+        disp = 1 / depth the network's inverse depth."""
         if self.opts.depth_normalization == "mean":
-            inv = disp_to_depth(disp, self.opts.min_depth, self.opts.max_depth).reciprocal()
+            inv = depth.reciprocal()
             return inv.mean((2, 3), keepdim=True) / inv
         return depth
 
@@ -74,7 +75,7 @@ def batch_losses(model: DepthPoseModel, batch: dict, opts: Options) -> tuple[tor
     (``weak_valid`` false: a fallback) is not warped: its pixels are all masked out."""
     target, sources, K = batch["target"], batch["sources"], batch["K"]
     disp, depth = model.depth(target)
-    warp_depth = model.warp_depth(disp, depth)
+    warp_depth = model.warp_depth(depth)
     if opts.pose_source == "network":
         T = model.poses(target, sources)
     else:
