@@ -14,9 +14,13 @@ from train.evaluate_trajectory import associate, evaluate, matrix_to_quat, quat_
 
 from conftest import KITTI_SAMPLE, REPO
 
-evo_file = pytest.importorskip("evo.tools.file_interface")
-from evo.core import metrics, sync  # noqa: E402
-from evo.core.trajectory import PosePath3D, PoseTrajectory3D  # noqa: E402
+try:  # evo is a test-only extra: only the tests that compare with it need it
+    from evo.core import metrics, sync
+    from evo.core.trajectory import PosePath3D, PoseTrajectory3D
+    from evo.tools import file_interface as evo_file
+except ImportError:
+    evo_file = None
+needs_evo = pytest.mark.skipif(evo_file is None, reason="evo is not installed (pip install -e '.[test]')")
 
 needs_sample = pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
 
@@ -38,6 +42,7 @@ def perturbed(gt, seed=0):
     return est
 
 
+@needs_evo
 @needs_sample
 @pytest.mark.parametrize("align, correct_scale, evo_align", [("sim3", True, True), ("se3", False, True),
                                                              ("none", False, False)])
@@ -57,6 +62,7 @@ def test_ape_matches_evo_on_real_kitti(tmp_path, align, correct_scale, evo_align
         assert ours[k] == pytest.approx(theirs[k], abs=1e-6), (k, ours[k], theirs[k])
 
 
+@needs_evo
 @needs_sample
 def test_scale_only_alignment_matches_evo(tmp_path):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
@@ -69,6 +75,7 @@ def test_scale_only_alignment_matches_evo(tmp_path):
     assert ate(est, gt, "scale")["rmse"] == pytest.approx(m.get_statistic(metrics.StatisticsType.rmse), abs=1e-6)
 
 
+@needs_evo
 @needs_sample
 @pytest.mark.parametrize("delta", [1, 10])
 def test_rpe_matches_evo(delta):
@@ -85,6 +92,7 @@ def test_rpe_matches_evo(delta):
             assert ours[k] == pytest.approx(theirs[k], abs=1e-6), (key, k)
 
 
+@needs_evo
 @needs_sample
 def test_tum_association_and_cli_match_evo(tmp_path):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
