@@ -36,7 +36,10 @@ class Options:
     val_caches: list = opt(None, "train_cache.h5 files of the val split (validation loss and pose error)")
     num_matches: int = opt(100, "matches sampled per (target, source) pair, fresh each epoch")
     num_workers: int = opt(0, "DataLoader worker processes (each opens the caches read-only, lazily)")
-    augment: bool = opt(False, "photometric jitter, scale-crop and flip (keep off for the geometric variants)")
+    augment: bool = opt(False, "photometric jitter, scale-crop and flip (K, matches and poses transformed with "
+                        "the images, so every variant may use it)")
+    flip: bool = opt(False, "horizontal flip of the whole snippet with probability 0.5 (K, matches, weak and "
+                     "ground-truth poses mirrored): a sequence's left turns become right turns")
     # model
     variant: str = opt("pairwise_matching", "one of " + ", ".join(VARIANTS), choices=list(VARIANTS))
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])

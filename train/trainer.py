@@ -202,7 +202,7 @@ def _train(opts: Options, out: Path, device, ctx, log) -> dict:
         torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     np.random.seed(opts.seed)
-    aug = Augment(photometric=True, scale_crop=True, flip=True) if opts.augment else Augment()
+    aug = Augment(photometric=opts.augment, scale_crop=opts.augment, flip=opts.augment or opts.flip)
     ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
     if len(ds) < opts.batch_size * ctx.world:
         raise TrainingError(f"{len(ds)} training snippets, fewer than one batch of {opts.batch_size * ctx.world}")
