@@ -1,7 +1,9 @@
 # DeepMatchVO geometric preprocessing and training workflow.
 #   snakemake --cores 2 all                               # the embedded default dataset
 #   snakemake --cores 2 all --config manifest=PATH        # another data manifest
-# Rules live in workflow/rules/*.smk; settings in workflow/config.yaml (schema in workflow/schemas/).
+# Rules live in workflow/rules/*.smk; settings in workflow/config.yaml (schema in preprocess/schemas/).
+import re
+
 from snakemake.utils import min_version
 
 min_version("9.0")
@@ -11,6 +13,14 @@ configfile: "workflow/config.yaml"
 
 
 include: "workflow/rules/common.smk"
+
+
+wildcard_constraints:
+    dataset="|".join(re.escape(d) for d in DATASETS),
+    sequence="[A-Za-z0-9_.-]+",
+    run=f"({VARIANT_NAMES})(@[a-z_]+=[0-9.eE+-]+)*",
+
+
 include: "workflow/rules/data.smk"
 include: "workflow/rules/geometry.smk"
 include: "workflow/rules/poses.smk"

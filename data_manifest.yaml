@@ -1,4 +1,4 @@
-# Datasets the workflow reads (schema: workflow/schemas/manifest.schema.yaml). Relative roots are resolved
+# Datasets the workflow reads (schema: preprocess/schemas/manifest.schema.yaml). Relative roots are resolved
 # against this file's folder. Select another manifest with: snakemake ... --config manifest=PATH
 datasets:
   synthetic:

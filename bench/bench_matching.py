@@ -34,13 +34,18 @@ import torch  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from preprocess import synthetic  # noqa: E402
-from preprocess.datasets import load_sequence, read_image  # noqa: E402
-from preprocess.features import extract, make_sift  # noqa: E402
-from preprocess.geometry import (angle_between_deg, essential_from_fundamental, pose_from_essential,  # noqa: E402
-                                 relative_pose, rotation_angle_deg)
-from preprocess.matching import match_descriptors  # noqa: E402
-from preprocess.ransac import pair_seed, ransac_fundamental  # noqa: E402
+from preprocess.data import synthetic  # noqa: E402
+from preprocess.data.datasets import load_sequence, read_image  # noqa: E402
+from preprocess.geometry.matching import match_descriptors  # noqa: E402
+from preprocess.geometry.ransac import pair_seed, ransac_fundamental  # noqa: E402
+from preprocess.geometry.two_view import (  # noqa: E402
+    angle_between_deg,
+    essential_from_fundamental,
+    pose_from_essential,
+    relative_pose,
+    rotation_angle_deg,
+)
+from preprocess.stages.features import extract, make_sift  # noqa: E402
 
 
 def gemm_rate(n=8000, k=130, reps=5) -> dict:
@@ -112,12 +117,12 @@ def peak_rss_match(features_h5, n_frames, tmp):
     """Peak resident memory (MB) of the match stage on the first n_frames frames of a features file."""
     code = (
         "import h5py, sys, resource\n"
-        "from preprocess import h5io, match_pairs\n"
+        "from preprocess.stages import match_pairs\nfrom preprocess.utils import h5io\n"
         f"src = h5py.File({str(features_h5)!r}, 'r')\n"
         f"ids = h5io.frame_ids(src)[:{n_frames}]\n"
         f"with h5io.atomic_h5({str(tmp / 'f.h5')!r}, {{}}, 'x', 'features') as f:\n"
         "    for i in ids: src.copy(src[i], f, name=i)\n"
-        f"match_pairs.main({str(tmp / 'f.h5')!r}, {str(tmp / 'm.h5')!r}, {{}}, 2)\n"
+        f"match_pairs.main({{}}, {str(tmp / 'f.h5')!r}, {str(tmp / 'm.h5')!r}, 2)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -148,11 +153,11 @@ def main():
             results.append(run_dataset("KITTI 07 (default SIFT)", kseq, make_sift({}), a.pairs))
         rate = gemm_rate()
         # memory does not grow with sequence length: match stage on 6 and on 11 frames of the synthetic set
-        from preprocess import features
+        from preprocess.stages import features
         man = tmp / "m.yaml"
         man.write_text(json.dumps({"datasets": {"s": dict(ds, format="synthetic", root=str(tmp / "synth"),
                                                           sequences=["00"], camera="image_2", splits={"train": ["00"]})}}))
-        features.main(man, "s", "00", tmp / "features.h5", dict(nfeatures=8000, contrast_threshold=0.002))
+        features.main(dict(nfeatures=8000, contrast_threshold=0.002), man, "s", "00", tmp / "features.h5")
         rss = {n: peak_rss_match(tmp / "features.h5", n, tmp) for n in (4, a.pairs + 1)}
     print(f"\nfloat32 GEMM rate, this process: {rate['whole']:.0f} GFLOP/s (whole 8000x130x8000), "
           f"{rate['blocks']:.0f} GFLOP/s (512-row blocks); torch threads {a.threads}")

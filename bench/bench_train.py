@@ -29,18 +29,19 @@ from train.trainer import collate  # noqa: E402
 
 
 def make_cache(tmp: Path) -> Path:
-    from preprocess import build_cache, features, match_pairs, synthetic, weak_poses
+    from preprocess.data import synthetic
+    from preprocess.stages import build_cache, features, match_pairs, weak_poses
 
     synthetic.generate_sequence(tmp / "data", "00", dict(seed=0, width=832, height=256, num_frames=16))
     man = tmp / "m.yaml"
     man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(tmp / "data"), "sequences": ["00"],
                                                       "camera": "image_2", "stereo_camera": "image_3",
                                                       "splits": {"train": ["00"]}}}}))
-    features.main(man, "s", "00", tmp / "f.h5", {})
-    features.main(man, "s", "00", tmp / "fs.h5", {}, stereo=True)
-    match_pairs.main(tmp / "f.h5", tmp / "m.h5", {}, threads=2)
-    weak_poses.main(man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt", conf={}, stereo_h5=tmp / "fs.h5")
-    build_cache.main(man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "cache.h5", {})
+    features.main({}, man, "s", "00", tmp / "f.h5")
+    features.main({}, man, "s", "00", tmp / "fs.h5", stereo=True)
+    match_pairs.main({}, tmp / "f.h5", tmp / "m.h5", threads=2)
+    weak_poses.main({}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt", stereo_h5=tmp / "fs.h5")
+    build_cache.main({}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "cache.h5")
     return tmp / "cache.h5"
 
 

@@ -24,19 +24,20 @@ import yaml  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from preprocess import features, match_pairs, synthetic, weak_poses  # noqa: E402
+from preprocess.data import synthetic  # noqa: E402
+from preprocess.stages import features, match_pairs, weak_poses  # noqa: E402
 
 
 def run(name, man, ds, seq, tmp, stereo, frames):
-    features.main(man, ds, seq, tmp / f"{name}_f.h5", {})
+    features.main({}, man, ds, seq, tmp / f"{name}_f.h5")
     if stereo:
-        features.main(man, ds, seq, tmp / f"{name}_fs.h5", {}, stereo=True)
+        features.main({}, man, ds, seq, tmp / f"{name}_fs.h5", stereo=True)
     t = time.perf_counter()
-    match_pairs.main(tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", {}, threads=2)
+    match_pairs.main({}, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", threads=2)
     t_match = time.perf_counter() - t
     t = time.perf_counter()
-    out = weak_poses.main(man, ds, seq, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", tmp / f"{name}_w.h5",
-                          tmp / f"{name}_w.txt", conf={}, stereo_h5=(tmp / f"{name}_fs.h5") if stereo else None)
+    out = weak_poses.main({}, man, ds, seq, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", tmp / f"{name}_w.h5",
+                          tmp / f"{name}_w.txt", stereo_h5=(tmp / f"{name}_fs.h5") if stereo else None)
     t_weak = time.perf_counter() - t
     ev = out["evaluation"] or {}
     ate = (ev.get("ate_sim3") or {}).get("rmse", float("nan"))

@@ -1,7 +1,7 @@
 """Learning curve of one training setting: depth and pose metrics on a held-out sequence against steps.
 
 Trains in stages (the trainer resumes exactly from its checkpoint), and after each stage predicts the test
-sequence and evaluates it with the workflow's own metrics (``train.evaluate``): Abs Rel and delta < 1.25
+sequence and evaluates it with the workflow's own metrics (``train.evaluation.evaluate``): Abs Rel and delta < 1.25
 (median scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE and the full trajectory's
 median error after Sim(3). Prints one table row per stage, the references first (constant depth with constant forward motion, and
 the untrained networks),
@@ -25,8 +25,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from train.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate  # noqa: E402
-from train.infer import predict  # noqa: E402
+from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate  # noqa: E402
+from train.evaluation.infer import predict  # noqa: E402
 from train.model import DepthPoseModel  # noqa: E402
 from train.options import parse_options  # noqa: E402
 from train.trainer import load_model, resolve_precision, train  # noqa: E402
@@ -35,7 +35,7 @@ from train.trainer import load_model, resolve_precision, train  # noqa: E402
 def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     """Median rotation angle (deg) of the predicted and ground-truth target-to-source motions, and of their
     difference: whether the pose network has learned the turns."""
-    from preprocess.geometry import rotation_angle_deg
+    from preprocess.geometry.two_view import rotation_angle_deg
 
     if "poses" not in pred:
         return {}

@@ -1,85 +1,11 @@
-"""Shared fixtures: small KITTI odometry and raw folders written on the fly, and a tiny synthetic sequence."""
+"""Fixtures shared by the tests; the helper functions are in ``helpers.py``."""
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
-import cv2
-import numpy as np
 import pytest
-
-REPO = Path(__file__).resolve().parent.parent
-KITTI_SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"))
-
-K_TEST = np.array([[700.0, 0.0, 300.5], [0.0, 700.0, 90.25], [0.0, 0.0, 1.0]])
-
-
-def write_image(path, w=64, h=32, color=False, seed=0):
-    rng = np.random.default_rng(seed)
-    img = rng.integers(0, 255, (h, w, 3) if color else (h, w), dtype=np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    assert cv2.imwrite(str(path), img)
-
-
-def p_line(name, K, tx=0.0):
-    P = np.hstack([K, K @ np.array([[tx], [0.0], [0.0]])])
-    return f"{name}: " + " ".join(f"{v:.12e}" for v in P.reshape(-1))
-
-
-def make_odometry(root: Path, seq="00", n=5, cameras=("image_0", "image_1"), poses=True, color=False):
-    """A KITTI odometry folder: P0/P1 (baseline 0.5 m), P2/P3 offset by 0.06 m, n frames per camera."""
-    sd = root / "sequences" / seq
-    for cam in cameras:
-        for t in range(n):
-            write_image(sd / cam / f"{t:06d}.png", color=color, seed=t)
-    lines = [p_line("P0", K_TEST), p_line("P1", K_TEST, -0.5), p_line("P2", K_TEST, 0.06), p_line("P3", K_TEST, -0.47),
-             "Tr: " + " ".join(["1 0 0 0 0 1 0 0 0 0 1 0"])]
-    (sd / "calib.txt").write_text("\n".join(lines) + "\n")
-    np.savetxt(sd / "times.txt", np.arange(n) * 0.1)
-    if poses:
-        (root / "poses").mkdir(parents=True, exist_ok=True)
-        rows = []
-        for t in range(n):
-            T = np.eye(4)[:3]
-            T = T.copy()
-            T[2, 3] = 0.8 * t
-            rows.append(" ".join(f"{v:.6e}" for v in T.reshape(-1)))
-        (root / "poses" / f"{seq}.txt").write_text("\n".join(rows) + "\n")
-    return root
+from helpers import make_odometry
 
 
 @pytest.fixture
 def odometry_root(tmp_path):
     return make_odometry(tmp_path / "odom")
-
-
-def odom_entry(root, **kw):
-    d = dict(format="kitti_odometry", root=str(root), sequences=["00"], camera="image_0", splits={"train": ["00"]})
-    d.update(kw)
-    return d
-
-
-def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf: dict | None = None):
-    """Render one embedded sequence "00" under root/data and run the stages up to ``until`` (matches, weak,
-    cache) with the default settings. Files: features.h5, features_stereo.h5, matches.h5, w.h5, w.txt,
-    train_cache.h5 in root; returns (root, manifest path)."""
-    import yaml
-
-    from preprocess import build_cache, features, match_pairs, synthetic, weak_poses
-
-    synthetic.generate_sequence(root / "data", "00", conf)
-    man = root / "m.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
-                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
-                                                      "splits": {"train": ["00"]}}}}))
-    features.main(man, "s", "00", root / "features.h5", {})
-    features.main(man, "s", "00", root / "features_stereo.h5", {}, stereo=True)
-    match_pairs.main(root / "features.h5", root / "matches.h5", {})
-    if until in ("weak", "cache"):
-        weak_poses.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt",
-                        conf={}, stereo_h5=root / "features_stereo.h5")
-    if until == "cache":
-        build_cache.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5",
-                         root / "train_cache.h5", cache_conf or {})
-    return root, man

@@ -4,14 +4,13 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from helpers import synthetic_pipeline
 
-from preprocess import h5io
-from preprocess.build_cache import resize_depth, resize_matrix, resize_points
-from preprocess.datasets import load_sequence, read_image
-from preprocess.geometry import fundamental_from_pose, sampson_distance
+from preprocess.data.datasets import load_sequence, read_image
+from preprocess.geometry.two_view import fundamental_from_pose, sampson_distance
+from preprocess.stages.build_cache import resize_depth, resize_matrix, resize_points
+from preprocess.utils import h5io
 from train.data import Augment, SnippetDataset
-
-from conftest import synthetic_pipeline
 
 
 def test_resize_convention_maps_pixel_centres():

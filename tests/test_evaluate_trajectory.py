@@ -6,23 +6,28 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import KITTI_SAMPLE, REPO, needs_kitti_sample
 
-from preprocess.kitti import read_poses_file, write_poses_file
-from preprocess.trajectory import ate, rpe
-from train.evaluate import chain_snippets, depth_metrics, snippet_ate
-from train.evaluate_trajectory import associate, evaluate, matrix_to_quat, quat_to_matrix, read_tum, write_tum
-
-from conftest import KITTI_SAMPLE, REPO
+from preprocess.data.kitti import read_poses_file, write_poses_file
+from preprocess.geometry.trajectory import ate, rpe
+from train.evaluation.evaluate import chain_snippets, depth_metrics, snippet_ate
+from train.evaluation.evaluate_trajectory import (
+    associate,
+    evaluate,
+    matrix_to_quat,
+    quat_to_matrix,
+    read_tum,
+    write_tum,
+)
 
 try:  # evo is a test-only extra: only the tests that compare with it need it
     from evo.core import metrics, sync
-    from evo.core.trajectory import PosePath3D, PoseTrajectory3D
+    from evo.core.trajectory import PosePath3D
     from evo.tools import file_interface as evo_file
 except ImportError:
     evo_file = None
 needs_evo = pytest.mark.skipif(evo_file is None, reason="evo is not installed (pip install -e '.[test]')")
 
-needs_sample = pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
 
 
 def perturbed(gt, seed=0):
@@ -43,7 +48,7 @@ def perturbed(gt, seed=0):
 
 
 @needs_evo
-@needs_sample
+@needs_kitti_sample
 @pytest.mark.parametrize("align, correct_scale, evo_align", [("sim3", True, True), ("se3", False, True),
                                                              ("none", False, False)])
 def test_ape_matches_evo_on_real_kitti(tmp_path, align, correct_scale, evo_align):
@@ -63,7 +68,7 @@ def test_ape_matches_evo_on_real_kitti(tmp_path, align, correct_scale, evo_align
 
 
 @needs_evo
-@needs_sample
+@needs_kitti_sample
 def test_scale_only_alignment_matches_evo(tmp_path):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
     est = gt.copy()
@@ -76,7 +81,7 @@ def test_scale_only_alignment_matches_evo(tmp_path):
 
 
 @needs_evo
-@needs_sample
+@needs_kitti_sample
 @pytest.mark.parametrize("delta", [1, 10])
 def test_rpe_matches_evo(delta):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
@@ -93,7 +98,7 @@ def test_rpe_matches_evo(delta):
 
 
 @needs_evo
-@needs_sample
+@needs_kitti_sample
 def test_tum_association_and_cli_match_evo(tmp_path):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
     stamps = np.loadtxt(KITTI_SAMPLE / "sequences" / "07" / "times.txt")
@@ -113,7 +118,7 @@ def test_tum_association_and_cli_match_evo(tmp_path):
     se, _ = read_tum(tmp_path / "est.tum")
     ig, ie = associate(sg, se)
     assert len(ig) == len(gt) - 4 and np.allclose(sg[ig], ref.timestamps)
-    r = subprocess.run([sys.executable, "-m", "train.evaluate_trajectory", str(tmp_path / "gt.tum"),
+    r = subprocess.run([sys.executable, "-m", "train.evaluation.evaluate_trajectory", str(tmp_path / "gt.tum"),
                         str(tmp_path / "est.tum"), "--format", "tum", "--align", "sim3", "--protocol", "full"],
                        capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
@@ -190,7 +195,7 @@ def test_full_resolution_protocols_on_a_known_scene():
     """A prediction at half resolution of a smooth depth ramp, off by a constant scale: both resize protocols
     recover it; they differ (as in the literature) only through the interpolation of depth vs disparity."""
 
-    from train.evaluate import full_resolution_depth, resize_prediction
+    from train.evaluation.evaluate import full_resolution_depth, resize_prediction
     H, W = 64, 208
     gt = np.tile(np.linspace(5, 40, H)[:, None], (1, W)).astype(np.float32)
     small = 3.0 * gt[1::2, 1::2]  # half size, scale 3

@@ -2,8 +2,8 @@ import h5py
 import numpy as np
 import pytest
 
-from preprocess import h5io
-from preprocess.errors import DataError
+from preprocess.utils import h5io
+from preprocess.utils.errors import DataError
 
 
 def test_pair_key_orders_and_names():

@@ -3,11 +3,10 @@ import sys
 
 import pytest
 import yaml
+from helpers import REPO, odom_entry
 
-from preprocess.errors import DataError
-from preprocess.manifest import load_manifest
-
-from conftest import REPO, odom_entry
+from preprocess.data.manifest import load_manifest
+from preprocess.utils.errors import DataError
 
 
 def write(tmp_path, data, name="m.yaml"):

@@ -3,11 +3,10 @@
 import cv2
 import numpy as np
 import pytest
+from helpers import KITTI_SAMPLE, needs_kitti_sample
 
-from preprocess.features import extract, make_sift
-from preprocess.matching import match_descriptors
-
-from conftest import KITTI_SAMPLE
+from preprocess.geometry.matching import match_descriptors
+from preprocess.stages.features import extract, make_sift
 
 
 def sift_descriptors(seed, n=1500):
@@ -50,7 +49,7 @@ def test_empty_and_tiny_inputs():
     assert m.shape == (0, 2)
 
 
-@pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+@needs_kitti_sample
 def test_sift_on_real_frame():
     img = cv2.imread(str(KITTI_SAMPLE / "sequences" / "07" / "image_0" / "000010.png"), cv2.IMREAD_GRAYSCALE)
     f = extract(make_sift({}), img)

@@ -3,9 +3,16 @@
 import numpy as np
 import pytest
 
-from preprocess.geometry import (essential_from_fundamental, fundamental_from_pose, pose_from_essential,
-                                 rotation_angle_deg, sampson_distance, epipolar_distance, skew)
-from preprocess.ransac import eight_point, enforce_rank2, ransac_fundamental
+from preprocess.geometry.ransac import eight_point, enforce_rank2, ransac_fundamental
+from preprocess.geometry.two_view import (
+    epipolar_distance,
+    essential_from_fundamental,
+    fundamental_from_pose,
+    pose_from_essential,
+    rotation_angle_deg,
+    sampson_distance,
+    skew,
+)
 
 K = np.array([[718.856, 0, 607.19], [0, 718.856, 185.22], [0, 0, 1.0]])
 W, H = 1241, 376
@@ -165,7 +172,7 @@ def test_degenerate_inputs_are_unverified_not_nan(case):
 
 
 def test_sampson_jacobian_matches_finite_differences():
-    from preprocess.ransac import _signed_sampson
+    from preprocess.geometry.ransac import _signed_sampson
     rng = np.random.default_rng(4)
     xi, xj, R, t = scene(rng, 50, noise=0.5)
     S = np.diag([1e-3, 1e-3, 1.0])  # points in kilo-pixels, so that F's entries have similar magnitudes
@@ -182,7 +189,7 @@ def test_sampson_jacobian_matches_finite_differences():
 
 
 def test_sampson_refinement_lowers_error_and_keeps_rank2():
-    from preprocess.ransac import refine_sampson
+    from preprocess.geometry.ransac import refine_sampson
     rng = np.random.default_rng(5)
     xi, xj, R, t = scene(rng, 400, noise=0.5)
     F0 = eight_point(xi, xj)

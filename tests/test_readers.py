@@ -1,11 +1,10 @@
 import numpy as np
 import pytest
+from helpers import K_TEST, KITTI_SAMPLE, make_odometry, needs_kitti_sample, odom_entry, p_line, write_image
 
-from preprocess import kitti
-from preprocess.datasets import load_sequence, parse_split_file, read_image, write_depth_png, read_depth_png
-from preprocess.errors import DataError
-
-from conftest import K_TEST, KITTI_SAMPLE, make_odometry, odom_entry, write_image, p_line
+from preprocess.data import kitti
+from preprocess.data.datasets import load_sequence, parse_split_file, read_depth_png, read_image, write_depth_png
+from preprocess.utils.errors import DataError
 
 
 def test_odometry_reader(odometry_root):
@@ -164,7 +163,7 @@ def test_split_file_formats(tmp_path):
         parse_split_file(p)
 
 
-@pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+@needs_kitti_sample
 def test_real_sample_loads():
     ds = dict(format="kitti_odometry", root=str(KITTI_SAMPLE), sequences=["07"], camera="image_0", splits={"test": ["07"]})
     s = load_sequence(ds, "kitti07", "07")
@@ -176,23 +175,24 @@ def test_real_sample_loads():
 
 def test_frames_of_different_sizes_are_refused(tmp_path):
     import yaml
-    from preprocess import validate
+
+    from preprocess.stages import validate
     root = make_odometry(tmp_path / "o", n=4)
     write_image(root / "sequences" / "00" / "image_0" / "000002.png", w=60, h=30)
     man = tmp_path / "m.yaml"
     man.write_text(yaml.safe_dump({"datasets": {"k": odom_entry(str(root))}}))
     with pytest.raises(DataError, match=r"000002.png: image is 60x30, the sequence's first frame is 64x32"):
-        validate.main(man, "k", "00", tmp_path / "sequence.json")
+        validate.main({}, man, "k", "00", tmp_path / "sequence.json")
     assert not (tmp_path / "sequence.json").exists()
 
 
 def test_textureless_frame_gives_an_unverified_pair():
-    from preprocess.features import extract, make_sift
-    from preprocess.match_pairs import match_pair, resolve_conf
+    from preprocess.geometry.matching import match_pair, resolve_pair_conf
+    from preprocess.stages.features import extract, make_sift
     flat = np.full((64, 128), 128, np.uint8)
     f = extract(make_sift({}), flat)
     assert f["keypoints"].shape == (0, 2) and f["descriptors"].shape == (0, 128)
     rng = np.random.default_rng(0)
     textured = extract(make_sift({}), rng.integers(0, 255, (64, 128), dtype=np.uint8))
-    res = match_pair(f, textured, "000000/000001", resolve_conf({}))
+    res = match_pair(f, textured, "000000/000001", resolve_pair_conf({}))
     assert not res["verified"] and "fewer than 8 matches" in res["reason"] and np.all(np.isfinite(res["F"]))

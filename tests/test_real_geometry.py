@@ -4,16 +4,20 @@ the same inliers (> 95 % agreement), and a relative pose from our F at least as 
 import cv2
 import numpy as np
 import pytest
+from helpers import KITTI_SAMPLE, needs_kitti_sample
 
-from preprocess import synthetic
-from preprocess.datasets import load_sequence, read_image
-from preprocess.features import extract, make_sift
-from preprocess.geometry import (angle_between_deg, essential_from_fundamental, pose_from_essential,
-                                 relative_pose, rotation_angle_deg)
-from preprocess.matching import match_descriptors
-from preprocess.ransac import pair_seed, ransac_fundamental
-
-from conftest import KITTI_SAMPLE
+from preprocess.data import synthetic
+from preprocess.data.datasets import load_sequence, read_image
+from preprocess.geometry.matching import match_descriptors
+from preprocess.geometry.ransac import pair_seed, ransac_fundamental
+from preprocess.geometry.two_view import (
+    angle_between_deg,
+    essential_from_fundamental,
+    pose_from_essential,
+    relative_pose,
+    rotation_angle_deg,
+)
+from preprocess.stages.features import extract, make_sift
 
 pycolmap = pytest.importorskip("pycolmap")
 pycolmap.logging.minloglevel = 2
@@ -56,7 +60,7 @@ def check(errors, agree):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+@needs_kitti_sample
 def test_against_pycolmap_and_magsac_on_real_kitti():
     ds = dict(format="kitti_odometry", root=str(KITTI_SAMPLE), sequences=["07"], camera="image_0", splits={"test": ["07"]})
     seq = load_sequence(ds, "kitti07", "07")

@@ -10,14 +10,13 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from helpers import REPO
 
-from preprocess import h5io
-from preprocess.kitti import write_poses_file
-from preprocess.manifest import load_manifest
-from train import evaluate, report
-from train.evaluate_trajectory import evaluate as evaluate_traj
-
-from conftest import REPO
+from preprocess.data.kitti import write_poses_file
+from preprocess.data.manifest import load_manifest
+from preprocess.utils import h5io
+from train.evaluation import evaluate, report
+from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
 
 N_FRAMES, H, W = 6, 8, 12
 
@@ -45,7 +44,7 @@ def depth_entry(abs_rel, a1, cap=80.0, **protocol) -> dict:
 
 
 def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
-    """One ``eval/{sequence}.json`` entry (trained or untrained) in the layout train/evaluate.py writes."""
+    """One ``eval/{sequence}.json`` entry (trained or untrained) in the layout train/evaluation/evaluate.py writes."""
     full = {f"{resize}_resized_cap{cap}": depth_entry(abs_rel, a1, cap, resize=resize, resolution="24x16")
             for resize in ("disparity", "depth") for cap in (80, 50)}
     out = dict(depth=depth_entry(abs_rel + 0.01, a1), depth_cap50=depth_entry(abs_rel + 0.02, a1, 50.0),
@@ -262,7 +261,7 @@ def test_mono_manifest_renders_the_same_synthetic_frames():
 
 
 def test_constant_forward_motion_is_exact_on_a_straight_drive_and_not_on_a_turn():
-    from train.evaluate_trajectory import evaluate as evaluate_traj
+    from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
     n = 12
     straight = report.constant_forward_motion(n)
     straight[:, 2, 3] *= 0.9  # any speed: each window fits its own scale

@@ -7,11 +7,11 @@ import cv2
 import numpy as np
 import pytest
 
-from preprocess import synthetic
-from preprocess.datasets import load_sequence, read_image
-from preprocess.features import extract, make_sift
-from preprocess.geometry import fundamental_from_pose, relative_pose, sampson_distance
-from preprocess.matching import match_descriptors
+from preprocess.data import synthetic
+from preprocess.data.datasets import load_sequence, read_image
+from preprocess.geometry.matching import match_descriptors
+from preprocess.geometry.two_view import fundamental_from_pose, relative_pose, sampson_distance
+from preprocess.stages.features import extract, make_sift
 
 CLEAN = dict(seed=3, width=416, height=128, num_frames=4, exposure_changes=False, vignetting=False, specular=False,
              moving_objects=False, occlusions=True, noise_std=0.0)

@@ -5,16 +5,21 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from helpers import synthetic_pipeline
 
 from train import losses
 from train.data import SnippetDataset
-from train.geometry import (epipolar_distance, euler_to_matrix, fundamental_from_pose, inverse_warp, matrix_to_euler,
-                            pose_vec_to_matrix)
+from train.geometry import (
+    epipolar_distance,
+    euler_to_matrix,
+    fundamental_from_pose,
+    inverse_warp,
+    matrix_to_euler,
+    pose_vec_to_matrix,
+)
 from train.model import DepthPoseModel, batch_losses, terms_to_floats
 from train.options import VARIANTS, Options, parse_options
 from train.trainer import TrainingError, collate, train
-
-from conftest import synthetic_pipeline
 
 
 @pytest.fixture(scope="module")
@@ -336,7 +341,7 @@ def test_direct_weak_pose_starts_at_a_metric_depth(small_cache):
 
 
 def test_snippet_ate_scores_a_reversed_trajectory_badly():
-    from train.evaluate import snippet_errors
+    from train.evaluation.evaluate import snippet_errors
     rng = np.random.default_rng(0)
     gt = np.tile(np.eye(4), (6, 1, 1))
     gt[:, :3, 3] = np.cumsum(np.c_[rng.normal(0, 0.05, 6), rng.normal(0, 0.02, 6), np.ones(6)], 0)
@@ -358,8 +363,8 @@ def test_short_training_beats_a_constant_depth(small_cache, tmp_path):
     """Learning, not only a falling loss: after a short training the predicted depth of the sequence is closer
     to the ground truth (Abs Rel after per-image median scaling) than a constant depth, and than the
     initial networks; the outer 4 pixels learn like the interior (the border-validity defect made them 10x worse)."""
-    from train.evaluate import border_interior_abs_rel, constant_depth_metrics, depth_metrics
-    from train.infer import predict
+    from train.evaluation.evaluate import border_interior_abs_rel, constant_depth_metrics, depth_metrics
+    from train.evaluation.infer import predict
     from train.trainer import load_model
 
     opts = small_opts(small_cache, tmp_path, max_steps=60, batch_size=4, learning_rate=3e-4, log_every=10,

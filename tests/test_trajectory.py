@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from preprocess.trajectory import align, ate, kitti_odometry_errors, relative_rotation_errors, umeyama
+from preprocess.geometry.trajectory import align, ate, kitti_odometry_errors, relative_rotation_errors, umeyama
 
 
 def random_rotation(rng):

@@ -6,15 +6,14 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-
-from preprocess import features, match_pairs, synthetic, weak_poses
-from preprocess.datasets import load_sequence, read_image
-from preprocess.features import extract, make_sift
-from preprocess.geometry import rotation_angle_deg
-from preprocess.stereo import stereo_points
-
-from conftest import KITTI_SAMPLE, synthetic_pipeline
+from helpers import KITTI_SAMPLE, needs_kitti_sample, synthetic_pipeline
 from test_ransac import K, rotation
+
+from preprocess.data.datasets import load_sequence, read_image
+from preprocess.geometry.stereo import stereo_points
+from preprocess.geometry.two_view import rotation_angle_deg
+from preprocess.stages import features, match_pairs, weak_poses
+from preprocess.stages.features import extract, make_sift
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -71,8 +70,8 @@ def test_stereo_depth_agrees_with_ground_truth(synth):
 @pytest.mark.parametrize("source", ["stereo", "depth", "mono"])
 def test_weak_trajectory_of_embedded_sequence(synth, source):
     root, man = synth
-    out = weak_poses.main(man, "s", "00", root / "features.h5", root / "matches.h5", root / f"{source}.h5",
-                          root / f"{source}.txt", root / f"{source}.json", root / f"{source}.png", dict(source=source),
+    out = weak_poses.main(dict(source=source), man, "s", "00", root / "features.h5", root / "matches.h5",
+                          root / f"{source}.h5", root / f"{source}.txt", root / f"{source}.json", root / f"{source}.png",
                           stereo_h5=root / "features_stereo.h5")
     ev = out["evaluation"]
     assert np.all(np.isfinite(out["result"]["absolute"]))
@@ -96,11 +95,11 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
         shutil.copy(data / "sequences/00" / cam / "000008.png", data / "sequences/00" / cam / "000009.png")
     m2 = tmp_path / "m.yaml"
     m2.write_text(man.read_text().replace(str(root / "data"), str(data)))
-    features.main(m2, "s", "00", tmp_path / "features.h5", {})
-    features.main(m2, "s", "00", tmp_path / "features_stereo.h5", {}, stereo=True)
-    match_pairs.main(tmp_path / "features.h5", tmp_path / "matches.h5", {})
-    out = weak_poses.main(m2, "s", "00", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
-                          tmp_path / "w.txt", tmp_path / "w.json", None, {}, stereo_h5=tmp_path / "features_stereo.h5")
+    features.main({}, m2, "s", "00", tmp_path / "features.h5")
+    features.main({}, m2, "s", "00", tmp_path / "features_stereo.h5", stereo=True)
+    match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5")
+    out = weak_poses.main({}, m2, "s", "00", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
+                          tmp_path / "w.txt", tmp_path / "w.json", None, stereo_h5=tmp_path / "features_stereo.h5")
     res = out["result"]
     assert np.all(np.isfinite(res["absolute"])) and len((tmp_path / "w.txt").read_text().splitlines()) == 12
     assert res["counts"]["skip_pair"] == 2  # pairs 4-5 and 5-6 bridged by 4-6
@@ -111,15 +110,15 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+@needs_kitti_sample
 def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
     man = tmp_path / "k.yaml"
     man.write_text(yaml.safe_dump({"datasets": {"k": {"format": "kitti_odometry", "root": str(KITTI_SAMPLE),
                                                       "sequences": ["07"], "camera": "image_0", "splits": {"test": ["07"]}}}}))
-    features.main(man, "k", "07", tmp_path / "features.h5", {})
-    match_pairs.main(tmp_path / "features.h5", tmp_path / "matches.h5", {}, threads=2)
-    out = weak_poses.main(man, "k", "07", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
-                          tmp_path / "w.txt", tmp_path / "w.json", None, {})
+    features.main({}, man, "k", "07", tmp_path / "features.h5")
+    match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5", threads=2)
+    out = weak_poses.main({}, man, "k", "07", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
+                          tmp_path / "w.txt", tmp_path / "w.json", None)
     ev = out["evaluation"]
     print("KITTI 07 mono weak poses:", ev["ate_sim3"]["rmse"], ev["ate_sim3"]["median"], ev["fallbacks"])
     assert out["result"]["counts"]["constant_velocity"] == 0

@@ -8,10 +8,9 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from helpers import REPO, needs_kitti_sample
 
-from preprocess import h5io
-
-from conftest import REPO
+from preprocess.utils import h5io
 
 pytestmark = pytest.mark.slow
 
@@ -124,7 +123,7 @@ def test_feature_setting_change_reruns_features_and_matching(workdir, tmp_path):
 
 def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
     """A real-layout dataset with an unreadable frame: the job fails and its log names the file."""
-    from conftest import make_odometry
+    from helpers import make_odometry
     root = make_odometry(tmp_path / "odom", n=4)
     (root / "sequences" / "00" / "image_0" / "000002.png").write_bytes(b"not a png")
     man = tmp_path / "bad.yaml"
@@ -137,10 +136,10 @@ def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
     assert not (workdir / "results" / "bad" / "00" / "sequence.json").exists()
 
 
-@pytest.mark.skipif(not __import__("conftest").KITTI_SAMPLE.is_dir(), reason="real KITTI sample not present")
+@needs_kitti_sample
 def test_workflow_on_real_kitti_sample(workdir, tmp_path):
     """Integration check on real images: 40 frames of the KITTI sample through validation, SIFT and matching."""
-    from conftest import KITTI_SAMPLE
+    from helpers import KITTI_SAMPLE
     man = tmp_path / "kitti.yaml"
     man.write_text(yaml.safe_dump({"datasets": {"kitti07": {
         "format": "kitti_odometry", "root": str(KITTI_SAMPLE), "sequences": ["07"], "camera": "image_0",

@@ -34,8 +34,8 @@ import h5py
 import numpy as np
 import torch
 
-from preprocess.errors import DataError
-from preprocess.h5io import open_cache
+from preprocess.utils.errors import DataError
+from preprocess.utils.h5io import open_cache
 
 
 @dataclass

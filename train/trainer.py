@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from preprocess.utils.code_version import code_version
+
 from . import distributed
 from .data import Augment, SnippetDataset
 from .model import DepthPoseModel, batch_losses, terms_to_floats
@@ -132,16 +134,10 @@ def data_fingerprint(paths) -> str:
 
 
 def code_fingerprint() -> str:
-    """Identity of the training code: the source of the modules a training step runs (this package without its
-    evaluation, inference and report commands). A checkpoint written by other code is not resumed."""
-    import hashlib
-
-    here = Path(__file__).resolve().parent
-    skip = {"evaluate.py", "evaluate_trajectory.py", "report.py", "infer.py"}
-    h = hashlib.sha256()
-    for f in sorted(p for p in here.rglob("*.py") if p.name not in skip):
-        h.update(f.relative_to(here).as_posix().encode() + b"\0" + f.read_bytes())
-    return h.hexdigest()[:16]
+    """Identity of the training code: ``preprocess.utils.code_version`` of this module, i.e. the source of every
+    project module a training step imports (evaluation, inference and report are outside it). A checkpoint
+    written by other code is not resumed."""
+    return code_version("train.trainer")
 
 
 def save_atomic(obj, path: Path) -> None:
@@ -196,139 +192,196 @@ def train(opts: Options, log=print) -> dict:
 
 
 def _train(opts: Options, out: Path, device, ctx, log) -> dict:
-    from tqdm import tqdm
+    trainer = Trainer(opts, out, device, ctx, log)
+    trainer.resume()
+    return trainer.run()
 
-    if opts.threads:
-        torch.set_num_threads(opts.threads)
-    torch.manual_seed(opts.seed)
-    np.random.seed(opts.seed)
-    aug = Augment(photometric=opts.augment, scale_crop=opts.augment, flip=opts.augment or opts.flip)
-    ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
-    if len(ds) < opts.batch_size * ctx.world:
-        raise TrainingError(f"{len(ds)} training snippets, fewer than one batch of {opts.batch_size * ctx.world}")
-    val = SnippetDataset(opts.val_caches, opts.num_matches, None, opts.seed) if opts.val_caches else None
-    num_sources = ds[0]["sources"].shape[0]
-    model = DepthPoseModel(opts, num_sources)
-    if ctx.world > 1:
-        model = distributed.convert_batchnorm(model, device)
-    model = model.to(device)
-    model.precision = resolve_precision(opts.precision, device)
-    log(f"networks run in {model.precision} on {device}")
-    optim = torch.optim.Adam(parameter_groups(model, opts), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2))
-    step = 0
-    resumed_rows = ([], [])
-    fingerprint = data_fingerprint(opts.train_caches)
-    code = code_fingerprint()
-    ck_path = out / CHECKPOINT
-    if ck_path.exists():
-        ck = load_checkpoint(ck_path, opts)
-        changed = {k for k, v in opts.to_dict().items() if k not in RUNTIME_OPTIONS and ck["options"].get(k) != v}
-        if ck.get("data") != fingerprint:
-            changed.add("training data")
-        if ck.get("code") != code:
-            changed.add("training code")
-        if int(ck["step"]) > opts.max_steps:  # resuming would give weights of more steps than asked for
-            changed.add(f"max_steps (the checkpoint is at step {ck['step']})")
-        if changed:
-            stale = ck_path.with_name(CHECKPOINT + ".stale")
-            os.replace(ck_path, stale)
-            for name in ("log.csv", "val.csv"):
-                if (out / name).exists():
-                    os.replace(out / name, out / (name + ".stale"))
-            log(f"{sorted(changed)} differ from {ck_path}'s: moved it to {stale.name}, training from scratch")
-        else:
-            model.load_state_dict(ck["model"])
-            optim.load_state_dict(ck["optimizer"])
-            step = int(ck["step"])
-            resumed_rows = (ck.get("log_rows", []), ck.get("val_rows", []))
-            log(f"resumed from {ck_path} at step {step}")
-    if ctx.main:
-        (out / "options.yaml").write_text(dump(opts))
-    runner = model
-    if ctx.world > 1:
-        runner = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-    sampler = PlannedBatches(len(ds), opts.batch_size, opts.seed, step, opts.max_steps, ctx.rank, ctx.world)
-    loader = torch.utils.data.DataLoader(EpochDataset(ds), batch_sampler=sampler, num_workers=opts.num_workers,
-                                         collate_fn=collate, persistent_workers=False)
-    start_step = step
-    log_path, val_path = out / "log.csv", out / "val.csv"
-    log_rows, val_rows = [list(r) for r in resumed_rows]  # the CSVs are rewritten from the checkpoint's copy
 
-    def checkpoint(at):
-        if not ctx.main:
-            distributed.barrier(ctx)
-            return
-        save_atomic(dict(model=model.state_dict(), optimizer=optim.state_dict(), step=at, variant=opts.variant,
-                         num_layers=opts.num_layers, options=opts.to_dict(), log_rows=log_rows, val_rows=val_rows,
-                         data=fingerprint, code=code),
-                    ck_path)
-        _write_csv(log_path, log_rows)
-        _write_csv(val_path, val_rows)
-        distributed.barrier(ctx)
+class Trainer:
+    """One training run, split by responsibility as monodepth2's trainer: setup (seeds, data, networks, optimizer)
+    in the constructor, then ``resume``, ``make_loader``, ``train_step``, ``log_step``, ``validate_step``,
+    ``save_checkpoint`` and ``save_weights``, called in that order by ``run``."""
 
-    board = None
-    if ctx.main:
-        try:  # TensorBoard when installed (pip install tensorboard); the CSV log is always written
-            from torch.utils.tensorboard import SummaryWriter
+    def __init__(self, opts: Options, out: Path, device, ctx, log):
+        self.opts, self.out, self.device, self.ctx, self.log = opts, out, device, ctx, log
+        if opts.threads:
+            torch.set_num_threads(opts.threads)
+        torch.manual_seed(opts.seed)
+        np.random.seed(opts.seed)
+        aug = Augment(photometric=opts.augment, scale_crop=opts.augment, flip=opts.augment or opts.flip)
+        self.ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
+        if len(self.ds) < opts.batch_size * ctx.world:
+            raise TrainingError(f"{len(self.ds)} training snippets, fewer than one batch of {opts.batch_size * ctx.world}")
+        self.val = SnippetDataset(opts.val_caches, opts.num_matches, None, opts.seed) if opts.val_caches else None
+        self.num_sources = self.ds[0]["sources"].shape[0]
+        model = DepthPoseModel(opts, self.num_sources)
+        if ctx.world > 1:
+            model = distributed.convert_batchnorm(model, device)
+        self.model = model.to(device)
+        self.model.precision = resolve_precision(opts.precision, device)
+        log(f"networks run in {self.model.precision} on {device}")
+        self.optim = torch.optim.Adam(parameter_groups(self.model, opts), lr=opts.learning_rate,
+                                      betas=(opts.beta1, opts.beta2))
+        self.step = 0
+        self.log_rows: list[dict] = []
+        self.val_rows: list[dict] = []
+        self.fingerprint = data_fingerprint(opts.train_caches)
+        self.code = code_fingerprint()
+        self.ck_path = out / CHECKPOINT
+        self.log_path, self.val_path = out / "log.csv", out / "val.csv"
 
-            board = SummaryWriter(str(out / "tensorboard"))
-        except ImportError:
-            pass
-    bar = tqdm(total=opts.max_steps, initial=step, desc=f"train {opts.variant}", disable=None if ctx.main else True,
-               mininterval=2.0)
-    t0 = time.perf_counter()
-    for batch in loader:
-        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        loss, terms = runner(batch) if ctx.world > 1 else batch_losses(model, batch, opts)
-        optim.zero_grad(set_to_none=True)
+    def resume(self) -> None:
+        """Continue from the checkpoint when it was written by this run's settings, data and code; set it aside
+        otherwise. Then write options.yaml."""
+        opts, out, ck_path = self.opts, self.out, self.ck_path
+        if ck_path.exists():
+            ck = load_checkpoint(ck_path, opts)
+            changed = {k for k, v in opts.to_dict().items() if k not in RUNTIME_OPTIONS and ck["options"].get(k) != v}
+            if ck.get("data") != self.fingerprint:
+                changed.add("training data")
+            if ck.get("code") != self.code:
+                changed.add("training code")
+            if int(ck["step"]) > opts.max_steps:  # resuming would give weights of more steps than asked for
+                changed.add(f"max_steps (the checkpoint is at step {ck['step']})")
+            if changed:
+                stale = ck_path.with_name(CHECKPOINT + ".stale")
+                os.replace(ck_path, stale)
+                for name in ("log.csv", "val.csv"):
+                    if (out / name).exists():
+                        os.replace(out / name, out / (name + ".stale"))
+                self.log(f"{sorted(changed)} differ from {ck_path}'s: moved it to {stale.name}, training from scratch")
+            else:
+                self.model.load_state_dict(ck["model"])
+                self.optim.load_state_dict(ck["optimizer"])
+                self.step = int(ck["step"])
+                # the CSVs are rewritten from the checkpoint's copy
+                self.log_rows, self.val_rows = list(ck.get("log_rows", [])), list(ck.get("val_rows", []))
+                self.log(f"resumed from {ck_path} at step {self.step}")
+        if self.ctx.main:
+            (out / "options.yaml").write_text(dump(opts))
+
+    def make_loader(self):
+        """Batches of the remaining steps (their order depends only on the seed and the step)."""
+        opts, ctx = self.opts, self.ctx
+        sampler = PlannedBatches(len(self.ds), opts.batch_size, opts.seed, self.step, opts.max_steps, ctx.rank,
+                                 ctx.world)
+        return torch.utils.data.DataLoader(EpochDataset(self.ds), batch_sampler=sampler, num_workers=opts.num_workers,
+                                           collate_fn=collate, persistent_workers=False)
+
+    def train_step(self, runner, batch: dict):
+        """Forward, backward and one optimizer step. Returns the loss terms (tensors) and the finiteness flag of
+        the loss (a tensor on the device: a non-finite loss skips the update without a host synchronisation)."""
+        opts, model = self.opts, self.model
+        batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        loss, terms = runner(batch) if self.ctx.world > 1 else batch_losses(model, batch, opts)
+        self.optim.zero_grad(set_to_none=True)
         loss.backward()
-        # a non-finite loss skips the update on the device (no host sync); it is raised at the next log step
         finite = torch.isfinite(loss.detach()).float()
-        if ctx.world > 1:  # every process must skip and stop together
+        if self.ctx.world > 1:  # every process must skip and stop together
             torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
-        bad_steps = finite if step == start_step else torch.minimum(bad_steps, finite)
         for p in model.parameters():
             if p.grad is not None:
                 p.grad.mul_(finite).nan_to_num_(0.0)
-        for group in optim.param_groups:
-            group["lr"] = learning_rate_at(group["base_lr"], opts, step)
-        optim.step()
-        step += 1
-        if step % opts.log_every == 0 or step % opts.checkpoint_every == 0 or step == opts.max_steps:
-            if bad_steps.item() < 1.0:
+        for group in self.optim.param_groups:
+            group["lr"] = learning_rate_at(group["base_lr"], opts, self.step)
+        self.optim.step()
+        self.step += 1
+        return terms, finite
+
+    def log_step(self, terms, t0: float, board) -> dict:
+        """A row of the CSV log (and TensorBoard) with every loss term as floats."""
+        terms = terms_to_floats(terms)
+        self.log_rows.append(dict(step=self.step, seconds=round(time.perf_counter() - t0, 3), **terms))
+        if board is not None:
+            for k, v in terms.items():
+                board.add_scalar(f"train/{k}", v, self.step)
+        return terms
+
+    def validate_step(self, board) -> None:
+        self.val_rows.append(dict(step=self.step, **validate(self.model, self.val, self.opts, self.device)))
+        if board is not None:
+            for k, v in self.val_rows[-1].items():
+                board.add_scalar(f"val/{k}", v, self.step)
+
+    def save_checkpoint(self) -> None:
+        """Weights, optimizer, logs and the identities of settings, data and code, written atomically (rank 0)."""
+        if not self.ctx.main:
+            distributed.barrier(self.ctx)
+            return
+        opts = self.opts
+        save_atomic(dict(model=self.model.state_dict(), optimizer=self.optim.state_dict(), step=self.step,
+                         variant=opts.variant, num_layers=opts.num_layers, options=opts.to_dict(),
+                         log_rows=self.log_rows, val_rows=self.val_rows, data=self.fingerprint, code=self.code),
+                    self.ck_path)
+        _write_csv(self.log_path, self.log_rows)
+        _write_csv(self.val_path, self.val_rows)
+        distributed.barrier(self.ctx)
+
+    def save_weights(self) -> None:
+        """weights.pt: the networks, the options and where they were trained (rank 0)."""
+        model, device = self.model, self.device
+        weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
+                       pose=None if model.pose is None else model.pose.state_dict(), options=self.opts.to_dict(),
+                       num_sources=self.num_sources, steps=self.step, device=str(device), processes=self.ctx.world,
+                       device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu")
+        if self.ctx.main:  # the loop checkpointed the last step (or the run resumed at max_steps from that checkpoint)
+            _write_csv(self.log_path, self.log_rows)
+            _write_csv(self.val_path, self.val_rows)
+            save_atomic(weights, self.out / "weights.pt")
+        distributed.barrier(self.ctx)
+
+    def _board(self):
+        if not self.ctx.main:
+            return None
+        try:  # TensorBoard when installed (pip install tensorboard); the CSV log is always written
+            from torch.utils.tensorboard import SummaryWriter
+
+            return SummaryWriter(str(self.out / "tensorboard"))
+        except ImportError:
+            return None
+
+    def run(self) -> dict:
+        from tqdm import tqdm
+
+        opts, ctx = self.opts, self.ctx
+        runner = self.model
+        if ctx.world > 1:
+            runner = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+        loader = self.make_loader()
+        start_step = self.step
+        board = self._board()
+        bar = tqdm(total=opts.max_steps, initial=self.step, desc=f"train {opts.variant}",
+                   disable=None if ctx.main else True, mininterval=2.0)
+        t0 = time.perf_counter()
+        all_finite = None  # minimum of the steps' finiteness flags since the start, on the device
+        for batch in loader:
+            terms, finite = self.train_step(runner, batch)
+            all_finite = finite if all_finite is None else torch.minimum(all_finite, finite)
+            step = self.step
+            log_now = step % opts.log_every == 0 or step == opts.max_steps
+            checkpoint_now = step % opts.checkpoint_every == 0 or step == opts.max_steps
+            if (log_now or checkpoint_now) and all_finite.item() < 1.0:
                 raise TrainingError(f"a loss between steps {max(start_step, step - opts.log_every)} and {step} is "
                                     f"not finite (terms {terms_to_floats(terms)}); the last good checkpoint "
-                                    f"{ck_path if ck_path.exists() else '(none yet)'} is kept")
-        if step % opts.log_every == 0 or step == opts.max_steps:
-            terms = terms_to_floats(terms)
-            log_rows.append(dict(step=step, seconds=round(time.perf_counter() - t0, 3), **terms))
-            if board is not None:
-                for k, v in terms.items():
-                    board.add_scalar(f"train/{k}", v, step)
-        if ctx.main and val is not None and ((opts.val_every and step % opts.val_every == 0) or step == opts.max_steps):
-            val_rows.append(dict(step=step, **validate(model, val, opts, device)))
-            if board is not None:
-                for k, v in val_rows[-1].items():
-                    board.add_scalar(f"val/{k}", v, step)
-            bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
-        bar.update(1)
-        if step % opts.checkpoint_every == 0 or step == opts.max_steps:
-            checkpoint(step)
-    bar.close()
-    if board is not None:
-        board.close()
-    if step < opts.max_steps:
-        raise TrainingError(f"stopped at step {step} of {opts.max_steps}")
-    weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
-                   pose=None if model.pose is None else model.pose.state_dict(), options=opts.to_dict(),
-                   num_sources=num_sources, steps=step, device=str(device), processes=ctx.world,
-                   device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu")
-    if ctx.main:  # the loop checkpointed the last step (or the run resumed at max_steps from that checkpoint)
-        _write_csv(log_path, log_rows)
-        _write_csv(val_path, val_rows)
-        save_atomic(weights, out / "weights.pt")
-    distributed.barrier(ctx)
-    return dict(step=step, last=log_rows[-1] if log_rows else {}, val=val_rows[-1] if val_rows else {})
+                                    f"{self.ck_path if self.ck_path.exists() else '(none yet)'} is kept")
+            if log_now:
+                terms = self.log_step(terms, t0, board)
+            if ctx.main and self.val is not None and ((opts.val_every and step % opts.val_every == 0)
+                                                      or step == opts.max_steps):
+                self.validate_step(board)
+                bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
+            bar.update(1)
+            if checkpoint_now:
+                self.save_checkpoint()
+        bar.close()
+        if board is not None:
+            board.close()
+        if self.step < opts.max_steps:
+            raise TrainingError(f"stopped at step {self.step} of {opts.max_steps}")
+        self.save_weights()
+        return dict(step=self.step, last=self.log_rows[-1] if self.log_rows else {},
+                    val=self.val_rows[-1] if self.val_rows else {})
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

@@ -1,4 +1,4 @@
-# Workflow settings (schema: workflow/schemas/config.schema.yaml). Override any of them on the command line,
+# Workflow settings (schema: preprocess/schemas/config.schema.yaml). Override any of them on the command line,
 # e.g. snakemake --cores 2 all --config manifest=workflow/manifests/kitti07_sample.yaml
 manifest: data_manifest.yaml
 # names of manifest datasets to process; empty = all of them

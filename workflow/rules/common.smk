@@ -1,5 +1,5 @@
-# Shared helpers: config and manifest validation, sequence lists, code versions.
-import hashlib
+# Shared helpers of the workflow (config and manifest validation, sequence lists, code versions) and the
+# input / parameter functions of the data, geometry, weak-pose and training rules (in that order).
 import json
 import re
 import sys
@@ -8,10 +8,12 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
-from preprocess.errors import DataError
-from preprocess.manifest import load_manifest
+from preprocess.data.manifest import load_manifest
+from preprocess.utils.code_version import code_version
+from preprocess.utils.errors import DataError
+from train.options import VARIANTS, Options
 
-validate(config, schema="../schemas/config.schema.yaml")
+validate(config, schema="../../preprocess/schemas/config.schema.yaml")  # package data, beside the manifest schema
 
 try:
     MANIFEST = load_manifest(config["manifest"])
@@ -20,7 +22,6 @@ except DataError as err:
 
 MANIFEST_PATH = str(Path(config["manifest"]).resolve())
 PY = sys.executable
-REPO = Path(workflow.basedir)
 
 _unknown = [d for d in config.get("datasets") or [] if d not in MANIFEST["datasets"]]
 if _unknown:
@@ -30,21 +31,9 @@ SEQUENCES = [(d, s) for d in DATASETS for s in MANIFEST["datasets"][d]["sequence
 SYNTHETIC = {d: MANIFEST["datasets"][d] for d in DATASETS if MANIFEST["datasets"][d]["format"] == "synthetic"}
 
 
-wildcard_constraints:
-    dataset="|".join(re.escape(d) for d in DATASETS),
-    sequence="[A-Za-z0-9_.-]+",
-
 
 def results(dataset, sequence, name):
     return f"results/{dataset}/{sequence}/{name}"
-
-
-def code_version(*files):
-    """Hash of source files, used in params: editing the code of a stage reruns that stage and what follows."""
-    h = hashlib.sha256()
-    for f in files:
-        h.update((REPO / f).read_bytes())
-    return h.hexdigest()[:16]
 
 
 def logged(command):
@@ -64,3 +53,165 @@ def dataset_entry(wildcards):
 
 def synthetic_previews():
     return [f"{ds['root']}/preview.png" for ds in SYNTHETIC.values()]
+
+
+# ---- data (data.smk)
+
+SYNTH_ROOT_TO_NAME = {ds["root"]: name for name, ds in SYNTHETIC.items()}
+
+
+def synthetic_conf(wildcards):
+    return as_json(SYNTHETIC[SYNTH_ROOT_TO_NAME[wildcards.synroot]]["synthetic"])
+
+
+def sequence_sources(wildcards):
+    """Files a sequence's check depends on: the rendered data for synthetic sets; real data is read in place."""
+    ds = MANIFEST["datasets"][wildcards.dataset]
+    if ds["format"] == "synthetic":
+        return [f"{ds['root']}/sequences/{wildcards.sequence}", f"{ds['root']}/poses/{wildcards.sequence}.txt"]
+    return []
+
+
+# ---- geometry (geometry.smk)
+
+def matching_conf():
+    m = dict(config["matching"])
+    return as_json(dict(snippet_length=m.pop("snippet_length"), matching=m, ransac=config["ransac"]))
+
+
+# ---- weak poses and caches (poses.smk)
+
+def weak_pose_source(dataset):
+    """The manifest's weak_pose_source, else stereo where a stereo camera is given, else None (the module picks
+    depth where ground-truth depth exists, else mono)."""
+    ds = MANIFEST["datasets"][dataset]
+    return ds.get("weak_pose_source") or ("stereo" if ds.get("stereo_camera") else None)
+
+
+def weak_pose_inputs(wildcards):
+    base = f"results/{wildcards.dataset}/{wildcards.sequence}"
+    inputs = dict(features=f"{base}/features.h5", matches=f"{base}/matches.h5")
+    if weak_pose_source(wildcards.dataset) == "stereo":
+        inputs["stereo"] = f"{base}/features_stereo.h5"
+    return inputs
+
+
+def weak_pose_conf(wildcards):
+    return as_json(dict(config["weak_poses"], source=weak_pose_source(wildcards.dataset)))
+
+
+def stereo_features_arg(wildcards, input):
+    return f"--stereo-features {input.stereo}" if "stereo" in input.keys() else ""
+
+
+# ---- training, evaluation and reports (train.smk)
+
+def split_caches(dataset, split):
+    ds = MANIFEST["datasets"][dataset]
+    return [results(dataset, s, "train_cache.h5") for s in ds["splits"].get(split, [])]
+
+
+def trainable(dataset):
+    return bool(MANIFEST["datasets"][dataset]["splits"].get("train"))
+
+
+def train_inputs(wildcards):
+    return dict(train=split_caches(wildcards.dataset, "train"), val=split_caches(wildcards.dataset, "val"))
+
+
+def val_arg(wildcards, input):
+    return ("--val-caches " + " ".join(input.val)) if input.val else ""
+
+
+def test_sequences(dataset):
+    ds = MANIFEST["datasets"][dataset]
+    return ds["splits"].get("test") or ds["splits"].get("val") or ds["splits"]["train"]
+
+
+def trained_evaluations(run):
+    return [f"results/train/{d}/{run}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)]
+
+
+VARIANT_NAMES = "|".join(VARIANTS)
+
+
+def parse_run(run):
+    """A run is a variant, optionally with settings: ``pairwise_matching@mask_percentile=0.95@seed=1``."""
+    variant, *overrides = run.split("@")
+    return variant, dict(o.split("=", 1) for o in overrides)
+
+
+def run_flags(wildcards):
+    variant, override = parse_run(wildcards.run)
+    flags = f"--variant {variant}"
+    for k, v in override.items():
+        flags += f" --{k.replace('_', '-')} {v}"
+    return flags
+
+
+DEFAULT_SEED = Options().seed  # the seed of a run named without @seed=N
+
+
+def seeded_runs(run):
+    """``run`` with each ablation seed: the name itself for the first seed where that seed is the default one,
+    ``run@seed=N`` for the others."""
+    seeds = config["ablation"]["seeds"]
+    return [run if k == 0 and seed == DEFAULT_SEED else f"{run}@seed={seed}" for k, seed in enumerate(seeds)]
+
+
+def ablation_runs():
+    """Runs of the ablation: every configured variant, plus each sweep value applied to the default variant,
+    each trained with every seed of ``ablation.seeds``."""
+    runs = list(config["train"]["variants"])
+    for key, values in config["ablation"].get("sweeps", {}).items():
+        runs += [f"{config['train']['default_variant']}@{key}={v}" for v in values]
+    return [seeded for run in runs for seeded in seeded_runs(run)]
+
+
+TRAINED_DATASETS = [d for d in DATASETS if trainable(d)]
+# one ablation report per set of trained datasets: the default and the mono-weak-pose manifests keep their own
+ABLATION_NAME = "+".join(TRAINED_DATASETS)
+ABLATION_DIR = f"results/ablation/{ABLATION_NAME}"
+
+
+# code versions (preprocess.utils.code_version): each module and every project module it imports
+TRAIN_CODE = code_version("train.trainer")
+PREDICT_CODE = code_version("train.evaluation.infer")
+EVAL_CODE = code_version("train.evaluation.evaluate")
+REPORT_CODE = code_version("train.evaluation.report")
+
+
+
+def report_inputs(runs):
+    def inputs(wildcards):
+        out = dict(evals=[], weights=[], caches=[], weak=[], weak_eval=[])
+        for d in DATASETS:
+            if not trainable(d):
+                continue
+            for run in runs:
+                out["evals"] += [f"results/train/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
+                out["weights"].append(f"results/train/{d}/{run}/weights.pt")  # the report reads steps and options
+            out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
+            out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
+            out["weak_eval"] += [results(d, s, "weak_poses_eval.json") for s in test_sequences(d)]
+        return out
+
+    return inputs
+
+
+def run_dirs(runs):
+    return " ".join(f"results/train/{d}/{r}" for d in DATASETS if trainable(d) for r in runs)
+
+
+def external_args():
+    ext = config.get("report", {}).get("external", {})
+    return ("--external " + " ".join(f"{k}={v}" for k, v in ext.items())) if ext else ""
+
+
+# the two reports: `all`'s (the default variant) and `ablation`'s (every run with every seed)
+REPORTS = {
+    "results": dict(runs=[config["train"]["default_variant"]], ablation=False,
+                    title=f"Report ({config['train']['default_variant']}, `snakemake all`)"),
+    ABLATION_DIR: dict(runs=ablation_runs(), ablation=True,
+                       title=f"Ablation report ({', '.join(TRAINED_DATASETS)}, `snakemake ablation`)"),
+}

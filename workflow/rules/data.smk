@@ -1,18 +1,5 @@
 # Data: render the embedded synthetic sequences, then check every sequence of the manifest.
-
-SYNTH_ROOT_TO_NAME = {ds["root"]: name for name, ds in SYNTHETIC.items()}
-
-
-def synthetic_conf(wildcards):
-    return as_json(SYNTHETIC[SYNTH_ROOT_TO_NAME[wildcards.synroot]]["synthetic"])
-
-
-def sequence_sources(wildcards):
-    """Files a sequence's check depends on: the rendered data for synthetic sets; real data is read in place."""
-    ds = MANIFEST["datasets"][wildcards.dataset]
-    if ds["format"] == "synthetic":
-        return [f"{ds['root']}/sequences/{wildcards.sequence}", f"{ds['root']}/poses/{wildcards.sequence}.txt"]
-    return []
+# Helpers are in common.smk.
 
 
 rule generate_synthetic:
@@ -22,17 +9,20 @@ rule generate_synthetic:
     wildcard_constraints:
         synroot="|".join(re.escape(r) for r in SYNTH_ROOT_TO_NAME) or "(?!)",
     params:
+        py=PY,
         conf=synthetic_conf,
-        code=code_version("preprocess/synthetic.py"),
+        code=code_version("preprocess.data.synthetic"),
     log:
-        "logs/generate_synthetic/{synroot}/{sequence}.log",
+        "logs/generate_synthetic{synroot}/{sequence}.log"  # synroot is absolute: no double slash,
+    conda:
+        "../envs/deepmatchvo.yaml"
     threads: 1
     resources:
         mem_mb=2000,
         runtime=60,
     shell:
         logged(
-            "{PY} -m preprocess.synthetic --root {wildcards.synroot} --sequence {wildcards.sequence}"
+            "{params.py} -m preprocess.data.synthetic --root {wildcards.synroot} --sequence {wildcards.sequence}"
             " --conf '{params.conf}'"
         )
 
@@ -45,16 +35,19 @@ rule synthetic_preview:
     wildcard_constraints:
         synroot="|".join(re.escape(r) for r in SYNTH_ROOT_TO_NAME) or "(?!)",
     params:
+        py=PY,
         seq=lambda wc: SYNTHETIC[SYNTH_ROOT_TO_NAME[wc.synroot]]["sequences"][0],
     log:
-        "logs/synthetic_preview/{synroot}.log",
+        "logs/synthetic_preview{synroot}.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
     threads: 1
     resources:
         mem_mb=500,
         runtime=5,
     shell:
         logged(
-            "{PY} -c 'from preprocess.synthetic import write_preview; "
+            "{params.py} -c 'from preprocess.data.synthetic import write_preview; "
             "write_preview(\"{output}\", \"{wildcards.synroot}\", \"{params.seq}\")'"
         )
 
@@ -65,16 +58,20 @@ rule validate_sequence:
     output:
         "results/{dataset}/{sequence}/sequence.json",
     params:
+        py=PY,
+        manifest=MANIFEST_PATH,
         entry=dataset_entry,
-        code=code_version("preprocess/validate.py", "preprocess/datasets.py", "preprocess/kitti.py"),
+        code=code_version("preprocess.stages.validate"),
     log:
         "logs/{dataset}/{sequence}/validate_sequence.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
     threads: 1
     resources:
         mem_mb=1000,
         runtime=10,
     shell:
         logged(
-            "{PY} -m preprocess.validate --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
+            "{params.py} -m preprocess.stages.validate --manifest {params.manifest} --dataset {wildcards.dataset}"
             " --sequence {wildcards.sequence} --out {output}"
         )

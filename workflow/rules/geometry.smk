@@ -1,31 +1,35 @@
 # Geometry: SIFT features, adjacent-frame matching verified by 8-point RANSAC, and the per-sequence summary.
-
-
-def matching_conf():
-    m = dict(config["matching"])
-    return as_json(dict(snippet_length=m.pop("snippet_length"), matching=m, ransac=config["ransac"]))
+# Helpers are in common.smk.
 
 
 rule extract_features:
     input:
         "results/{dataset}/{sequence}/sequence.json",
     output:
-        "results/{dataset}/{sequence}/features.h5",
+        "results/{dataset}/{sequence}/{features}.h5",
+    wildcard_constraints:
+        features="features|features_stereo",  # the monocular camera, or the stereo partner (--stereo)
     params:
+        py=PY,
+        manifest=MANIFEST_PATH,
         conf=as_json(config["features"]),
-        code=code_version("preprocess/features.py", "preprocess/h5io.py"),
+        stereo=lambda wildcards: "--stereo" if wildcards.features == "features_stereo" else "",
+        code=code_version("preprocess.stages.features"),
     log:
-        "logs/{dataset}/{sequence}/extract_features.log",
+        "logs/{dataset}/{sequence}/extract_{features}.log",
     benchmark:
-        "benchmarks/{dataset}/{sequence}/extract_features.tsv"
+        "benchmarks/{dataset}/{sequence}/extract_{features}.tsv"
+    conda:
+        "../envs/deepmatchvo.yaml"
     threads: 2
     resources:
         mem_mb=2000,
         runtime=120,
     shell:
         logged(
-            "{PY} -m preprocess.features --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
+            "{params.py} -m preprocess.stages.features --manifest {params.manifest} --dataset {wildcards.dataset}"
             " --sequence {wildcards.sequence} --out {output} --conf '{params.conf}' --threads {threads}"
+            " {params.stereo}"
         )
 
 
@@ -35,20 +39,22 @@ rule match_pairs:
     output:
         "results/{dataset}/{sequence}/matches.h5",
     params:
+        py=PY,
         conf=matching_conf(),
-        code=code_version("preprocess/match_pairs.py", "preprocess/matching.py", "preprocess/ransac.py",
-                          "preprocess/geometry.py", "preprocess/h5io.py"),
+        code=code_version("preprocess.stages.match_pairs"),
     log:
         "logs/{dataset}/{sequence}/match_pairs.log",
     benchmark:
         "benchmarks/{dataset}/{sequence}/match_pairs.tsv"
+    conda:
+        "../envs/deepmatchvo.yaml"
     threads: 2
     resources:
         mem_mb=3000,
         runtime=120,
     shell:
         logged(
-            "{PY} -m preprocess.match_pairs --features {input} --out {output} --conf '{params.conf}'"
+            "{params.py} -m preprocess.stages.match_pairs --features {input} --out {output} --conf '{params.conf}'"
             " --threads {threads}"
         )
 
@@ -61,17 +67,21 @@ rule matches_summary:
         tsv="results/{dataset}/{sequence}/matches_summary.tsv",
         png="results/{dataset}/{sequence}/matches_summary.png",
     params:
+        py=PY,
+        manifest=MANIFEST_PATH,
         pairs=config["summary"]["pairs_to_draw"],
-        code=code_version("preprocess/summary.py"),
+        code=code_version("preprocess.stages.summary"),
     log:
         "logs/{dataset}/{sequence}/matches_summary.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
     threads: 1
     resources:
         mem_mb=1000,
         runtime=10,
     shell:
         logged(
-            "{PY} -m preprocess.summary --manifest {MANIFEST_PATH} --dataset {wildcards.dataset}"
+            "{params.py} -m preprocess.stages.summary --manifest {params.manifest} --dataset {wildcards.dataset}"
             " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches}"
             " --tsv {output.tsv} --png {output.png} --pairs {params.pairs}"
         )

@@ -5,7 +5,7 @@ j matched to them through the verified inliers of ``matches.h5``, and ``cv2.solv
 with an optional Levenberg-Marquardt refinement on the inliers. Sources:
 
 - ``stereo``: SIFT matches between the rectified left and right images of frame i along image rows
-  (``preprocess.stereo``), depth = f * baseline / disparity;
+  (``preprocess.geometry.stereo``), depth = f * baseline / disparity;
 - ``depth``: the ground-truth (or projected LiDAR) depth map of frame i at the keypoints;
 - ``mono``: no metric 3D. R and the translation direction come from the verified F (E = K^T F K); the
   translation length from EPnP on the points triangulated in the previous pair, so that the trajectory keeps
@@ -28,17 +28,18 @@ import os
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import json  # noqa: E402
-import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import geometry, h5io, match_pairs, stereo, trajectory  # noqa: E402
-from .datasets import Sequence, load_sequence  # noqa: E402
-from .errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
-from .kitti import write_poses_file  # noqa: E402
-from .manifest import load_manifest  # noqa: E402
+from preprocess.data.datasets import Sequence, resolve_sequence  # noqa: E402
+from preprocess.data.kitti import write_poses_file  # noqa: E402
+from preprocess.geometry import matching, stereo, trajectory, two_view  # noqa: E402
+from preprocess.utils import h5io
+from preprocess.utils.code_version import code_version  # noqa: E402
+from preprocess.utils.conf import merge_conf
+from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
 
 DEFAULT_CONF = dict(source=None, pnp_threshold=2.0, pnp_iterations=1000, pnp_confidence=0.999, refine_lm=True,
                     min_points=30, min_inliers=20, guard_rotation_deg=2.0, guard_translation_deg=15.0,
@@ -138,7 +139,7 @@ class WeakPoseEstimator:
         if h5io.pair_key(a, b) in self.matches:
             p = h5io.read_pair(self.matches, a, b)
         else:
-            p = match_pairs.match_pair(self.features(a), self.features(b), h5io.pair_key(a, b), self.match_conf)
+            p = matching.match_pair(self.features(a), self.features(b), h5io.pair_key(a, b), self.match_conf)
         return p
 
     def points3d(self, i: int):
@@ -162,8 +163,8 @@ class WeakPoseEstimator:
         fa = self.features(self.seq.frame_ids[i])["keypoints"]
         fb = self.features(self.seq.frame_ids[j])["keypoints"]
         m = p["matches"][p["inliers"]]
-        E = geometry.essential_from_fundamental(p["F"], self.K)
-        R, t = geometry.pose_from_essential(E, fa[m[:, 0]], fb[m[:, 1]], self.K)
+        E = two_view.essential_from_fundamental(p["F"], self.K)
+        R, t = two_view.pose_from_essential(E, fa[m[:, 0]], fb[m[:, 1]], self.K)
         return R, t, fa, fb, m
 
     def metric_pair(self, i: int, j: int) -> dict:
@@ -179,7 +180,7 @@ class WeakPoseEstimator:
         sel = lookup[m[:, 0]] >= 0
         res = solve_pnp(X[lookup[m[sel, 0]]], fb[m[sel, 1]], self.K, self.conf)
         if res["ok"]:
-            dev = geometry.rotation_angle_deg(res["T"][:3, :3] @ R_f.T)
+            dev = two_view.rotation_angle_deg(res["T"][:3, :3] @ R_f.T)
             if dev > self.conf["guard_rotation_deg"]:
                 res.update(ok=False, reason=f"PnP rotation {dev:.2f} deg from the F rotation (guard)")
         return res
@@ -200,8 +201,8 @@ class WeakPoseEstimator:
             pnp = solve_pnp(X, fb[m[shared, 1]], self.K, self.conf)
             res.update(points=pnp["points"], inliers=pnp["inliers"])
             if pnp["ok"]:
-                dev_r = geometry.rotation_angle_deg(pnp["T"][:3, :3] @ R.T)
-                dev_t = geometry.angle_between_deg(pnp["T"][:3, 3], t_dir)
+                dev_r = two_view.rotation_angle_deg(pnp["T"][:3, :3] @ R.T)
+                dev_t = two_view.angle_between_deg(pnp["T"][:3, 3], t_dir)
                 if dev_r <= self.conf["guard_rotation_deg"] and dev_t <= self.conf["guard_translation_deg"]:
                     self.mono_scale = float(np.linalg.norm(pnp["T"][:3, 3]))
                 else:
@@ -332,7 +333,7 @@ def plot_trajectory(result: dict, seq: Sequence, path, title: str) -> None:
 
 
 def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, out_txt) -> None:
-    code = h5io.code_version(sys.modules[__name__], stereo, geometry, h5io)
+    code = code_version("preprocess.stages.weak_poses")
     with h5io.atomic_h5(out_h5, conf, code, "weak_poses") as f:
         f.attrs["source"] = source
         f.attrs["counts"] = json.dumps(result["counts"])
@@ -350,14 +351,11 @@ def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, 
     os.replace(tmp, out_txt)
 
 
-def main(manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_txt, eval_json=None, eval_png=None,
-         conf=None, stereo_h5=None, match_conf=None) -> dict:
+def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_txt, eval_json=None, eval_png=None,
+         stereo_h5=None, match_conf=None) -> dict:
     log = get_logger()
-    conf = {**DEFAULT_CONF, **(conf or {})}
-    conf["stereo"] = {**stereo.DEFAULT_CONF, **conf.get("stereo", {})}
-    manifest = load_manifest(manifest_path)
-    ds = manifest["datasets"][dataset]
-    seq = load_sequence(ds, dataset, sequence)
+    conf = merge_conf(DEFAULT_CONF, conf, "weak_poses")
+    ds, seq = resolve_sequence(manifest_path, dataset, sequence)
     source = conf["source"] or default_source(ds, seq)
     if source == "stereo" and (seq.stereo_paths is None or stereo_h5 is None):
         raise DataError(manifest_path, f"datasets.{dataset}: weak_pose_source stereo needs a stereo_camera and its features")
@@ -369,7 +367,7 @@ def main(manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_
         with h5io.open_cache(features_h5, "features") as feats, h5io.open_cache(matches_h5, "matches") as matches:
             if h5io.frame_ids(feats) != seq.frame_ids:
                 raise DataError(features_h5, "frames differ from the sequence's (stale cache? rerun extract_features)")
-            mconf = match_pairs.resolve_conf(match_conf or h5io.settings_of(matches))
+            mconf = matching.resolve_pair_conf(match_conf or h5io.settings_of(matches))
             est = WeakPoseEstimator(seq, feats, matches, sf, source, conf, mconf)
             result = estimate_sequence(est, log)
     finally:
@@ -406,8 +404,9 @@ def cli(argv=None):
     p.add_argument("--conf", default="{}", help="settings as JSON (keys of DEFAULT_CONF)")
     a = p.parse_args(argv)
     cv2.setNumThreads(1)
-    main(a.manifest, a.dataset, a.sequence, a.features, a.matches, a.out, a.txt, a.eval_json, a.eval_png,
-         json.loads(a.conf), a.stereo_features)
+    main(json.loads(a.conf), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, features_h5=a.features,
+         matches_h5=a.matches, out_h5=a.out, out_txt=a.txt, eval_json=a.eval_json, eval_png=a.eval_png,
+         stereo_h5=a.stereo_features)
 
 
 if __name__ == "__main__":

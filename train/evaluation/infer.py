@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from preprocess.h5io import open_cache
+from preprocess.utils.h5io import open_cache
 
-from .model import DepthPoseModel
-from .options import Options
-from .trainer import load_model
+from ..model import DepthPoseModel
+from ..options import Options
+from ..trainer import load_model
 
 
 @torch.no_grad()

@@ -1,6 +1,6 @@
 """Evaluate any trajectory file against ground truth, like ``evo_ape``, with the protocols of the field.
 
-    python -m train.evaluate_trajectory GT PRED --format kitti|tum --align sim3|se3|scale|none \
+    python -m train.evaluation.evaluate_trajectory GT PRED --format kitti|tum --align sim3|se3|scale|none \
         --protocol full|snippet3|snippet5|kitti [--max-diff 0.01]
 
 Prints one JSON object: rmse, median, mean, std, max of the translation error (metres) and the protocol's own
@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from preprocess import trajectory
-from preprocess.errors import DataError
-from preprocess.kitti import read_poses_file
+from preprocess.data.kitti import read_poses_file
+from preprocess.geometry import trajectory
+from preprocess.utils.errors import DataError
 
 from .evaluate import snippet_ate, snippet_errors
 

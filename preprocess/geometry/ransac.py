@@ -16,7 +16,7 @@ import hashlib
 
 import numpy as np
 
-from .geometry import sampson_distance
+from preprocess.geometry.two_view import sampson_distance
 
 DEFAULT_CONF = dict(threshold=1.0, confidence=0.999, max_iterations=20000, batch_size=64, refit_iterations=3,
                     irls_steps=3, lm_iterations=10, min_inliers=30, min_inlier_ratio=0.15, min_parallax_px=0.5, seed=0)

@@ -22,17 +22,16 @@ scaled the same way.
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from . import h5io
-from .datasets import load_sequence, read_image
-from .errors import DataError, cli_entry, get_logger, sequence_parser
-from .manifest import load_manifest
+from preprocess.data.datasets import read_image, resolve_sequence
+from preprocess.utils import h5io
+from preprocess.utils.code_version import code_version
+from preprocess.utils.conf import merge_conf
+from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
 
 DEFAULT_CONF = dict(height=128, width=416, snippet_length=3)
 
@@ -71,19 +70,18 @@ def snippet_windows(n: int, length: int) -> list[list[int]]:
     return [list(range(t - half, t + half + 1)) for t in range(half, n - half)]
 
 
-def main(manifest_path, dataset, sequence, features_h5, matches_h5, weak_h5, out_h5, conf=None) -> dict:
+def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h5, out_h5) -> dict:
     from tqdm import tqdm
 
     log = get_logger()
-    conf = {**DEFAULT_CONF, **(conf or {})}
+    conf = merge_conf(DEFAULT_CONF, conf, "build_cache")
     size = (int(conf["width"]), int(conf["height"]))
     L = int(conf["snippet_length"])
-    ds = load_manifest(manifest_path)["datasets"][dataset]
-    seq = load_sequence(ds, dataset, sequence)
+    _, seq = resolve_sequence(manifest_path, dataset, sequence)
     n = len(seq)
     S = resize_matrix(seq.image_size, size)
     index = {fid: k for k, fid in enumerate(seq.frame_ids)}
-    code = h5io.code_version(sys.modules[__name__], h5io)
+    code = code_version("preprocess.stages.build_cache")
     with h5io.open_cache(matches_h5, "matches") as fm, h5io.open_cache(weak_h5, "weak_poses") as fw:
         weak_ids = [x.decode() for x in fw["frame_ids"][()]]
         if weak_ids != seq.frame_ids:
@@ -149,7 +147,8 @@ def cli(argv=None):
     p.add_argument("--conf", default="{}", help="settings as JSON: height, width, snippet_length")
     a = p.parse_args(argv)
     cv2.setNumThreads(1)
-    main(a.manifest, a.dataset, a.sequence, a.features, a.matches, a.weak_poses, a.out, json.loads(a.conf))
+    main(json.loads(a.conf), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, features_h5=a.features,
+         matches_h5=a.matches, weak_h5=a.weak_poses, out_h5=a.out)
 
 
 if __name__ == "__main__":

@@ -12,6 +12,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from preprocess.geometry import ransac
+from preprocess.utils.conf import merge_conf
+
 DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512)
 
 
@@ -55,3 +58,22 @@ def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8
     ia = torch.nonzero(keep).squeeze(1)
     matches = torch.stack([ia, best[ia]], 1).numpy().astype(np.int32)
     return matches, ratios[ia].numpy().astype(np.float32)
+
+
+def resolve_pair_conf(conf: dict) -> dict:
+    """Matching and RANSAC settings of a match stage (its defaults merged in) and its snippet length."""
+    out = merge_conf(dict(snippet_length=3, matching=DEFAULT_CONF, ransac=ransac.DEFAULT_CONF), conf, "match_pairs")
+    out["snippet_length"] = int(out["snippet_length"])
+    return out
+
+
+def match_pair(fa: dict, fb: dict, key: str, conf: dict) -> dict:
+    """Match and verify one pair given the two frames' feature dicts; matches index (a, b)."""
+    mconf = conf["matching"]
+    matches, _ = match_descriptors(fa["descriptors"], fb["descriptors"], ratio=mconf["ratio"],
+                                   mutual=mconf["mutual"], block_rows=mconf["block_rows"])
+    rconf = dict(conf["ransac"])
+    rconf["seed"] = ransac.pair_seed(rconf["seed"], key)
+    res = ransac.ransac_fundamental(fa["keypoints"][matches[:, 0]], fb["keypoints"][matches[:, 1]], **rconf)
+    res["matches"] = matches
+    return res

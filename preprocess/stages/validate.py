@@ -14,14 +14,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .datasets import Sequence, load_sequence
-from .errors import DataError, cli_entry, get_logger, sequence_parser
-from .manifest import load_manifest
+from preprocess.data.datasets import Sequence, resolve_sequence
+from preprocess.utils.conf import merge_conf
+from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
 
 
 def check_images(paths, expected_size, what="image") -> None:
     """Decode every image header; raise DataError naming the first unreadable or differently sized file."""
-    from .datasets import read_image
+    from preprocess.data.datasets import read_image
 
     for p in paths:
         img = read_image(p)
@@ -48,12 +48,14 @@ def sequence_summary(seq: Sequence) -> dict:
     )
 
 
-def main(manifest_path, dataset: str, sequence: str, out_json) -> dict:
+DEFAULT_CONF: dict = {}  # nothing to set: every check always runs
+
+
+def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
+    """Check every image (and stereo image, and the first depth map) of the sequence; write its summary."""
     log = get_logger()
-    manifest = load_manifest(manifest_path)
-    if dataset not in manifest["datasets"]:
-        raise DataError(manifest_path, f"no dataset {dataset!r} in the manifest")
-    seq = load_sequence(manifest["datasets"][dataset], dataset, sequence)
+    merge_conf(DEFAULT_CONF, conf, "validate")
+    _, seq = resolve_sequence(manifest_path, dataset, sequence)
     check_images(seq.image_paths, seq.image_size)
     if seq.stereo_paths is not None:
         check_images(seq.stereo_paths, seq.image_size, "stereo image")
@@ -78,7 +80,7 @@ def cli(argv=None):
     p.add_argument("--out", type=Path, required=True, help="sequence.json to write")
     a = p.parse_args(argv)
     cv2.setNumThreads(1)
-    main(a.manifest, a.dataset, a.sequence, a.out)
+    main({}, manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, out_json=a.out)
 
 
 if __name__ == "__main__":

@@ -23,8 +23,8 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from . import kitti
-from .errors import DataError
+from preprocess.data import kitti
+from preprocess.utils.errors import DataError
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
 
@@ -300,3 +300,19 @@ def load_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     if fmt == "kitti_raw":
         return load_raw_sequence(ds, dataset, seq)
     raise DataError(dataset, f"unknown format {fmt!r}")
+
+
+def resolve_sequence(manifest_path, dataset: str, sequence: str) -> tuple[dict, Sequence]:
+    """The manifest entry of ``dataset`` and its loaded ``sequence``: the one way a stage goes from the manifest
+    to a sequence. An unknown dataset or sequence is a DataError naming the manifest."""
+    from preprocess.data.manifest import load_manifest
+
+    manifest = load_manifest(manifest_path)
+    if dataset not in manifest["datasets"]:
+        raise DataError(manifest_path, f"no dataset {dataset!r} in the manifest (it has: "
+                                       f"{', '.join(sorted(manifest['datasets']))})")
+    ds = manifest["datasets"][dataset]
+    if sequence not in ds["sequences"]:
+        raise DataError(manifest_path, f"datasets.{dataset}: no sequence {sequence!r} (it has: "
+                                       f"{', '.join(ds['sequences'])})")
+    return ds, load_sequence(ds, dataset, sequence)

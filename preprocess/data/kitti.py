@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import DataError
+from preprocess.utils.errors import DataError
 
 
 def read_calib_file(path, required=()) -> dict[str, np.ndarray]:

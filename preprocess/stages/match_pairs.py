@@ -16,51 +16,30 @@ os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from . import geometry, h5io, matching, ransac  # noqa: E402
-from .errors import cli_entry, get_logger  # noqa: E402
+from preprocess.geometry import matching, ransac  # noqa: E402
+from preprocess.utils import h5io
+from preprocess.utils.code_version import code_version  # noqa: E402
+from preprocess.utils.errors import cli_entry, get_logger  # noqa: E402
 
 DEFAULT_CONF = dict(snippet_length=3, matching=dict(matching.DEFAULT_CONF), ransac=dict(ransac.DEFAULT_CONF))
 
 
-def resolve_conf(conf: dict) -> dict:
-    return dict(snippet_length=int(conf.get("snippet_length", 3)),
-                matching={**matching.DEFAULT_CONF, **conf.get("matching", {})},
-                ransac={**ransac.DEFAULT_CONF, **conf.get("ransac", {})})
-
-
-def match_pair(fa: dict, fb: dict, key: str, conf: dict) -> dict:
-    """Match and verify one pair given the two frames' feature dicts; matches index (a, b)."""
-    mconf = conf["matching"]
-    matches, _ = matching.match_descriptors(fa["descriptors"], fb["descriptors"], ratio=mconf["ratio"],
-                                            mutual=mconf["mutual"], block_rows=mconf["block_rows"])
-    rconf = dict(conf["ransac"])
-    rconf["seed"] = ransac.pair_seed(rconf["seed"], key)
-    res = ransac.ransac_fundamental(fa["keypoints"][matches[:, 0]], fb["keypoints"][matches[:, 1]], **rconf)
-    res["matches"] = matches
-    return res
-
-
-def code_modules():
-    return [sys.modules[__name__], matching, ransac, geometry, h5io]
-
-
-def main(features_h5, out_h5, conf: dict, threads: int = 1) -> list[dict]:
+def main(conf: dict, features_h5, out_h5, threads: int = 1) -> list[dict]:
     from tqdm import tqdm
 
     log = get_logger()
     torch.set_num_threads(max(1, threads))
-    conf = resolve_conf(conf)
+    conf = matching.resolve_pair_conf(conf)
     rows = []
     with h5io.open_cache(features_h5, "features") as feats:
         ids = h5io.frame_ids(feats)
         pairs = h5io.snippet_pairs(ids, conf["snippet_length"])
-        code = h5io.code_version(*code_modules())
+        code = code_version("preprocess.stages.match_pairs")
         with h5io.atomic_h5(out_h5, conf, code, "matches") as out:
             out.attrs["features_settings"] = feats.attrs["settings"]
             cache: dict[str, dict] = {}
@@ -69,7 +48,7 @@ def main(features_h5, out_h5, conf: dict, threads: int = 1) -> list[dict]:
                     if fid not in cache:
                         cache[fid] = h5io.read_frame_features(feats, fid)
                 key = h5io.pair_key(i, j)
-                res = match_pair(cache[i], cache[j], key, conf)
+                res = matching.match_pair(cache[i], cache[j], key, conf)
                 h5io.write_pair(out, i, j, res)
                 rows.append(dict(pair=key, putative=len(res["matches"]), inliers=res["num_inliers"],
                                  verified=res["verified"], reason=res["reason"]))
@@ -97,7 +76,7 @@ def cli(argv=None):
     p.add_argument("--conf", default="{}", help="settings as JSON: snippet_length, matching{...}, ransac{...}")
     p.add_argument("--threads", type=int, default=1, help="torch threads for the descriptor GEMM")
     a = p.parse_args(argv)
-    main(a.features, a.out, json.loads(a.conf), a.threads)
+    main(json.loads(a.conf), features_h5=a.features, out_h5=a.out, threads=a.threads)
 
 
 if __name__ == "__main__":

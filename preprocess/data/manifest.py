@@ -1,4 +1,4 @@
-"""Load and validate ``data_manifest.yaml`` (schema: ``workflow/schemas/manifest.schema.yaml``).
+"""Load and validate ``data_manifest.yaml`` (schema: ``preprocess/schemas/manifest.schema.yaml``, package data).
 
 Errors name the manifest file, the key path (``datasets.kitti.format``) and the problem.
 Relative ``root`` and ``split_files`` paths are resolved against the manifest's directory.
@@ -12,9 +12,9 @@ from pathlib import Path
 import jsonschema
 import yaml
 
-from .errors import DataError
+from preprocess.utils.errors import DataError
 
-SCHEMA_PATH = Path(__file__).resolve().parent.parent / "workflow" / "schemas" / "manifest.schema.yaml"
+SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "manifest.schema.yaml"
 
 
 def _key_path(error: jsonschema.ValidationError) -> str:

@@ -40,8 +40,8 @@ def essential_from_fundamental(F, K_i, K_j=None) -> np.ndarray:
 
 def epipolar_distance(F, x_i, x_j) -> np.ndarray:
     """Distance in pixels from x_j to the epipolar line F x_i in image j (the paper's L_geo term)."""
-    l = homogeneous(x_i) @ np.asarray(F).T
-    return np.abs(np.sum(l * homogeneous(x_j), -1)) / np.sqrt(l[..., 0] ** 2 + l[..., 1] ** 2)
+    line = homogeneous(x_i) @ np.asarray(F).T
+    return np.abs(np.sum(line * homogeneous(x_j), -1)) / np.sqrt(line[..., 0] ** 2 + line[..., 1] ** 2)
 
 
 def sampson_distance(F, x_i, x_j) -> np.ndarray:

@@ -17,7 +17,6 @@ Both files carry root attributes ``schema_version``, ``code_version``, ``setting
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -25,7 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .errors import DataError
+from preprocess.utils.errors import DataError
 
 SCHEMA_VERSION = 1
 
@@ -51,14 +50,6 @@ def snippet_pairs(frame_ids, snippet_length: int) -> list[tuple[str, str]]:
     reach = (snippet_length - 1) // 2
     ids = list(frame_ids)
     return [(ids[t], ids[t + d]) for t in range(len(ids)) for d in range(1, reach + 1) if t + d < len(ids)]
-
-
-def code_version(*modules) -> str:
-    """Short hash of the given source files (the code that produced a cache)."""
-    h = hashlib.sha256()
-    for m in modules:
-        h.update(Path(m.__file__).read_bytes())
-    return h.hexdigest()[:16]
 
 
 @contextlib.contextmanager

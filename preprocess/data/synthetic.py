@@ -30,9 +30,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .datasets import write_depth_png
-from .errors import DataError, cli_entry, get_logger
-from .kitti import write_poses_file
+from preprocess.data.datasets import write_depth_png
+from preprocess.data.kitti import write_poses_file
+from preprocess.utils.errors import DataError, cli_entry, get_logger
 
 CAMERA_HEIGHT = 1.65  # metres above the ground (ground plane y = +CAMERA_HEIGHT in the road frame)
 BASELINE = 0.54  # metres, KITTI-like stereo baseline
@@ -580,7 +580,7 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
 
 def write_preview(out_png, root, sequence: str, frames=(0, 1, 2)) -> None:
     """A picture of a few generated frames (left image) next to their depth (inverse-depth colour map)."""
-    from .datasets import read_depth_png, read_image
+    from preprocess.data.datasets import read_depth_png, read_image
 
     root = Path(root)
     rows = []

@@ -8,16 +8,16 @@ contrast threshold of 0.01; OpenCV's SIFT reaches the 8000 cap on richly texture
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from . import h5io
-from .datasets import load_sequence, read_image
-from .errors import DataError, cli_entry, get_logger, sequence_parser
-from .manifest import load_manifest
+from preprocess.data.datasets import read_image, resolve_sequence
+from preprocess.utils import h5io
+from preprocess.utils.code_version import code_version
+from preprocess.utils.conf import merge_conf
+from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
 
 DEFAULT_CONF = dict(nfeatures=8000, contrast_threshold=0.01, edge_threshold=10.0, n_octave_layers=3, sigma=1.6)
 
@@ -45,16 +45,13 @@ def extract(sift, gray: np.ndarray) -> dict:
                 descriptors=desc)
 
 
-def main(manifest_path, dataset: str, sequence: str, out_h5, conf: dict, stereo: bool = False) -> dict:
+def main(conf: dict, manifest_path, dataset: str, sequence: str, out_h5, stereo: bool = False) -> dict:
     """SIFT on every frame of the sequence's monocular camera (or, with ``stereo``, of its stereo partner)."""
     from tqdm import tqdm
 
     log = get_logger()
-    conf = {**DEFAULT_CONF, **conf}
-    manifest = load_manifest(manifest_path)
-    if dataset not in manifest["datasets"]:
-        raise DataError(manifest_path, f"no dataset {dataset!r} in the manifest")
-    seq = load_sequence(manifest["datasets"][dataset], dataset, sequence)
+    conf = merge_conf(DEFAULT_CONF, conf, "features")
+    _, seq = resolve_sequence(manifest_path, dataset, sequence)
     paths = seq.image_paths
     if stereo:
         if seq.stereo_paths is None:
@@ -62,7 +59,7 @@ def main(manifest_path, dataset: str, sequence: str, out_h5, conf: dict, stereo:
         paths = seq.stereo_paths
     sift = make_sift(conf)
     counts = []
-    code = h5io.code_version(sys.modules[__name__], h5io)
+    code = code_version("preprocess.stages.features")
     with h5io.atomic_h5(out_h5, conf, code, "features") as f:
         f.attrs["dataset"], f.attrs["sequence"] = dataset, sequence
         f.attrs["camera"] = "stereo" if stereo else "mono"
@@ -89,7 +86,8 @@ def cli(argv=None):
     p.add_argument("--stereo", action="store_true", help="extract on the stereo partner's images instead")
     a = p.parse_args(argv)
     cv2.setNumThreads(a.threads)
-    main(a.manifest, a.dataset, a.sequence, a.out, json.loads(a.conf), stereo=a.stereo)
+    main(json.loads(a.conf), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, out_h5=a.out,
+         stereo=a.stereo)
 
 
 if __name__ == "__main__":

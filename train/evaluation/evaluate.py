@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from preprocess import trajectory
-from preprocess.h5io import open_cache
+from preprocess.geometry import trajectory
+from preprocess.utils.h5io import open_cache
 
 
 def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3,
@@ -227,8 +227,8 @@ def main(argv=None):
     gt = load_cache_arrays(a.cache)
     seq = None
     if a.manifest:
-        from preprocess.datasets import load_sequence
-        from preprocess.manifest import load_manifest
+        from preprocess.data.datasets import load_sequence
+        from preprocess.data.manifest import load_manifest
 
         ds = load_manifest(a.manifest)["datasets"][a.dataset]
         seq = load_sequence(ds, a.dataset, a.sequence)

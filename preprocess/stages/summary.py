@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import h5io
-from .datasets import load_sequence, read_image
-from .errors import cli_entry, get_logger, sequence_parser
-from .manifest import load_manifest
+from preprocess.data.datasets import read_image, resolve_sequence
+from preprocess.utils import h5io
+from preprocess.utils.conf import merge_conf
+from preprocess.utils.errors import cli_entry, get_logger, sequence_parser
 
 
 def summary_rows(matches_h5) -> list[dict]:
@@ -80,6 +80,22 @@ def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) 
     os.replace(tmp, path)
 
 
+DEFAULT_CONF = dict(pairs_to_draw=3)
+
+
+def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, tsv, png) -> list[dict]:
+    """The per-pair table (tsv) and a figure of the match counts with the first pairs drawn (png)."""
+    conf = merge_conf(DEFAULT_CONF, conf, "summary")
+    _, seq = resolve_sequence(manifest_path, dataset, sequence)
+    rows = summary_rows(matches_h5)
+    write_tsv(rows, tsv)
+    write_png(rows, seq, features_h5, matches_h5, png, conf["pairs_to_draw"])
+    ok = [r for r in rows if r["verified"]]
+    get_logger().info("%d pairs, %d verified, median inliers %s", len(rows), len(ok),
+                      int(np.median([r["inliers"] for r in ok])) if ok else "-")
+    return rows
+
+
 @cli_entry
 def cli(argv=None):
     p = sequence_parser(__doc__)
@@ -89,13 +105,8 @@ def cli(argv=None):
     p.add_argument("--png", type=Path, required=True, help="summary figure to write")
     p.add_argument("--pairs", type=int, default=3, help="pairs to draw")
     a = p.parse_args(argv)
-    seq = load_sequence(load_manifest(a.manifest)["datasets"][a.dataset], a.dataset, a.sequence)
-    rows = summary_rows(a.matches)
-    write_tsv(rows, a.tsv)
-    write_png(rows, seq, a.features, a.matches, a.png, a.pairs)
-    ok = [r for r in rows if r["verified"]]
-    get_logger().info("%d pairs, %d verified, median inliers %s", len(rows), len(ok),
-                      int(np.median([r["inliers"] for r in ok])) if ok else "-")
+    main(dict(pairs_to_draw=a.pairs), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence,
+         features_h5=a.features, matches_h5=a.matches, tsv=a.tsv, png=a.png)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ ground-truth poses (zero error: the protocols' sanity row) and a straight line a
 With ``--ablation`` the runs are also grouped over seeds (the run name without its ``@seed=N`` part): mean ±
 std over seeds, and the paper's claims checked on these numbers.
 
-    python -m train.report --out results/report.md --runs RUN_DIR [RUN_DIR ...] --caches CACHE [...] \
+    python -m train.evaluation.report --out results/report.md --runs RUN_DIR [RUN_DIR ...] --caches CACHE [...] \
         --weak WEAK_TXT [...] [--external NAME=KITTI_FILE ...] [--ablation]
 """
 
@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from preprocess.h5io import open_cache
-from preprocess.kitti import read_poses_file
+from preprocess.data.kitti import read_poses_file
+from preprocess.utils.h5io import open_cache
 
 from .evaluate import chain_snippets
 from .evaluate_trajectory import evaluate as evaluate_traj
@@ -387,7 +387,7 @@ def save_figure(fig, path: Path) -> str:
 
 
 def align_sim3(est, gt):
-    from preprocess.trajectory import align
+    from preprocess.geometry.trajectory import align
 
     return align(est, gt, "sim3")[0]
 
@@ -480,7 +480,7 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
     main_run = next((r for r in runs if r["run"] == default_run), runs[0] if runs else None)
     depth_png = depth_figure(main_run, preds, cache_by_seq, out.with_name(out.stem + "_depth.png")) if runs else None
     machine = f"{platform.machine()}, {os.cpu_count()} CPU cores, torch {torch.__version__}"
-    lines = [f"# {title}", "", f"Generated from the metrics files by `train/report.py` on {machine}. Training "
+    lines = [f"# {title}", "", f"Generated from the metrics files by `train/evaluation/report.py` on {machine}. Training "
              "device per row. The embedded dataset is synthetic and the runs are short CPU runs: these numbers are "
              "not comparable with the paper's KITTI figures (see README). Reference rows: "
              f"\"{CONSTANT_DEPTH}\" predicts one depth for every pixel (what a depth network must beat); \"RUN "
