@@ -52,7 +52,7 @@ def gemm_rate(n=8000, k=130, reps=5) -> dict:
     """float32 GEMM rate (GFLOP/s): the 8000 x 130 x 8000 product whole, and in 512-row blocks; best of reps."""
     A, B = torch.randn(n, k), torch.randn(k, n)
     out = {}
-    for name, fn in (("whole", lambda: A @ B), ("blocks", lambda: [A[r:r + 512] @ B for r in range(0, n, 512)])):
+    for name, fn in (("whole", lambda: A @ B), ("blocks", lambda: [A[r : r + 512] @ B for r in range(0, n, 512)])):
         fn()
         best = min(_timed(fn) for _ in range(reps))
         out[name] = 2.0 * n * n * k / best / 1e9
@@ -103,14 +103,21 @@ def run_dataset(name, seq, sift, pairs):
     rows = {"ours": [], "plain": []}
     for k in range(pairs):
         T = relative_pose(seq.poses[k], seq.poses[k + 1])
-        for label, fn in (("ours", lambda: ours(feats[k], feats[k + 1], f"{k}/{k+1}")),
-                          ("plain", lambda: plain_way(feats[k], feats[k + 1]))):
+        for label, fn in (
+            ("ours", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}")),
+            ("plain", lambda: plain_way(feats[k], feats[k + 1])),
+        ):
             xi, xj, F, inl, tm, tv = fn()
             rot, tdir = pose_errors(F, xi, xj, inl, seq.K, T)
             rows[label].append((tm, tv, rot, tdir, len(xi), int(inl.sum())))
     kp = np.mean([len(f["keypoints"]) for f in feats])
-    return dict(name=name, size=f"{seq.image_size[0]}x{seq.image_size[1]}", keypoints=kp,
-                sift_ms=1e3 * np.median(t_sift), rows=rows)
+    return dict(
+        name=name,
+        size=f"{seq.image_size[0]}x{seq.image_size[1]}",
+        keypoints=kp,
+        sift_ms=1e3 * np.median(t_sift),
+        rows=rows,
+    )
 
 
 def peak_rss_match(features_h5, n_frames, tmp):
@@ -123,7 +130,8 @@ def peak_rss_match(features_h5, n_frames, tmp):
         f"with h5io.atomic_h5({str(tmp / 'f.h5')!r}, {{}}, 'x', 'features') as f:\n"
         "    for i in ids: src.copy(src[i], f, name=i)\n"
         f"match_pairs.main({{}}, {str(tmp / 'f.h5')!r}, {str(tmp / 'm.h5')!r}, 2)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -139,30 +147,65 @@ def main():
     results = []
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
-        conf = dict(seed=1, width=1241, height=376, num_frames=a.pairs + 1, exposure_changes=True, vignetting=True,
-                    specular=True, moving_objects=True, occlusions=True, noise_std=0.004)
+        conf = dict(
+            seed=1,
+            width=1241,
+            height=376,
+            num_frames=a.pairs + 1,
+            exposure_changes=True,
+            vignetting=True,
+            specular=True,
+            moving_objects=True,
+            occlusions=True,
+            noise_std=0.004,
+        )
         synthetic.generate_sequence(tmp / "synth", "00", conf)
-        ds = dict(format="synthetic", root=str(tmp / "synth"), sequences=["00"], camera="image_2", splits={"train": ["00"]})
+        ds = dict(
+            format="synthetic", root=str(tmp / "synth"), sequences=["00"], camera="image_2", splits={"train": ["00"]}
+        )
         seq = load_sequence(ds, "synthetic", "00")
-        results.append(run_dataset("synthetic 8000 kp", seq, make_sift(dict(nfeatures=8000, contrast_threshold=0.002)), a.pairs))
+        results.append(
+            run_dataset("synthetic 8000 kp", seq, make_sift(dict(nfeatures=8000, contrast_threshold=0.002)), a.pairs)
+        )
         sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
         if sample.is_dir():
-            ds = dict(format="kitti_odometry", root=str(sample), sequences=["07"], camera="image_0", splits={"train": ["07"]})
+            ds = dict(
+                format="kitti_odometry", root=str(sample), sequences=["07"], camera="image_0", splits={"train": ["07"]}
+            )
             kseq = load_sequence(ds, "kitti07", "07")
             kseq.image_paths, kseq.poses = kseq.image_paths[40:], kseq.poses[40:]  # frames 40+: the car moves
             results.append(run_dataset("KITTI 07 (default SIFT)", kseq, make_sift({}), a.pairs))
         rate = gemm_rate()
         # memory does not grow with sequence length: match stage on 6 and on 11 frames of the synthetic set
         from preprocess.stages import features
+
         man = tmp / "m.yaml"
-        man.write_text(json.dumps({"datasets": {"s": dict(ds, format="synthetic", root=str(tmp / "synth"),
-                                                          sequences=["00"], camera="image_2", splits={"train": ["00"]})}}))
+        man.write_text(
+            json.dumps(
+                {
+                    "datasets": {
+                        "s": dict(
+                            ds,
+                            format="synthetic",
+                            root=str(tmp / "synth"),
+                            sequences=["00"],
+                            camera="image_2",
+                            splits={"train": ["00"]},
+                        )
+                    }
+                }
+            )
+        )
         features.main(dict(nfeatures=8000, contrast_threshold=0.002), man, "s", "00", tmp / "features.h5")
         rss = {n: peak_rss_match(tmp / "features.h5", n, tmp) for n in (4, a.pairs + 1)}
-    print(f"\nfloat32 GEMM rate, this process: {rate['whole']:.0f} GFLOP/s (whole 8000x130x8000), "
-          f"{rate['blocks']:.0f} GFLOP/s (512-row blocks); torch threads {a.threads}")
-    print("\n| data | image | kp/frame | SIFT ms/frame | method | match ms/pair | verify ms/pair | total ms | "
-          "speed-up | GEMM share | rot err deg (median) | t-dir err deg (median) | putative | inliers |")
+    print(
+        f"\nfloat32 GEMM rate, this process: {rate['whole']:.0f} GFLOP/s (whole 8000x130x8000), "
+        f"{rate['blocks']:.0f} GFLOP/s (512-row blocks); torch threads {a.threads}"
+    )
+    print(
+        "\n| data | image | kp/frame | SIFT ms/frame | method | match ms/pair | verify ms/pair | total ms | "
+        "speed-up | GEMM share | rot err deg (median) | t-dir err deg (median) | putative | inliers |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     figures = {"gemm_gflops": rate, "peak_rss_mb": rss, "datasets": []}
     for r in results:
@@ -172,11 +215,19 @@ def main():
             tm, tv, rot, tdir, put, inl = med[label]
             flops = 2.0 * r["keypoints"] ** 2 * 130
             share = flops / tm / 1e9 / max(rate.values())
-            print(f"| {r['name']} | {r['size']} | {r['keypoints']:.0f} | {r['sift_ms']:.0f} | {label} | {1e3 * tm:.0f} | "
-                  f"{1e3 * tv:.1f} | {1e3 * (tm + tv):.0f} | {base / (tm + tv):.2f}x | {share:.0%} | {rot:.4f} | "
-                  f"{tdir:.3f} | {put:.0f} | {inl:.0f} |")
-        figures["datasets"].append({"name": r["name"], "keypoints": r["keypoints"], "sift_ms": r["sift_ms"],
-                                    **{f"{k}_median": v.tolist() for k, v in med.items()}})
+            print(
+                f"| {r['name']} | {r['size']} | {r['keypoints']:.0f} | {r['sift_ms']:.0f} | {label} | {1e3 * tm:.0f} | "
+                f"{1e3 * tv:.1f} | {1e3 * (tm + tv):.0f} | {base / (tm + tv):.2f}x | {share:.0%} | {rot:.4f} | "
+                f"{tdir:.3f} | {put:.0f} | {inl:.0f} |"
+            )
+        figures["datasets"].append(
+            {
+                "name": r["name"],
+                "keypoints": r["keypoints"],
+                "sift_ms": r["sift_ms"],
+                **{f"{k}_median": v.tolist() for k, v in med.items()},
+            }
+        )
     print("\nGEMM share = descriptor-product FLOPs (2 x N x N x 130) / match time / best GEMM rate above.")
     print("Peak RSS of the match stage: " + ", ".join(f"{n} frames {v:.0f} MB" for n, v in rss.items()))
     if a.json:

@@ -34,13 +34,28 @@ def make_cache(tmp: Path) -> Path:
 
     synthetic.generate_sequence(tmp / "data", "00", dict(seed=0, width=832, height=256, num_frames=16))
     man = tmp / "m.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(tmp / "data"), "sequences": ["00"],
-                                                      "camera": "image_2", "stereo_camera": "image_3",
-                                                      "splits": {"train": ["00"]}}}}))
+    man.write_text(
+        yaml.safe_dump(
+            {
+                "datasets": {
+                    "s": {
+                        "format": "synthetic",
+                        "root": str(tmp / "data"),
+                        "sequences": ["00"],
+                        "camera": "image_2",
+                        "stereo_camera": "image_3",
+                        "splits": {"train": ["00"]},
+                    }
+                }
+            }
+        )
+    )
     features.main({}, man, "s", "00", tmp / "f.h5")
     features.main({}, man, "s", "00", tmp / "fs.h5", stereo=True)
     match_pairs.main({}, tmp / "f.h5", tmp / "m.h5", threads=2)
-    weak_poses.main({}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt", stereo_h5=tmp / "fs.h5")
+    weak_poses.main(
+        {}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt", stereo_h5=tmp / "fs.h5"
+    )
     build_cache.main({}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "cache.h5")
     return tmp / "cache.h5"
 
@@ -96,8 +111,10 @@ def main():
                     # one step consumes 4 snippets; the loader's time for them relative to the step
                     margin = s / (4 * load)
                     print(f"| {dev.type} | ResNet-{layers} | {v} | {s:.3f} | {4 / s:.1f} | {margin:.0f}x |")
-    print("\nloader margin = training-step time / time to load its 4 snippets in one process (>= 10x: loading "
-          "does not limit training even without worker processes).")
+    print(
+        "\nloader margin = training-step time / time to load its 4 snippets in one process (>= 10x: loading "
+        "does not limit training even without worker processes)."
+    )
 
 
 if __name__ == "__main__":

@@ -36,8 +36,17 @@ def run(name, man, ds, seq, tmp, stereo, frames):
     match_pairs.main({}, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", threads=2)
     t_match = time.perf_counter() - t
     t = time.perf_counter()
-    out = weak_poses.main({}, man, ds, seq, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", tmp / f"{name}_w.h5",
-                          tmp / f"{name}_w.txt", stereo_h5=(tmp / f"{name}_fs.h5") if stereo else None)
+    out = weak_poses.main(
+        {},
+        man,
+        ds,
+        seq,
+        tmp / f"{name}_f.h5",
+        tmp / f"{name}_m.h5",
+        tmp / f"{name}_w.h5",
+        tmp / f"{name}_w.txt",
+        stereo_h5=(tmp / f"{name}_fs.h5") if stereo else None,
+    )
     t_weak = time.perf_counter() - t
     ev = out["evaluation"] or {}
     ate = (ev.get("ate_sim3") or {}).get("rmse", float("nan"))
@@ -53,18 +62,46 @@ def main():
         tmp = Path(tmpd)
         synthetic.generate_sequence(tmp / "data", "00", dict(seed=0, width=832, height=256, num_frames=a.frames))
         man = tmp / "s.yaml"
-        man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(tmp / "data"),
-                                                          "sequences": ["00"], "camera": "image_2",
-                                                          "stereo_camera": "image_3", "splits": {"train": ["00"]}}}}))
+        man.write_text(
+            yaml.safe_dump(
+                {
+                    "datasets": {
+                        "s": {
+                            "format": "synthetic",
+                            "root": str(tmp / "data"),
+                            "sequences": ["00"],
+                            "camera": "image_2",
+                            "stereo_camera": "image_3",
+                            "splits": {"train": ["00"]},
+                        }
+                    }
+                }
+            )
+        )
         rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames))
         sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
         if sample.is_dir():
             km = tmp / "k.yaml"
-            km.write_text(yaml.safe_dump({"datasets": {"k": {"format": "kitti_odometry", "root": str(sample),
-                                                             "sequences": ["07"], "camera": "image_0",
-                                                             "frames": [40, 40 + a.frames], "splits": {"train": ["07"]}}}}))
+            km.write_text(
+                yaml.safe_dump(
+                    {
+                        "datasets": {
+                            "k": {
+                                "format": "kitti_odometry",
+                                "root": str(sample),
+                                "sequences": ["07"],
+                                "camera": "image_0",
+                                "frames": [40, 40 + a.frames],
+                                "splits": {"train": ["07"]},
+                            }
+                        }
+                    }
+                )
+            )
             rows.append(run("KITTI 07 1226x370", km, "k", "07", tmp, False, a.frames))
-    print("\n| data | frames | match + verify ms/frame | weak poses ms/frame | ratio | source | weak ATE Sim(3) RMSE m |")
+    print(
+        "\n| data | frames | match + verify ms/frame | weak poses ms/frame | ratio | source | weak ATE Sim(3) RMSE m |"
+    )
     print("|---|---|---|---|---|---|---|")
     for name, n, tm, tw, src, ate in rows:
         print(f"| {name} | {n} | {tm:.1f} | {tw:.1f} | {tw / tm:.0%} | {src} | {ate:.3f} |")

@@ -63,9 +63,18 @@ def constant_forward_snippets(snippets: np.ndarray) -> np.ndarray:
 def row(name, steps, seconds, m, rot=None):
     d, b = m.get("depth", {}), m.get("depth_border", {})
     sn, full = m.get("snippet_ate", {}), m.get("full_trajectory", {})
-    return dict(name=name, steps=steps, seconds=seconds, abs_rel=d.get("abs_rel"), a1=d.get("a1"),
-                border=b.get("border_abs_rel"), interior=b.get("interior_abs_rel"), snippet_ate=sn.get("mean"),
-                full_median=full.get("median"), **(rot or {}))
+    return dict(
+        name=name,
+        steps=steps,
+        seconds=seconds,
+        abs_rel=d.get("abs_rel"),
+        a1=d.get("a1"),
+        border=b.get("border_abs_rel"),
+        interior=b.get("interior_abs_rel"),
+        snippet_ate=sn.get("mean"),
+        full_median=full.get("median"),
+        **(rot or {}),
+    )
 
 
 def fmt(r):
@@ -78,7 +87,7 @@ def fmt(r):
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
-    own, _, rest = (argv[:argv.index("--")], None, argv[argv.index("--") + 1:]) if "--" in argv else (argv, None, [])
+    own, _, rest = (argv[: argv.index("--")], None, argv[argv.index("--") + 1 :]) if "--" in argv else (argv, None, [])
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="folder of the run, curve.json and curve.png")
     p.add_argument("--steps", type=int, nargs="+", required=True, help="evaluate after these step counts")
@@ -88,10 +97,22 @@ def main(argv=None):
     a = p.parse_args(own)
     gt = load_cache_arrays(a.test_cache)
     rows = []
-    header = " ".join(f"{h:>{w}}" for h, w in (("what", 12), ("steps", 6), ("seconds", 7), ("abs_rel", 10),
-                                                ("d<1.25", 10), ("border", 10), ("interior", 10),
-                                                ("snippetATE", 10), ("full_med_m", 10), ("rot_deg", 10),
-                                                ("rot_err_deg", 10)))
+    header = " ".join(
+        f"{h:>{w}}"
+        for h, w in (
+            ("what", 12),
+            ("steps", 6),
+            ("seconds", 7),
+            ("abs_rel", 10),
+            ("d<1.25", 10),
+            ("border", 10),
+            ("interior", 10),
+            ("snippetATE", 10),
+            ("full_med_m", 10),
+            ("rot_deg", 10),
+            ("rot_err_deg", 10),
+        )
+    )
     print(header, flush=True)
     const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
     const["snippet_ate"] = snippet_ate(constant_forward_snippets(gt["snippets"]), gt["gt_poses"], gt["snippets"])
@@ -99,8 +120,11 @@ def main(argv=None):
     print(fmt(rows[-1]), flush=True)
     t0 = time.perf_counter()
     for k, steps in enumerate(sorted(a.steps)):
-        opts = parse_options(rest + ["--train-caches", *a.train_caches, "--out-dir", str(a.out),
-                                     "--max-steps", str(steps)] + (["--val-caches", *a.val_caches] if a.val_caches else []))
+        opts = parse_options(
+            rest
+            + ["--train-caches", *a.train_caches, "--out-dir", str(a.out), "--max-steps", str(steps)]
+            + (["--val-caches", *a.val_caches] if a.val_caches else [])
+        )
         if k == 0:
             torch.manual_seed(opts.seed)
             untrained = DepthPoseModel(opts, 2).eval()
@@ -113,8 +137,15 @@ def main(argv=None):
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(opts.precision, torch.device("cpu"))
         pred = predict(model, a.test_cache)
-        rows.append(row("trained", steps, time.perf_counter() - t0, evaluate_predictions(pred, gt),
-                        rotation_stats(pred, gt["gt_poses"])))
+        rows.append(
+            row(
+                "trained",
+                steps,
+                time.perf_counter() - t0,
+                evaluate_predictions(pred, gt),
+                rotation_stats(pred, gt["gt_poses"]),
+            )
+        )
         print(fmt(rows[-1]), flush=True)
     (a.out / "curve.json").write_text(json.dumps(dict(options=rest, rows=rows), indent=1) + "\n")
     import matplotlib
@@ -124,8 +155,11 @@ def main(argv=None):
 
     tr = [r for r in rows if r["name"] == "trained"]
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
-    for axis, key, title in ((ax[0], "abs_rel", "Abs Rel (03)"), (ax[1], "snippet_ate", "snippet ATE, m"),
-                             (ax[2], "full_median", "full trajectory median, m")):
+    for axis, key, title in (
+        (ax[0], "abs_rel", "Abs Rel (03)"),
+        (ax[1], "snippet_ate", "snippet ATE, m"),
+        (ax[2], "full_median", "full trajectory median, m"),
+    ):
         axis.plot([r["steps"] for r in tr], [r[key] for r in tr], "o-", label="trained")
         for ref, style in (("constant", "k--"), ("untrained", "r:")):
             v = next((r[key] for r in rows if r["name"] == ref), None)

@@ -14,7 +14,9 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 KITTI_SAMPLE = Path(os.environ.get("KITTI_SAMPLE", REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"))
 
-needs_kitti_sample = pytest.mark.skipif(not KITTI_SAMPLE.is_dir(), reason=f"real KITTI sample not present ({KITTI_SAMPLE})")
+needs_kitti_sample = pytest.mark.skipif(
+    not KITTI_SAMPLE.is_dir(), reason=f"real KITTI sample not present ({KITTI_SAMPLE})"
+)
 
 K_TEST = np.array([[700.0, 0.0, 300.5], [0.0, 700.0, 90.25], [0.0, 0.0, 1.0]])
 
@@ -37,8 +39,13 @@ def make_odometry(root: Path, seq="00", n=5, cameras=("image_0", "image_1"), pos
     for cam in cameras:
         for t in range(n):
             write_image(sd / cam / f"{t:06d}.png", color=color, seed=t)
-    lines = [p_line("P0", K_TEST), p_line("P1", K_TEST, -0.5), p_line("P2", K_TEST, 0.06), p_line("P3", K_TEST, -0.47),
-             "Tr: " + " ".join(["1 0 0 0 0 1 0 0 0 0 1 0"])]
+    lines = [
+        p_line("P0", K_TEST),
+        p_line("P1", K_TEST, -0.5),
+        p_line("P2", K_TEST, 0.06),
+        p_line("P3", K_TEST, -0.47),
+        "Tr: " + " ".join(["1 0 0 0 0 1 0 0 0 0 1 0"]),
+    ]
     (sd / "calib.txt").write_text("\n".join(lines) + "\n")
     np.savetxt(sd / "times.txt", np.arange(n) * 0.1)
     if poses:
@@ -70,16 +77,46 @@ def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf:
 
     synthetic.generate_sequence(root / "data", "00", conf)
     man = root / "m.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"s": {"format": "synthetic", "root": str(root / "data"),
-                                                      "sequences": ["00"], "camera": "image_2", "stereo_camera": "image_3",
-                                                      "splits": {"train": ["00"]}}}}))
+    man.write_text(
+        yaml.safe_dump(
+            {
+                "datasets": {
+                    "s": {
+                        "format": "synthetic",
+                        "root": str(root / "data"),
+                        "sequences": ["00"],
+                        "camera": "image_2",
+                        "stereo_camera": "image_3",
+                        "splits": {"train": ["00"]},
+                    }
+                }
+            }
+        )
+    )
     features.main({}, man, "s", "00", root / "features.h5")
     features.main({}, man, "s", "00", root / "features_stereo.h5", stereo=True)
     match_pairs.main({}, root / "features.h5", root / "matches.h5")
     if until in ("weak", "cache"):
-        weak_poses.main({}, man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt",
-                        stereo_h5=root / "features_stereo.h5")
+        weak_poses.main(
+            {},
+            man,
+            "s",
+            "00",
+            root / "features.h5",
+            root / "matches.h5",
+            root / "w.h5",
+            root / "w.txt",
+            stereo_h5=root / "features_stereo.h5",
+        )
     if until == "cache":
-        build_cache.main(cache_conf or {}, man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5",
-                         root / "train_cache.h5")
+        build_cache.main(
+            cache_conf or {},
+            man,
+            "s",
+            "00",
+            root / "features.h5",
+            root / "matches.h5",
+            root / "w.h5",
+            root / "train_cache.h5",
+        )
     return root, man

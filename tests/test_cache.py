@@ -16,8 +16,9 @@ from train.data import Augment, SnippetDataset
 def test_resize_convention_maps_pixel_centres():
     S = resize_matrix((832, 256), (416, 128))
     # pixel 0 and 1 of the original straddle pixel 0 of the half-size image: centre at x = 0.5 -> 0.0
-    np.testing.assert_allclose(resize_points(np.array([[0.5, 0.5], [831.0, 255.0]]), (832, 256), (416, 128)),
-                               [[0.0, 0.0], [415.25, 127.25]])
+    np.testing.assert_allclose(
+        resize_points(np.array([[0.5, 0.5], [831.0, 255.0]]), (832, 256), (416, 128)), [[0.0, 0.0], [415.25, 127.25]]
+    )
     assert S[0, 0] == 0.5 and S[0, 2] == -0.25
 
 
@@ -43,7 +44,10 @@ def test_cache_round_trip(cache):
         assert f["images"].shape == (8, 128, 416, 3)
         img = read_image(seq.image_paths[3])
         import cv2
-        np.testing.assert_array_equal(f["images"][3], cv2.resize(img, (416, 128), interpolation=cv2.INTER_AREA)[..., ::-1])
+
+        np.testing.assert_array_equal(
+            f["images"][3], cv2.resize(img, (416, 128), interpolation=cv2.INTER_AREA)[..., ::-1]
+        )
         np.testing.assert_allclose(f["K"][()], resize_matrix((832, 256), (416, 128)) @ seq.K)
         assert f["snippets"].shape == (6, 3) and list(f["snippets"][0]) == [0, 1, 2]
         with h5io.open_cache(root / "matches.h5", "matches") as fm:
@@ -60,7 +64,7 @@ def test_cached_matches_land_on_the_same_content(cache):
     root, seq = cache
     with h5io.open_cache(root / "train_cache.h5", "train_cache") as f:
         k = [tuple(x) for x in f["pairs"][()]].index((4, 5))
-        m = f["matches"][f["match_offsets"][k]:f["match_offsets"][k + 1]]
+        m = f["matches"][f["match_offsets"][k] : f["match_offsets"][k + 1]]
         a, b = f["images"][4].astype(float), f["images"][5].astype(float)
         K = f["K"][()]
         T = np.linalg.inv(f["gt_poses"][5]) @ f["gt_poses"][4]
@@ -83,7 +87,9 @@ def test_dataset_items_and_fresh_sampling(cache):
     it = ds[2]
     assert it["target"].shape == (3, 128, 416) and it["sources"].shape == (2, 3, 128, 416)
     assert it["matches"].shape == (2, 100, 4) and it["match_valid"].all()
-    assert it["weak_pose"].shape == (2, 4, 4) and it["gt_pose"].shape == (2, 4, 4) and it["depth"].shape == (1, 128, 416)
+    assert (
+        it["weak_pose"].shape == (2, 4, 4) and it["gt_pose"].shape == (2, 4, 4) and it["depth"].shape == (1, 128, 416)
+    )
     # weak pose (target -> source) close to the GT one on the embedded set
     assert torch.allclose(it["weak_pose"], it["gt_pose"], atol=0.02)
     again = ds[2]
@@ -106,7 +112,7 @@ def test_dataset_pads_short_match_lists(cache):
     real = it["matches"][0][it["match_valid"][0]].numpy()
     with h5io.open_cache(root / "train_cache.h5", "train_cache") as f:  # snippet 0: target 1, first source 0
         k = [tuple(x) for x in f["pairs"][()]].index((0, 1))
-        cached = f["matches"][f["match_offsets"][k]:f["match_offsets"][k + 1]][:, [2, 3, 0, 1]]
+        cached = f["matches"][f["match_offsets"][k] : f["match_offsets"][k + 1]][:, [2, 3, 0, 1]]
     # each cached match exactly once among the valid slots (SIFT may put two keypoints on one spot: compare as multisets)
     assert len(real) == len(cached)
     np.testing.assert_array_equal(real[np.lexsort(real.T[::-1])], cached[np.lexsort(cached.T[::-1])])
@@ -122,7 +128,9 @@ def test_dataset_in_dataloader_workers(cache):
 
 def test_flip_augmentation_keeps_geometry(cache):
     root, _ = cache
-    ds = SnippetDataset([root / "train_cache.h5"], augment=Augment(flip=True, scale_crop=True, photometric=True), seed=3)
+    ds = SnippetDataset(
+        [root / "train_cache.h5"], augment=Augment(flip=True, scale_crop=True, photometric=True), seed=3
+    )
     for k in range(6):
         it = ds[k]
         K = it["K"].double().numpy()

@@ -29,7 +29,6 @@ except ImportError:
 needs_evo = pytest.mark.skipif(evo_file is None, reason="evo is not installed (pip install -e '.[test]')")
 
 
-
 def perturbed(gt, seed=0):
     """A plausible estimate: scale 0.4, a rigid offset, a slow yaw drift and 5 cm noise."""
     rng = np.random.default_rng(seed)
@@ -49,8 +48,9 @@ def perturbed(gt, seed=0):
 
 @needs_evo
 @needs_kitti_sample
-@pytest.mark.parametrize("align, correct_scale, evo_align", [("sim3", True, True), ("se3", False, True),
-                                                             ("none", False, False)])
+@pytest.mark.parametrize(
+    "align, correct_scale, evo_align", [("sim3", True, True), ("se3", False, True), ("none", False, False)]
+)
 def test_ape_matches_evo_on_real_kitti(tmp_path, align, correct_scale, evo_align):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
     est = perturbed(gt)
@@ -87,8 +87,10 @@ def test_rpe_matches_evo(delta):
     gt = read_poses_file(KITTI_SAMPLE / "poses" / "07.txt")
     est = perturbed(gt, seed=3)
     ref, e = PosePath3D(poses_se3=list(gt)), PosePath3D(poses_se3=list(est))
-    for relation, key in ((metrics.PoseRelation.translation_part, "translation_m"),
-                          (metrics.PoseRelation.rotation_angle_deg, "rotation_deg")):
+    for relation, key in (
+        (metrics.PoseRelation.translation_part, "translation_m"),
+        (metrics.PoseRelation.rotation_angle_deg, "rotation_deg"),
+    ):
         m = metrics.RPE(relation, delta=delta, delta_unit=metrics.Unit.frames, all_pairs=False)
         m.process_data((ref, e))
         theirs = m.get_all_statistics()
@@ -118,9 +120,24 @@ def test_tum_association_and_cli_match_evo(tmp_path):
     se, _ = read_tum(tmp_path / "est.tum")
     ig, ie = associate(sg, se)
     assert len(ig) == len(gt) - 4 and np.allclose(sg[ig], ref.timestamps)
-    r = subprocess.run([sys.executable, "-m", "train.evaluation.evaluate_trajectory", str(tmp_path / "gt.tum"),
-                        str(tmp_path / "est.tum"), "--format", "tum", "--align", "sim3", "--protocol", "full"],
-                       capture_output=True, text=True, cwd=REPO)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "train.evaluation.evaluate_trajectory",
+            str(tmp_path / "gt.tum"),
+            str(tmp_path / "est.tum"),
+            "--format",
+            "tum",
+            "--align",
+            "sim3",
+            "--protocol",
+            "full",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert r.returncode == 0, r.stderr
     ours = json.loads(r.stdout)
     for k in ("rmse", "median", "mean", "std", "max"):
@@ -196,6 +213,7 @@ def test_full_resolution_protocols_on_a_known_scene():
     recover it; they differ (as in the literature) only through the interpolation of depth vs disparity."""
 
     from train.evaluation.evaluate import full_resolution_depth, resize_prediction
+
     H, W = 64, 208
     gt = np.tile(np.linspace(5, 40, H)[:, None], (1, W)).astype(np.float32)
     small = 3.0 * gt[1::2, 1::2]  # half size, scale 3

@@ -25,8 +25,14 @@ def test_snippet_pairs():
 
 
 def test_pair_roundtrip_flips_to_requested_order(tmp_path):
-    res = dict(matches=np.array([[1, 5], [2, 7]]), inliers=np.array([True, False]), F=np.arange(9.0).reshape(3, 3),
-               sampson=np.array([0.1, 3.0]), verified=True, reason="")
+    res = dict(
+        matches=np.array([[1, 5], [2, 7]]),
+        inliers=np.array([True, False]),
+        F=np.arange(9.0).reshape(3, 3),
+        sampson=np.array([0.1, 3.0]),
+        verified=True,
+        reason="",
+    )
     with h5io.atomic_h5(tmp_path / "m.h5", {"a": 1}, "abc", "matches") as f:
         h5io.write_pair(f, "000002", "000001", res)  # given high -> low: stored low -> high
     with h5io.open_cache(tmp_path / "m.h5", "matches") as f:

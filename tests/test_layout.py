@@ -13,10 +13,19 @@ from helpers import REPO, make_odometry, odom_entry
 
 from preprocess.utils.code_version import code_version, import_closure, module_file
 
-STAGES = ["preprocess.stages.features", "preprocess.stages.match_pairs", "preprocess.stages.weak_poses",
-          "preprocess.stages.build_cache", "preprocess.stages.validate", "preprocess.stages.summary",
-          "preprocess.data.synthetic", "train.trainer", "train.evaluation.infer", "train.evaluation.evaluate",
-          "train.evaluation.report"]
+STAGES = [
+    "preprocess.stages.features",
+    "preprocess.stages.match_pairs",
+    "preprocess.stages.weak_poses",
+    "preprocess.stages.build_cache",
+    "preprocess.stages.validate",
+    "preprocess.stages.summary",
+    "preprocess.data.synthetic",
+    "train.trainer",
+    "train.evaluation.infer",
+    "train.evaluation.evaluate",
+    "train.evaluation.report",
+]
 
 
 def _all_modules(root=REPO):
@@ -46,16 +55,28 @@ def _edit(root, module):
     f.write_text(f.read_text() + "\n# edited\n")
 
 
-@pytest.mark.parametrize("edited, changed", [
-    # a reader: every stage that loads a sequence, not matching (it reads features.h5 only)
-    ("preprocess.data.kitti", {"preprocess.stages.features", "preprocess.stages.weak_poses",
-                               "preprocess.stages.build_cache", "preprocess.stages.validate",
-                               "preprocess.stages.summary", "preprocess.data.synthetic", "train.evaluation.evaluate",
-                               "train.evaluation.report"}),
-    ("preprocess.geometry.ransac", {"preprocess.stages.match_pairs", "preprocess.stages.weak_poses"}),
-    ("train.evaluation.report", {"train.evaluation.report"}),
-    ("train.losses", {"train.trainer", "train.evaluation.infer"}),
-])
+@pytest.mark.parametrize(
+    "edited, changed",
+    [
+        # a reader: every stage that loads a sequence, not matching (it reads features.h5 only)
+        (
+            "preprocess.data.kitti",
+            {
+                "preprocess.stages.features",
+                "preprocess.stages.weak_poses",
+                "preprocess.stages.build_cache",
+                "preprocess.stages.validate",
+                "preprocess.stages.summary",
+                "preprocess.data.synthetic",
+                "train.evaluation.evaluate",
+                "train.evaluation.report",
+            },
+        ),
+        ("preprocess.geometry.ransac", {"preprocess.stages.match_pairs", "preprocess.stages.weak_poses"}),
+        ("train.evaluation.report", {"train.evaluation.report"}),
+        ("train.losses", {"train.trainer", "train.evaluation.infer"}),
+    ],
+)
 def test_editing_a_module_changes_exactly_the_versions_of_its_importers(tree, edited, changed):
     before = _versions(tree)
     _edit(tree, edited)
@@ -74,16 +95,24 @@ def test_an_import_inside_a_function_counts(tree):
 def test_closure_holds_every_project_module_python_imports(module):
     """Independent reference: the project modules in sys.modules after importing the module in a fresh
     interpreter must all be in the static closure (which may hold more: imports inside functions)."""
-    code = (f"import sys, json; import {module}; "
-            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('preprocess', 'train'))))")
+    code = (
+        f"import sys, json; import {module}; "
+        "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in ('preprocess', 'train'))))"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     loaded = set(json.loads(r.stdout))
     assert loaded <= set(import_closure(module)), loaded - set(import_closure(module))
 
 
-LAYERS = {"preprocess.utils": 0, "preprocess.data": 1, "preprocess.geometry": 1, "preprocess.stages": 2,
-          "train": 2, "train.evaluation": 3}
+LAYERS = {
+    "preprocess.utils": 0,
+    "preprocess.data": 1,
+    "preprocess.geometry": 1,
+    "preprocess.stages": 2,
+    "train": 2,
+    "train.evaluation": 3,
+}
 
 
 def _layer(module):
@@ -134,18 +163,27 @@ def test_non_editable_install_validates_the_default_manifest(tmp_path):
     for pkg in ("preprocess", "train"):
         shutil.copytree(REPO / pkg, src / pkg, ignore=shutil.ignore_patterns("__pycache__"))
     site = tmp_path / "site"
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(src)],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(src)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     shutil.rmtree(src)  # nothing of the source tree is left to read
-    code = ("import sys; sys.path.insert(0, sys.argv[1]); import preprocess; "
-            "from preprocess.data.manifest import load_manifest, SCHEMA_PATH; "
-            "assert preprocess.__file__.startswith(sys.argv[1]), preprocess.__file__; "
-            "m = load_manifest(sys.argv[2]); print(SCHEMA_PATH, sorted(m['datasets']))")
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import preprocess; "
+        "from preprocess.data.manifest import load_manifest, SCHEMA_PATH; "
+        "assert preprocess.__file__.startswith(sys.argv[1]), preprocess.__file__; "
+        "m = load_manifest(sys.argv[2]); print(SCHEMA_PATH, sorted(m['datasets']))"
+    )
     run = tmp_path / "elsewhere"
     run.mkdir()
-    r = subprocess.run([sys.executable, "-I", "-c", code, str(site), str(REPO / "data_manifest.yaml")],
-                       capture_output=True, text=True, cwd=run)
+    r = subprocess.run(
+        [sys.executable, "-I", "-c", code, str(site), str(REPO / "data_manifest.yaml")],
+        capture_output=True,
+        text=True,
+        cwd=run,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert str(site) in r.stdout and "synthetic" in r.stdout
     assert (site / "preprocess" / "schemas" / "config.schema.yaml").is_file()
@@ -161,8 +199,13 @@ def test_merge_conf_is_deep_and_rejects_unknown_settings():
         merge_conf(defaults, dict(sub=dict(z=0)), "weak_poses")
 
 
-@pytest.mark.parametrize("dataset, sequence, message", [("nope", "00", "no dataset 'nope' in the manifest (it has: o)"),
-                                                         ("o", "99", "datasets.o: no sequence '99' (it has: 00)")])
+@pytest.mark.parametrize(
+    "dataset, sequence, message",
+    [
+        ("nope", "00", "no dataset 'nope' in the manifest (it has: o)"),
+        ("o", "99", "datasets.o: no sequence '99' (it has: 00)"),
+    ],
+)
 def test_every_stage_names_an_unknown_dataset_or_sequence(tmp_path, dataset, sequence, message):
     import yaml
 
@@ -170,11 +213,18 @@ def test_every_stage_names_an_unknown_dataset_or_sequence(tmp_path, dataset, seq
     man = tmp_path / "m.yaml"
     man.write_text(yaml.safe_dump({"datasets": {"o": odom_entry(root)}}))
     args = ["--manifest", str(man), "--dataset", dataset, "--sequence", sequence]
-    for stage, extra in [("validate", ["--out", "s.json"]), ("features", ["--out", "f.h5"]),
-                         ("build_cache", ["--features", "f", "--matches", "m", "--weak-poses", "w", "--out", "c.h5"]),
-                         ("weak_poses", ["--features", "f", "--matches", "m", "--out", "w.h5", "--txt", "w.txt"]),
-                         ("summary", ["--features", "f", "--matches", "m", "--tsv", "s.tsv", "--png", "s.png"])]:
+    for stage, extra in [
+        ("validate", ["--out", "s.json"]),
+        ("features", ["--out", "f.h5"]),
+        ("build_cache", ["--features", "f", "--matches", "m", "--weak-poses", "w", "--out", "c.h5"]),
+        ("weak_poses", ["--features", "f", "--matches", "m", "--out", "w.h5", "--txt", "w.txt"]),
+        ("summary", ["--features", "f", "--matches", "m", "--tsv", "s.tsv", "--png", "s.png"]),
+    ]:
         extra = [e if e.startswith("--") else str(tmp_path / e) for e in extra]
-        r = subprocess.run([sys.executable, "-m", f"preprocess.stages.{stage}", *args, *extra], capture_output=True,
-                           text=True, cwd=REPO)
+        r = subprocess.run(
+            [sys.executable, "-m", f"preprocess.stages.{stage}", *args, *extra],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+        )
         assert r.returncode == 2 and f"{man}: {message}" in r.stderr, (stage, r.stderr[-500:])

@@ -27,17 +27,24 @@ def test_root_resolved_against_manifest_folder(tmp_path, odometry_root):
     assert load_manifest(p)["datasets"]["k"]["root"] == str(odometry_root)
 
 
-@pytest.mark.parametrize("mutate, key, words", [
-    (lambda d: d["datasets"]["k"].update(colour="x"), "datasets.k", "Additional properties"),
-    (lambda d: d["datasets"]["k"].update(format="kitti_tracking"), "datasets.k.format", "is not one of"),
-    (lambda d: d["datasets"]["k"].update(sequences=[7]), "datasets.k.sequences[0]", "quote sequence names"),
-    (lambda d: d["datasets"]["k"].update(camera="left"), "datasets.k.camera", "does not match"),
-    (lambda d: d["datasets"]["k"].update(frames=[0]), "datasets.k.frames", "too short"),
-    (lambda d: d["datasets"]["k"].pop("splits"), "datasets.k", "'splits' is a required property"),
-    (lambda d: d["datasets"]["k"]["splits"].update(test=["99"]), "datasets.k.splits.test", "not in datasets.k.sequences"),
-    (lambda d: d["datasets"]["k"].update(root="nowhere"), "datasets.k.root", "does not exist"),
-    (lambda d: d.update(extra=1), "(top level)", "Additional properties"),
-])
+@pytest.mark.parametrize(
+    "mutate, key, words",
+    [
+        (lambda d: d["datasets"]["k"].update(colour="x"), "datasets.k", "Additional properties"),
+        (lambda d: d["datasets"]["k"].update(format="kitti_tracking"), "datasets.k.format", "is not one of"),
+        (lambda d: d["datasets"]["k"].update(sequences=[7]), "datasets.k.sequences[0]", "quote sequence names"),
+        (lambda d: d["datasets"]["k"].update(camera="left"), "datasets.k.camera", "does not match"),
+        (lambda d: d["datasets"]["k"].update(frames=[0]), "datasets.k.frames", "too short"),
+        (lambda d: d["datasets"]["k"].pop("splits"), "datasets.k", "'splits' is a required property"),
+        (
+            lambda d: d["datasets"]["k"]["splits"].update(test=["99"]),
+            "datasets.k.splits.test",
+            "not in datasets.k.sequences",
+        ),
+        (lambda d: d["datasets"]["k"].update(root="nowhere"), "datasets.k.root", "does not exist"),
+        (lambda d: d.update(extra=1), "(top level)", "Additional properties"),
+    ],
+)
 def test_bad_manifest_names_key_and_problem(tmp_path, odometry_root, mutate, key, words):
     data = {"datasets": {"k": odom_entry(str(odometry_root))}}
     mutate(data)
@@ -60,8 +67,12 @@ def test_malformed_yaml_and_missing_file(tmp_path):
 def test_workflow_reports_bad_manifest_in_one_line(tmp_path, odometry_root):
     data = {"datasets": {"k": odom_entry(str(odometry_root), format="bogus")}}
     p = write(tmp_path, data)
-    r = subprocess.run([sys.executable, "-m", "snakemake", "-n", "all", "--config", f"manifest={p}"],
-                       cwd=REPO, capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "snakemake", "-n", "all", "--config", f"manifest={p}"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
     out = r.stdout + r.stderr
     assert r.returncode != 0
     assert "datasets.k.format" in out and str(p) in out
@@ -71,8 +82,12 @@ def test_workflow_reports_bad_manifest_in_one_line(tmp_path, odometry_root):
 @pytest.mark.slow
 def test_workflow_selects_another_manifest(tmp_path, odometry_root):
     p = write(tmp_path, {"datasets": {"mine": odom_entry(str(odometry_root))}})
-    r = subprocess.run([sys.executable, "-m", "snakemake", "-n", "all", "--config", f"manifest={p}"],
-                       cwd=REPO, capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "snakemake", "-n", "all", "--config", f"manifest={p}"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = r.stdout + r.stderr
     assert "results/mine/00/matches.h5" in out and "generate_synthetic" not in out

@@ -38,8 +38,17 @@ def scene(rng, n=500, max_deg=5.0, noise=0.0, zmax=60.0):
         xi = xi[:, :2] / xi[:, 2:]
         xj = Xj @ K.T
         xj = xj[:, :2] / xj[:, 2:]
-        ok = (Xj[:, 2] > 1) & (xi[:, 0] >= 0) & (xi[:, 0] < W) & (xi[:, 1] >= 0) & (xi[:, 1] < H) & \
-             (xj[:, 0] >= 0) & (xj[:, 0] < W) & (xj[:, 1] >= 0) & (xj[:, 1] < H)
+        ok = (
+            (Xj[:, 2] > 1)
+            & (xi[:, 0] >= 0)
+            & (xi[:, 0] < W)
+            & (xi[:, 1] >= 0)
+            & (xi[:, 1] < H)
+            & (xj[:, 0] >= 0)
+            & (xj[:, 0] < W)
+            & (xj[:, 1] >= 0)
+            & (xj[:, 1] < H)
+        )
         pts += list(np.c_[xi[ok], xj[ok]])
     pts = np.array(pts[:n])
     xi, xj = pts[:, :2], pts[:, 2:]
@@ -97,6 +106,7 @@ def test_eight_point_noisy_is_close_to_least_squares_optimum():
 
 def test_fundamental_from_pose_against_opencv():
     import cv2
+
     rng = np.random.default_rng(3)
     xi, xj, R, t = scene(rng, 100)
     F_cv, _ = cv2.findFundamentalMat(xi, xj, cv2.FM_8POINT)
@@ -173,6 +183,7 @@ def test_degenerate_inputs_are_unverified_not_nan(case):
 
 def test_sampson_jacobian_matches_finite_differences():
     from preprocess.geometry.ransac import _signed_sampson
+
     rng = np.random.default_rng(4)
     xi, xj, R, t = scene(rng, 50, noise=0.5)
     S = np.diag([1e-3, 1e-3, 1.0])  # points in kilo-pixels, so that F's entries have similar magnitudes
@@ -184,12 +195,15 @@ def test_sampson_jacobian_matches_finite_differences():
     for k in range(9):
         dF = np.zeros(9)
         dF[k] = 1e-6
-        num[:, k] = (_signed_sampson(F + dF.reshape(3, 3), hi, hj) - _signed_sampson(F - dF.reshape(3, 3), hi, hj)) / (2 * dF[k])
+        num[:, k] = (_signed_sampson(F + dF.reshape(3, 3), hi, hj) - _signed_sampson(F - dF.reshape(3, 3), hi, hj)) / (
+            2 * dF[k]
+        )
     np.testing.assert_allclose(J, num, rtol=1e-4, atol=1e-6 * np.abs(num).max())
 
 
 def test_sampson_refinement_lowers_error_and_keeps_rank2():
     from preprocess.geometry.ransac import refine_sampson
+
     rng = np.random.default_rng(5)
     xi, xj, R, t = scene(rng, 400, noise=0.5)
     F0 = eight_point(xi, xj)

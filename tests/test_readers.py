@@ -52,12 +52,15 @@ def test_missing_calib(odometry_root):
         load_sequence(odom_entry(odometry_root), "k", "00")
 
 
-@pytest.mark.parametrize("text, words", [
-    ("P1: 1 2 3\n", "missing 'P0:' line"),
-    ("P0: 1 2 3 4 5 6 7 8 9 10 11\n", "expected 12 numbers, got 11"),
-    ("P0: 1 2 3 4 5 6 7 8 9 10 11 x\n", "non-numeric"),
-    ("P0: 1 2 3 4 5 6 7 8 9 10 11 nan\n", "non-finite"),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("P1: 1 2 3\n", "missing 'P0:' line"),
+        ("P0: 1 2 3 4 5 6 7 8 9 10 11\n", "expected 12 numbers, got 11"),
+        ("P0: 1 2 3 4 5 6 7 8 9 10 11 x\n", "non-numeric"),
+        ("P0: 1 2 3 4 5 6 7 8 9 10 11 nan\n", "non-finite"),
+    ],
+)
 def test_malformed_calib(odometry_root, text, words):
     (odometry_root / "sequences" / "00" / "calib.txt").write_text(text)
     with pytest.raises(DataError, match=words):
@@ -113,8 +116,13 @@ def _raw_fixture(root, n=3):
             write_image(dv / cam / "data" / f"{t:010d}.png", w=640, h=200, color=True, seed=t)
         (dv / cam / "timestamps.txt").write_text("".join(f"2011-09-26 13:02:25.{t:01d}00000000\n" for t in range(n)))
     K = np.array([[700.0, 0, 320.0], [0, 700.0, 100.0], [0, 0, 1]])
-    c2c = [p_line("P_rect_00", K), p_line("P_rect_02", K, 0.06), p_line("P_rect_03", K, -0.48),
-           "R_rect_00: 1 0 0 0 1 0 0 0 1", "calib_time: 09-Jan-2012 13:57:47"]
+    c2c = [
+        p_line("P_rect_00", K),
+        p_line("P_rect_02", K, 0.06),
+        p_line("P_rect_03", K, -0.48),
+        "R_rect_00: 1 0 0 0 1 0 0 0 1",
+        "calib_time: 09-Jan-2012 13:57:47",
+    ]
     (dd / "calib_cam_to_cam.txt").write_text("\n".join(c2c) + "\n")
     # velodyne: x forward, y left, z up -> camera: x right = -y, y down = -z, z forward = x
     (dd / "calib_velo_to_cam.txt").write_text("R: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n")
@@ -134,8 +142,14 @@ def _raw_fixture(root, n=3):
 
 def test_raw_reader_with_velodyne_and_oxts(tmp_path):
     drive, K = _raw_fixture(tmp_path / "raw")
-    ds = dict(format="kitti_raw", root=str(tmp_path / "raw"), sequences=[drive], camera="image_02",
-              stereo_camera="image_03", splits={"train": [drive]})
+    ds = dict(
+        format="kitti_raw",
+        root=str(tmp_path / "raw"),
+        sequences=[drive],
+        camera="image_02",
+        stereo_camera="image_03",
+        splits={"train": [drive]},
+    )
     s = load_sequence(ds, "raw", drive)
     assert s.frame_ids == ["0000000000", "0000000001", "0000000002"]
     assert s.baseline == pytest.approx(0.54)
@@ -154,10 +168,14 @@ def test_raw_reader_with_velodyne_and_oxts(tmp_path):
 
 def test_split_file_formats(tmp_path):
     p = tmp_path / "s.txt"
-    p.write_text("2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000069.png\n"
-                 "2011_09_26/2011_09_26_drive_0002_sync 70 r\n")
-    assert parse_split_file(p) == [("2011_09_26_drive_0002_sync", "0000000069", "image_02"),
-                                   ("2011_09_26_drive_0002_sync", "0000000070", "image_03")]
+    p.write_text(
+        "2011_09_26/2011_09_26_drive_0002_sync/image_02/data/0000000069.png\n"
+        "2011_09_26/2011_09_26_drive_0002_sync 70 r\n"
+    )
+    assert parse_split_file(p) == [
+        ("2011_09_26_drive_0002_sync", "0000000069", "image_02"),
+        ("2011_09_26_drive_0002_sync", "0000000070", "image_03"),
+    ]
     p.write_text("what is this\n")
     with pytest.raises(DataError, match="line 1"):
         parse_split_file(p)
@@ -165,7 +183,9 @@ def test_split_file_formats(tmp_path):
 
 @needs_kitti_sample
 def test_real_sample_loads():
-    ds = dict(format="kitti_odometry", root=str(KITTI_SAMPLE), sequences=["07"], camera="image_0", splits={"test": ["07"]})
+    ds = dict(
+        format="kitti_odometry", root=str(KITTI_SAMPLE), sequences=["07"], camera="image_0", splits={"test": ["07"]}
+    )
     s = load_sequence(ds, "kitti07", "07")
     assert len(s) == 160 and s.image_size == (1226, 370)
     assert s.K[0, 0] == pytest.approx(707.0912) and s.stereo_paths is None and s.depth_loader is None
@@ -177,6 +197,7 @@ def test_frames_of_different_sizes_are_refused(tmp_path):
     import yaml
 
     from preprocess.stages import validate
+
     root = make_odometry(tmp_path / "o", n=4)
     write_image(root / "sequences" / "00" / "image_0" / "000002.png", w=60, h=30)
     man = tmp_path / "m.yaml"
@@ -189,6 +210,7 @@ def test_frames_of_different_sizes_are_refused(tmp_path):
 def test_textureless_frame_gives_an_unverified_pair():
     from preprocess.geometry.matching import match_pair, resolve_pair_conf
     from preprocess.stages.features import extract, make_sift
+
     flat = np.full((64, 128), 128, np.uint8)
     f = extract(make_sift({}), flat)
     assert f["keypoints"].shape == (0, 2) and f["descriptors"].shape == (0, 128)

@@ -34,9 +34,11 @@ def compare(seq, pair_starts):
         ours = ransac_fundamental(xi, xj, threshold=1.0, seed=pair_seed(0, str(i)))
         col = pycolmap.estimate_fundamental_matrix(xi, xj, pycolmap.RANSACOptions(max_error=1.0, random_seed=0))
         F_m, mask = cv2.findFundamentalMat(xi, xj, cv2.USAC_MAGSAC, 1.0, 0.999, 10000)
-        res = {"ours": (ours["F"], ours["inliers"]),
-               "pycolmap": (col["F"], np.asarray(col["inlier_mask"]).ravel().astype(bool)),
-               "magsac": (F_m, mask.ravel().astype(bool))}
+        res = {
+            "ours": (ours["F"], ours["inliers"]),
+            "pycolmap": (col["F"], np.asarray(col["inlier_mask"]).ravel().astype(bool)),
+            "magsac": (F_m, mask.ravel().astype(bool)),
+        }
         T = relative_pose(seq.poses[i], seq.poses[i + 1])
         for k, (F, inl) in res.items():
             R, t = pose_from_essential(essential_from_fundamental(F, seq.K), xi[inl], xj[inl], seq.K)
@@ -62,7 +64,9 @@ def check(errors, agree):
 @pytest.mark.slow
 @needs_kitti_sample
 def test_against_pycolmap_and_magsac_on_real_kitti():
-    ds = dict(format="kitti_odometry", root=str(KITTI_SAMPLE), sequences=["07"], camera="image_0", splits={"test": ["07"]})
+    ds = dict(
+        format="kitti_odometry", root=str(KITTI_SAMPLE), sequences=["07"], camera="image_0", splits={"test": ["07"]}
+    )
     seq = load_sequence(ds, "kitti07", "07")
     med = check(*compare(seq, range(0, 159, 5)))
     print("KITTI 07 median rotation / t-dir error (deg):", {k: np.round(v, 4).tolist() for k, v in med.items()})

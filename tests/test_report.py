@@ -25,7 +25,7 @@ def curved_gt(n=N_FRAMES) -> np.ndarray:
     """Camera-to-world poses (n, 4, 4) of a path that turns: forward 1 m per frame, drifting sideways as k^2."""
     poses = np.tile(np.eye(4), (n, 1, 1))
     k = np.arange(n, dtype=float)
-    poses[:, 0, 3], poses[:, 2, 3] = 0.1 * k ** 2, k
+    poses[:, 0, 3], poses[:, 2, 3] = 0.1 * k**2, k
     return poses
 
 
@@ -39,20 +39,40 @@ def write_cache(path: Path, gt_poses: np.ndarray) -> None:
 
 
 def depth_entry(abs_rel, a1, cap=80.0, **protocol) -> dict:
-    return dict(images=N_FRAMES, cap_m=cap, garg_crop=False, abs_rel=abs_rel, sq_rel=0.5, rmse=2.0, rmse_log=0.3,
-                a1=a1, a2=0.9, a3=0.95, **protocol)
+    return dict(
+        images=N_FRAMES,
+        cap_m=cap,
+        garg_crop=False,
+        abs_rel=abs_rel,
+        sq_rel=0.5,
+        rmse=2.0,
+        rmse_log=0.3,
+        a1=a1,
+        a2=0.9,
+        a3=0.95,
+        **protocol,
+    )
 
 
 def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
     """One ``eval/{sequence}.json`` entry (trained or untrained) in the layout train/evaluation/evaluate.py writes."""
-    full = {f"{resize}_resized_cap{cap}": depth_entry(abs_rel, a1, cap, resize=resize, resolution="24x16")
-            for resize in ("disparity", "depth") for cap in (80, 50)}
-    out = dict(depth=depth_entry(abs_rel + 0.01, a1), depth_cap50=depth_entry(abs_rel + 0.02, a1, 50.0),
-               depth_border=dict(border_px=4, border_abs_rel=abs_rel + 0.1, interior_abs_rel=abs_rel - 0.1),
-               constant_depth=depth_entry(0.61, 0.31), constant_depth_cap50=depth_entry(0.60, 0.30, 50.0),
-               depth_full_resolution=full,
-               constant_depth_full_resolution={"cap80": depth_entry(0.62, 0.32, resolution="24x16"),
-                                               "cap50": depth_entry(0.63, 0.33, 50.0, resolution="24x16")})
+    full = {
+        f"{resize}_resized_cap{cap}": depth_entry(abs_rel, a1, cap, resize=resize, resolution="24x16")
+        for resize in ("disparity", "depth")
+        for cap in (80, 50)
+    }
+    out = dict(
+        depth=depth_entry(abs_rel + 0.01, a1),
+        depth_cap50=depth_entry(abs_rel + 0.02, a1, 50.0),
+        depth_border=dict(border_px=4, border_abs_rel=abs_rel + 0.1, interior_abs_rel=abs_rel - 0.1),
+        constant_depth=depth_entry(0.61, 0.31),
+        constant_depth_cap50=depth_entry(0.60, 0.30, 50.0),
+        depth_full_resolution=full,
+        constant_depth_full_resolution={
+            "cap80": depth_entry(0.62, 0.32, resolution="24x16"),
+            "cap50": depth_entry(0.63, 0.33, 50.0, resolution="24x16"),
+        },
+    )
     if pose:
         out["snippet_ate"] = dict(protocol="snippet3", mean=ate, std=0.001, snippets=N_FRAMES - 2)
         out["full_trajectory"] = dict(protocol="full", alignment="sim3", median=median, rmse=1.2 * median)
@@ -62,8 +82,15 @@ def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
 def write_run(run_dir: Path, variant: str, seed: int, trained: dict, untrained: dict, pose=True) -> None:
     """weights.pt with the keys ``report.run_info`` reads, the test sequence's evaluation and predictions."""
     run_dir.mkdir(parents=True)
-    torch.save(dict(options=dict(variant=variant, seed=seed, num_layers=18, max_steps=5), pose={} if pose else None,
-                    steps=5, device_name="cpu"), run_dir / "weights.pt")
+    torch.save(
+        dict(
+            options=dict(variant=variant, seed=seed, num_layers=18, max_steps=5),
+            pose={} if pose else None,
+            steps=5,
+            device_name="cpu",
+        ),
+        run_dir / "weights.pt",
+    )
     (run_dir / "eval").mkdir()
     (run_dir / "eval" / "03.json").write_text(json.dumps(dict(trained=trained, untrained=untrained)))
     (run_dir / "predictions").mkdir()
@@ -89,12 +116,23 @@ def build_report(tmp_path, numbers, seeds=(0, 1, 2), ablation=True) -> tuple[str
     for variant, rows in numbers.items():
         for k, (seed, (abs_rel, a1, ate, median)) in enumerate(zip(seeds, rows)):
             name = variant if k == 0 and seed == 0 else f"{variant}@seed={seed}"
-            write_run(res / "train" / "synthetic" / name, variant, seed, evaluation(abs_rel, a1, ate, median),
-                      evaluation(0.9 + 0.01 * seed, 0.1, 0.5, 3.0))
+            write_run(
+                res / "train" / "synthetic" / name,
+                variant,
+                seed,
+                evaluation(abs_rel, a1, ate, median),
+                evaluation(0.9 + 0.01 * seed, 0.1, 0.5, 3.0),
+            )
             runs.append(res / "train" / "synthetic" / name)
-    text = report.build(res / "ablation" / "report.md", runs, [res / "synthetic" / "03" / "train_cache.h5"],
-                        [res / "synthetic" / "03" / "weak_poses.txt"], {}, default_run="baseline_mask",
-                        ablation=ablation)
+    text = report.build(
+        res / "ablation" / "report.md",
+        runs,
+        [res / "synthetic" / "03" / "train_cache.h5"],
+        [res / "synthetic" / "03" / "weak_poses.txt"],
+        {},
+        default_run="baseline_mask",
+        ablation=ablation,
+    )
     return text, gt
 
 
@@ -114,8 +152,11 @@ def row_of(text: str, start: str) -> list[str]:
 
 
 def rows_of(text: str, start: str) -> list[list[str]]:
-    return [[c.strip() for c in line.strip().strip("|").split("|")] for line in text.splitlines()
-            if line.startswith(f"| {start} |")]
+    return [
+        [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in text.splitlines()
+        if line.startswith(f"| {start} |")
+    ]
 
 
 def test_seed_groups_mean_std_and_per_seed_rows(tmp_path):
@@ -129,8 +170,16 @@ def test_seed_groups_mean_std_and_per_seed_rows(tmp_path):
     initial = row_of(grouped, f"baseline_mask {report.INITIAL}")
     assert initial[2] == "3" and initial[4] == f"0.910 ± {np.std([0.90, 0.91, 0.92], ddof=1):.3f}"
     assert row_of(grouped, report.CONSTANT_DEPTH)[4:] == ["0.620", "0.320", "-", "-"]
-    assert row_of(per_seed, "baseline_mask@seed=2")[1:] == ["synthetic", "2", "5", "cpu", "0.460", "0.720", "0.0220",
-                                                            "1.200"]
+    assert row_of(per_seed, "baseline_mask@seed=2")[1:] == [
+        "synthetic",
+        "2",
+        "5",
+        "cpu",
+        "0.460",
+        "0.720",
+        "0.0220",
+        "1.200",
+    ]
     assert row_of(per_seed, "baseline_mask")[2] == "0"
 
 
@@ -138,15 +187,30 @@ def test_claim_holds_with_difference_in_pooled_std(tmp_path):
     text, _ = build_report(tmp_path, MASK_HELPS)
     claims = text.split("## Claims")[1]
     abs_rel, ate = rows_of(claims, "(a) the mask helps")
-    pooled = math.sqrt((0.03 ** 2 + 0.02 ** 2) / 2)
-    assert abs_rel[2:] == ["baseline_mask vs baseline_nomask", "Abs Rel", "-0.090", f"{-0.09 / pooled:+.2f}", "3 vs 3",
-                           "holds"]
-    assert ate[3:] == ["snippet ATE (m)", "-0.0110", f"{-0.011 / math.sqrt((0.001 ** 2 + 0.002 ** 2) / 2):+.2f}",
-                       "3 vs 3", "holds"]
-    assert (f"- (a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.090, {abs_rel[5]} pooled std; "
-            f"snippet ATE (m): holds, -0.0110, {ate[5]} pooled std).") in claims
-    assert ("- (b) Pairwise-Matching beats the baseline (synthetic): **not measured** (Abs Rel: not measured; "
-            "snippet ATE (m): not measured).") in claims
+    pooled = math.sqrt((0.03**2 + 0.02**2) / 2)
+    assert abs_rel[2:] == [
+        "baseline_mask vs baseline_nomask",
+        "Abs Rel",
+        "-0.090",
+        f"{-0.09 / pooled:+.2f}",
+        "3 vs 3",
+        "holds",
+    ]
+    assert ate[3:] == [
+        "snippet ATE (m)",
+        "-0.0110",
+        f"{-0.011 / math.sqrt((0.001**2 + 0.002**2) / 2):+.2f}",
+        "3 vs 3",
+        "holds",
+    ]
+    assert (
+        f"- (a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.090, {abs_rel[5]} pooled std; "
+        f"snippet ATE (m): holds, -0.0110, {ate[5]} pooled std)."
+    ) in claims
+    assert (
+        "- (b) Pairwise-Matching beats the baseline (synthetic): **not measured** (Abs Rel: not measured; "
+        "snippet ATE (m): not measured)."
+    ) in claims
     assert all(r[-1] == "not measured" for r in rows_of(claims, "(c) Pairwise-Matching beats Prior-Weak-Pose"))
     direct = rows_of(claims, "(c) Pairwise-Matching beats Direct-Weak-Pose (no pose network: depth only)")
     assert [r[3] for r in direct] == ["Abs Rel"]  # compared on depth only
@@ -196,8 +260,11 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
     assert row_of(pose, "weak poses (stereo)")[4:] == ["CPU (geometry)", "0.0000 ± 0.0000", "0.000", "0.000"]
     sn, full = evaluate_traj(gt, report.straight_line(gt), protocol="snippet3"), report.straight_line_full(gt)
     assert full["median"] > 0.01 and sn["mean"] > 1e-4  # the ground truth turns, the line does not
-    assert row_of(pose, "straight line at constant speed")[5:] == [f"{sn['mean']:.4f} ± {sn['std']:.4f}",
-                                                                   f"{full['median']:.3f}", f"{full['rmse']:.3f}"]
+    assert row_of(pose, "straight line at constant speed")[5:] == [
+        f"{sn['mean']:.4f} ± {sn['std']:.4f}",
+        f"{full['median']:.3f}",
+        f"{full['rmse']:.3f}",
+    ]
     assert row_of(pose, f"baseline_mask {report.INITIAL}")[3:] == ["0", "-", "0.5000 ± 0.0010", "3.000", "3.600"]
     assert (tmp_path / "results" / "ablation" / "report_trajectories.png").stat().st_size > 1000
     assert not list((tmp_path / "results").rglob("*.tmp*"))
@@ -210,8 +277,9 @@ def test_straight_line_moves_along_the_mean_direction_at_the_mean_speed():
     moved = np.diff(line[:, :3, 3], axis=0)
     np.testing.assert_allclose(np.linalg.norm(moved, axis=1), np.linalg.norm(steps, axis=1).mean())
     direction = steps.sum(0) / np.linalg.norm(steps.sum(0))  # the net displacement's direction
-    np.testing.assert_allclose(moved / np.linalg.norm(moved, axis=1, keepdims=True), np.tile(direction, (5, 1)),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        moved / np.linalg.norm(moved, axis=1, keepdims=True), np.tile(direction, (5, 1)), atol=1e-12
+    )
     np.testing.assert_array_equal(line[:, :3, :3], np.tile(gt[0, :3, :3], (N_FRAMES, 1, 1)))  # never turns
 
 
@@ -259,9 +327,9 @@ def test_mono_manifest_renders_the_same_synthetic_frames():
     assert mono["weak_pose_source"] == "mono" and "stereo_camera" not in mono
 
 
-
 def test_constant_forward_motion_is_exact_on_a_straight_drive_and_not_on_a_turn():
     from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
+
     n = 12
     straight = report.constant_forward_motion(n)
     straight[:, 2, 3] *= 0.9  # any speed: each window fits its own scale

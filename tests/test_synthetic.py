@@ -13,15 +13,41 @@ from preprocess.geometry.matching import match_descriptors
 from preprocess.geometry.two_view import fundamental_from_pose, relative_pose, sampson_distance
 from preprocess.stages.features import extract, make_sift
 
-CLEAN = dict(seed=3, width=416, height=128, num_frames=4, exposure_changes=False, vignetting=False, specular=False,
-             moving_objects=False, occlusions=True, noise_std=0.0)
-DEFAULT = dict(seed=5, width=832, height=256, num_frames=4, exposure_changes=True, vignetting=True, specular=True,
-               moving_objects=True, occlusions=True, noise_std=0.004)
+CLEAN = dict(
+    seed=3,
+    width=416,
+    height=128,
+    num_frames=4,
+    exposure_changes=False,
+    vignetting=False,
+    specular=False,
+    moving_objects=False,
+    occlusions=True,
+    noise_std=0.0,
+)
+DEFAULT = dict(
+    seed=5,
+    width=832,
+    height=256,
+    num_frames=4,
+    exposure_changes=True,
+    vignetting=True,
+    specular=True,
+    moving_objects=True,
+    occlusions=True,
+    noise_std=0.004,
+)
 
 
 def entry(root):
-    return dict(format="synthetic", root=str(root), sequences=["00"], camera="image_2", stereo_camera="image_3",
-                splits={"train": ["00"]})
+    return dict(
+        format="synthetic",
+        root=str(root),
+        sequences=["00"],
+        camera="image_2",
+        stereo_camera="image_3",
+        splits={"train": ["00"]},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +86,9 @@ def warp_into_target(seq, t, s):
     inside = (u >= 1) & (u <= w - 2) & (v >= 1) & (v <= h - 2) & (D.reshape(-1) > 0) & (z > 0.1)
     consistent = np.abs(Ds[vi, ui] - z) < 0.01 * z
     # stay away from depth edges, where bilinear sampling mixes two surfaces
-    edge = cv2.dilate((cv2.Laplacian(np.log(np.maximum(D, 1e-3)), cv2.CV_32F, ksize=3) ** 2 > 1e-3).astype(np.uint8), np.ones((3, 3)))
+    edge = cv2.dilate(
+        (cv2.Laplacian(np.log(np.maximum(D, 1e-3)), cv2.CV_32F, ksize=3) ** 2 > 1e-3).astype(np.uint8), np.ones((3, 3))
+    )
     valid = (inside & consistent).reshape(h, w) & (edge == 0)
     return warped, tgt, valid
 
@@ -128,17 +156,23 @@ def test_generator_is_deterministic(tmp_path):
     digests = []
     for k in range(2):
         synthetic.generate_sequence(tmp_path / str(k), "07", conf)
-        digests.append([hashlib.sha256((tmp_path / str(k) / "sequences" / "07" / sub / "000002.png").read_bytes()).hexdigest()
-                        for sub in ("image_2", "image_3", "depth_2")])
+        digests.append(
+            [
+                hashlib.sha256((tmp_path / str(k) / "sequences" / "07" / sub / "000002.png").read_bytes()).hexdigest()
+                for sub in ("image_2", "image_3", "depth_2")
+            ]
+        )
     assert digests[0] == digests[1]
     synthetic.generate_sequence(tmp_path / "other", "08", conf)
-    assert (tmp_path / "other" / "sequences" / "08" / "image_2" / "000002.png").read_bytes() != \
-        (tmp_path / "0" / "sequences" / "07" / "image_2" / "000002.png").read_bytes()
+    assert (tmp_path / "other" / "sequences" / "08" / "image_2" / "000002.png").read_bytes() != (
+        tmp_path / "0" / "sequences" / "07" / "image_2" / "000002.png"
+    ).read_bytes()
 
 
 def test_nuisances_are_present(tmp_path):
     """Exposure changes between frames and moving objects exist in the default setting."""
     import json
+
     root = tmp_path / "n"
     synthetic.generate_sequence(root, "00", dict(DEFAULT, width=208, height=64, num_frames=6))
     meta = json.loads((root / "sequences" / "00" / "generator.json").read_text())

@@ -25,16 +25,28 @@ from train.trainer import TrainingError, collate, train
 @pytest.fixture(scope="module")
 def small_cache(tmp_path_factory):
     """An embedded sequence of 10 frames, cached at 64 x 208."""
-    root, _ = synthetic_pipeline(tmp_path_factory.mktemp("train"), dict(seed=6, width=416, height=128, num_frames=10,
-                                                                      moving_objects=False),
-                                 cache_conf=dict(height=64, width=208))
+    root, _ = synthetic_pipeline(
+        tmp_path_factory.mktemp("train"),
+        dict(seed=6, width=416, height=128, num_frames=10, moving_objects=False),
+        cache_conf=dict(height=64, width=208),
+    )
     return root / "train_cache.h5"
 
 
 def small_opts(cache, out, **kw):
     base = Options(variant=kw.pop("variant", "pairwise_matching")).apply_variant().to_dict()
-    base.update(train_caches=[str(cache)], num_layers=18, batch_size=2, max_steps=6, log_every=1, val_every=0,
-                checkpoint_every=3, threads=2, out_dir=str(out), learning_rate=1e-3)
+    base.update(
+        train_caches=[str(cache)],
+        num_layers=18,
+        batch_size=2,
+        max_steps=6,
+        log_every=1,
+        val_every=0,
+        checkpoint_every=3,
+        threads=2,
+        out_dir=str(out),
+        learning_rate=1e-3,
+    )
     base.update(kw)
     return Options.from_dict(base)
 
@@ -86,7 +98,9 @@ def test_fundamental_from_pose_zero_on_exact_matches_and_equals_opencv():
     a, b = F_.numpy() / np.linalg.norm(F_.numpy()), F_cv / np.linalg.norm(F_cv)
     assert min(np.abs(a - b).max(), np.abs(a + b).max()) < 1e-6
     # the released code's E = R [t]x is wrong for a rotation not aligned with t
-    wrong = torch.linalg.inv(K).T @ T[:3, :3] @ torch.tensor(np.cross(np.eye(3), T[:3, 3].numpy()).T) @ torch.linalg.inv(K)
+    wrong = (
+        torch.linalg.inv(K).T @ T[:3, :3] @ torch.tensor(np.cross(np.eye(3), T[:3, 3].numpy()).T) @ torch.linalg.inv(K)
+    )
     assert epipolar_distance(wrong, torch.from_numpy(p), torch.from_numpy(q)).max() > 0.1
 
 
@@ -160,6 +174,7 @@ def test_resume_gives_the_same_weights(small_cache, tmp_path):
 
 def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch):
     import train.trainer as tr
+
     calls = {"n": 0}
     real = tr.batch_losses
 
@@ -199,16 +214,52 @@ def test_two_processes_match_one_process_with_the_doubled_batch(small_cache, tmp
     import subprocess
     import sys
     from pathlib import Path
+
     cfg = tmp_path / "c.yaml"
-    cfg.write_text(yaml.safe_dump(dict(num_layers=18, max_steps=3, log_every=1, val_every=0, checkpoint_every=3,
-                                       threads=1, learning_rate=1e-4, seed=0, variant="pairwise_matching")))
+    cfg.write_text(
+        yaml.safe_dump(
+            dict(
+                num_layers=18,
+                max_steps=3,
+                log_every=1,
+                val_every=0,
+                checkpoint_every=3,
+                threads=1,
+                learning_rate=1e-4,
+                seed=0,
+                variant="pairwise_matching",
+            )
+        )
+    )
     common = ["--config", str(cfg), "--train-caches", str(small_cache)]
-    one = subprocess.run([sys.executable, "-m", "train.trainer", *common, "--batch-size", "4",
-                          "--out-dir", str(tmp_path / "one")], capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    one = subprocess.run(
+        [sys.executable, "-m", "train.trainer", *common, "--batch-size", "4", "--out-dir", str(tmp_path / "one")],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).parent.parent,
+    )
     assert one.returncode == 0, one.stderr[-2000:]
-    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
-                          "-m", "train.trainer", *common, "--batch-size", "2", "--out-dir", str(tmp_path / "two")],
-                         capture_output=True, text=True, cwd=Path(__file__).parent.parent)
+    two = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29517",
+            "-m",
+            "train.trainer",
+            *common,
+            "--batch-size",
+            "2",
+            "--out-dir",
+            str(tmp_path / "two"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).parent.parent,
+    )
     assert two.returncode == 0, two.stderr[-3000:]
     a = torch.load(tmp_path / "one" / "weights.pt", weights_only=False)
     b = torch.load(tmp_path / "two" / "weights.pt", weights_only=False)
@@ -235,8 +286,8 @@ def test_warp_validity_is_defined_by_pixel_centres():
     us = torch.arange(W, dtype=torch.float64) + 2.5
     expect = ((us >= 0) & (us <= W - 1)).expand(H, W)
     assert torch.equal(valid[0, 0].bool(), expect) and int(expect[0].sum()) == W - 3
-    ref = 0.5 * (img[..., 2:W - 1] + img[..., 3:W])  # u_s = u + 2.5 for u = 0..W-4
-    torch.testing.assert_close(warped[..., :W - 3], ref, atol=1e-12, rtol=0)
+    ref = 0.5 * (img[..., 2 : W - 1] + img[..., 3:W])  # u_s = u + 2.5 for u = 0..W-4
+    torch.testing.assert_close(warped[..., : W - 3], ref, atol=1e-12, rtol=0)
     # SfMLearner's |grid| <= 1 test would also admit u_s in (W - 1, W - 0.5]: here the column u = W - 3
     assert not valid[0, 0, :, W - 3].any()
 
@@ -342,6 +393,7 @@ def test_direct_weak_pose_starts_at_a_metric_depth(small_cache):
 
 def test_snippet_ate_scores_a_reversed_trajectory_badly():
     from train.evaluation.evaluate import snippet_errors
+
     rng = np.random.default_rng(0)
     gt = np.tile(np.eye(4), (6, 1, 1))
     gt[:, :3, 3] = np.cumsum(np.c_[rng.normal(0, 0.05, 6), rng.normal(0, 0.02, 6), np.ones(6)], 0)
@@ -367,8 +419,9 @@ def test_short_training_beats_a_constant_depth(small_cache, tmp_path):
     from train.evaluation.infer import predict
     from train.trainer import load_model
 
-    opts = small_opts(small_cache, tmp_path, max_steps=60, batch_size=4, learning_rate=3e-4, log_every=10,
-                      checkpoint_every=60)
+    opts = small_opts(
+        small_cache, tmp_path, max_steps=60, batch_size=4, learning_rate=3e-4, log_every=10, checkpoint_every=60
+    )
     train(opts, log=lambda m: None)
     gt = load_cache_arrays_for_test(small_cache)
     trained = predict(load_model(tmp_path / "weights.pt"), small_cache)["depth"].astype(np.float32)
@@ -383,6 +436,7 @@ def test_short_training_beats_a_constant_depth(small_cache, tmp_path):
 
 def load_cache_arrays_for_test(cache):
     import h5py
+
     with h5py.File(cache, "r") as f:
         return f["gt_depth"][()]
 
@@ -391,6 +445,7 @@ def test_checkpoint_of_other_training_code_is_set_aside(small_cache, tmp_path, m
     """The workflow reruns training when its code changes; the trainer must then not resume the old code's
     checkpoint (it would return the old weights)."""
     import train.trainer as tr
+
     train(small_opts(small_cache, tmp_path, max_steps=2, checkpoint_every=1), log=lambda m: None)
     monkeypatch.setattr(tr, "code_fingerprint", lambda: "edited")
     said = []

@@ -48,8 +48,9 @@ def test_interpolate_half_composes_to_the_whole():
 
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory):
-    return synthetic_pipeline(tmp_path_factory.mktemp("wp"), dict(seed=2, width=832, height=256, num_frames=12),
-                              until="matches")
+    return synthetic_pipeline(
+        tmp_path_factory.mktemp("wp"), dict(seed=2, width=832, height=256, num_frames=12), until="matches"
+    )
 
 
 def test_stereo_depth_agrees_with_ground_truth(synth):
@@ -70,9 +71,19 @@ def test_stereo_depth_agrees_with_ground_truth(synth):
 @pytest.mark.parametrize("source", ["stereo", "depth", "mono"])
 def test_weak_trajectory_of_embedded_sequence(synth, source):
     root, man = synth
-    out = weak_poses.main(dict(source=source), man, "s", "00", root / "features.h5", root / "matches.h5",
-                          root / f"{source}.h5", root / f"{source}.txt", root / f"{source}.json", root / f"{source}.png",
-                          stereo_h5=root / "features_stereo.h5")
+    out = weak_poses.main(
+        dict(source=source),
+        man,
+        "s",
+        "00",
+        root / "features.h5",
+        root / "matches.h5",
+        root / f"{source}.h5",
+        root / f"{source}.txt",
+        root / f"{source}.json",
+        root / f"{source}.png",
+        stereo_h5=root / "features_stereo.h5",
+    )
     ev = out["evaluation"]
     assert np.all(np.isfinite(out["result"]["absolute"]))
     assert ev["ate_sim3"]["rmse"] < (0.05 if source != "mono" else 0.2), ev["ate_sim3"]
@@ -88,6 +99,7 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
     root, man = synth
     data = tmp_path / "data"
     import shutil
+
     shutil.copytree(root / "data", data)
     for cam in ("image_2", "image_3"):
         img = cv2.imread(str(data / "sequences/00" / cam / "000005.png"))
@@ -98,8 +110,19 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
     features.main({}, m2, "s", "00", tmp_path / "features.h5")
     features.main({}, m2, "s", "00", tmp_path / "features_stereo.h5", stereo=True)
     match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5")
-    out = weak_poses.main({}, m2, "s", "00", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
-                          tmp_path / "w.txt", tmp_path / "w.json", None, stereo_h5=tmp_path / "features_stereo.h5")
+    out = weak_poses.main(
+        {},
+        m2,
+        "s",
+        "00",
+        tmp_path / "features.h5",
+        tmp_path / "matches.h5",
+        tmp_path / "w.h5",
+        tmp_path / "w.txt",
+        tmp_path / "w.json",
+        None,
+        stereo_h5=tmp_path / "features_stereo.h5",
+    )
     res = out["result"]
     assert np.all(np.isfinite(res["absolute"])) and len((tmp_path / "w.txt").read_text().splitlines()) == 12
     assert res["counts"]["skip_pair"] == 2  # pairs 4-5 and 5-6 bridged by 4-6
@@ -113,12 +136,35 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
 @needs_kitti_sample
 def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
     man = tmp_path / "k.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"k": {"format": "kitti_odometry", "root": str(KITTI_SAMPLE),
-                                                      "sequences": ["07"], "camera": "image_0", "splits": {"test": ["07"]}}}}))
+    man.write_text(
+        yaml.safe_dump(
+            {
+                "datasets": {
+                    "k": {
+                        "format": "kitti_odometry",
+                        "root": str(KITTI_SAMPLE),
+                        "sequences": ["07"],
+                        "camera": "image_0",
+                        "splits": {"test": ["07"]},
+                    }
+                }
+            }
+        )
+    )
     features.main({}, man, "k", "07", tmp_path / "features.h5")
     match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5", threads=2)
-    out = weak_poses.main({}, man, "k", "07", tmp_path / "features.h5", tmp_path / "matches.h5", tmp_path / "w.h5",
-                          tmp_path / "w.txt", tmp_path / "w.json", None)
+    out = weak_poses.main(
+        {},
+        man,
+        "k",
+        "07",
+        tmp_path / "features.h5",
+        tmp_path / "matches.h5",
+        tmp_path / "w.h5",
+        tmp_path / "w.txt",
+        tmp_path / "w.json",
+        None,
+    )
     ev = out["evaluation"]
     print("KITTI 07 mono weak poses:", ev["ate_sim3"]["rmse"], ev["ate_sim3"]["median"], ev["fallbacks"])
     assert out["result"]["counts"]["constant_velocity"] == 0

@@ -42,13 +42,23 @@ def workdir(tmp_path_factory):
     for name in ("Snakefile", "workflow", "preprocess", "train"):
         src = REPO / name
         (shutil.copytree if src.is_dir() else shutil.copy)(src, wd / name)
-    manifest = {"datasets": {"tiny": {
-        "format": "synthetic", "root": "data/tiny", "sequences": ["00", "01"], "camera": "image_2",
-        "stereo_camera": "image_3", "splits": {"train": ["00"], "test": ["01"]},
-        "synthetic": {"seed": 1, "width": 416, "height": 128, "num_frames": 6}}}}
+    manifest = {
+        "datasets": {
+            "tiny": {
+                "format": "synthetic",
+                "root": "data/tiny",
+                "sequences": ["00", "01"],
+                "camera": "image_2",
+                "stereo_camera": "image_3",
+                "splits": {"train": ["00"], "test": ["01"]},
+                "synthetic": {"seed": 1, "width": 416, "height": 128, "num_frames": 6},
+            }
+        }
+    }
     (wd / "manifest.yaml").write_text(yaml.safe_dump(manifest))
-    (wd / "tiny_train.yaml").write_text("num_layers: 18\nbatch_size: 2\nmax_steps: 3\ncheckpoint_every: 1\n"
-                                        "val_every: 0\nlog_every: 1\nthreads: 2\n")
+    (wd / "tiny_train.yaml").write_text(
+        "num_layers: 18\nbatch_size: 2\nmax_steps: 3\ncheckpoint_every: 1\nval_every: 0\nlog_every: 1\nthreads: 2\n"
+    )
     (wd / "tiny.yaml").write_text("cache: {height: 64, width: 208}\ntrain: {setting: tiny_train.yaml}\n")
     code, out = snakemake(wd, "--cores", "2", "all", *TINY)
     assert code == 0, out[-3000:]
@@ -67,7 +77,9 @@ def test_all_produces_caches(workdir):
             assert kp["descriptors"].dtype == np.uint8 and len(kp["keypoints"]) > 200
             assert kp["image_size"] == (416, 128)
         with h5io.open_cache(d / "matches.h5", "matches") as f:
-            assert [f"{a}/{b}" for a, b in h5io.pair_keys(f)] == [h5io.pair_key(f"{t:06d}", f"{t + 1:06d}") for t in range(5)]
+            assert [f"{a}/{b}" for a, b in h5io.pair_keys(f)] == [
+                h5io.pair_key(f"{t:06d}", f"{t + 1:06d}") for t in range(5)
+            ]
             p = h5io.read_pair(f, "000002", "000003")
             assert p["verified"] and p["inliers"].sum() > 100 and p["F"].shape == (3, 3)
             assert h5io.settings_of(f)["ransac"]["threshold"] == 1.0
@@ -124,12 +136,25 @@ def test_feature_setting_change_reruns_features_and_matching(workdir, tmp_path):
 def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
     """A real-layout dataset with an unreadable frame: the job fails and its log names the file."""
     from helpers import make_odometry
+
     root = make_odometry(tmp_path / "odom", n=4)
     (root / "sequences" / "00" / "image_0" / "000002.png").write_bytes(b"not a png")
     man = tmp_path / "bad.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"bad": {"format": "kitti_odometry", "root": str(root),
-                                                        "sequences": ["00"], "camera": "image_0",
-                                                        "splits": {"train": ["00"]}}}}))
+    man.write_text(
+        yaml.safe_dump(
+            {
+                "datasets": {
+                    "bad": {
+                        "format": "kitti_odometry",
+                        "root": str(root),
+                        "sequences": ["00"],
+                        "camera": "image_0",
+                        "splits": {"train": ["00"]},
+                    }
+                }
+            }
+        )
+    )
     code, out = snakemake(workdir, "--cores", "1", "all", "--config", f"manifest={man}", "--configfile", "tiny.yaml")
     assert code != 0
     assert "000002.png: image file is corrupt" in out
@@ -140,10 +165,24 @@ def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
 def test_workflow_on_real_kitti_sample(workdir, tmp_path):
     """Integration check on real images: 40 frames of the KITTI sample through validation, SIFT and matching."""
     from helpers import KITTI_SAMPLE
+
     man = tmp_path / "kitti.yaml"
-    man.write_text(yaml.safe_dump({"datasets": {"kitti07": {
-        "format": "kitti_odometry", "root": str(KITTI_SAMPLE), "sequences": ["07"], "camera": "image_0",
-        "frames": [40, 80], "splits": {"test": ["07"]}}}}))
+    man.write_text(
+        yaml.safe_dump(
+            {
+                "datasets": {
+                    "kitti07": {
+                        "format": "kitti_odometry",
+                        "root": str(KITTI_SAMPLE),
+                        "sequences": ["07"],
+                        "camera": "image_0",
+                        "frames": [40, 80],
+                        "splits": {"test": ["07"]},
+                    }
+                }
+            }
+        )
+    )
     code, out = snakemake(workdir, "--cores", "2", "all", "--config", f"manifest={man}", "--configfile", "tiny.yaml")
     assert code == 0, out[-3000:]
     d = workdir / "results" / "kitti07" / "07"
@@ -161,12 +200,15 @@ def h5_digest(path):
     import hashlib
 
     import h5py
+
     h = hashlib.sha256()
     with h5py.File(path, "r") as f:
+
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):
                 h.update(name.encode())
                 h.update(np.ascontiguousarray(obj[()]).tobytes())
+
         f.visititems(visit)
     return h.hexdigest()
 
@@ -185,6 +227,7 @@ def assert_same_results(ref, other, exact=False):
     """Every HDF5 dataset of every sequence and the trained encoder weights are those of the reference run
     (the weights bit for bit with ``exact``; a resumed run is allowed float round-off)."""
     import torch
+
     for seq in ("00", "01"):
         for f in ("features.h5", "matches.h5", "weak_poses.h5", "train_cache.h5"):
             assert h5_digest(other / "results/tiny" / seq / f) == h5_digest(ref / "results/tiny" / seq / f), (seq, f)
@@ -205,6 +248,7 @@ def copy_workdir(src, dst):
 
 def wait_for(path, proc, timeout=300):
     import time
+
     t0 = time.time()
     while not path.exists():
         assert proc.poll() is None, "the run ended before the stage to interrupt"
@@ -212,19 +256,28 @@ def wait_for(path, proc, timeout=300):
         time.sleep(0.2)
 
 
-@pytest.mark.parametrize("sig, stage_file", [
-    ("SIGINT", "results/tiny/00/features.h5"),  # during matching / stereo SIFT of the first sequence
-    ("SIGKILL", "results/train/tiny/pairwise_matching/checkpoint.pt"),  # during training
-])
+@pytest.mark.parametrize(
+    "sig, stage_file",
+    [
+        ("SIGINT", "results/tiny/00/features.h5"),  # during matching / stereo SIFT of the first sequence
+        ("SIGKILL", "results/train/tiny/pairwise_matching/checkpoint.pt"),  # during training
+    ],
+)
 def test_interrupted_run_completes_to_identical_results(workdir, tmp_path_factory, sig, stage_file):
     """Kill the whole run (process group) mid-stage, rerun `all`: every output equals the uninterrupted run's.
     A second run started while the first holds the folder is refused by Snakemake's lock and changes nothing."""
     import os
     import signal
+
     wd = tmp_path_factory.mktemp(f"wf_{sig}")
     copy_workdir(workdir, wd)
-    proc = subprocess.Popen([sys.executable, "-m", "snakemake", "--cores", "2", "all", *TINY], cwd=wd,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "snakemake", "--cores", "2", "all", *TINY],
+        cwd=wd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         wait_for(wd / stage_file, proc)
         if sig == "SIGINT":

@@ -61,9 +61,14 @@ class SnippetDataset(torch.utils.data.Dataset):
             with open_cache(p, "train_cache") as f:
                 sn = f["snippets"][()]
                 pairs = f["pairs"][()]
-                self.meta.append(dict(pair_index={(int(a), int(b)): k for k, (a, b) in enumerate(pairs)},
-                                      has_depth="gt_depth" in f, has_poses="gt_poses" in f,
-                                      size=tuple(f["images"].shape[1:3])))
+                self.meta.append(
+                    dict(
+                        pair_index={(int(a), int(b)): k for k, (a, b) in enumerate(pairs)},
+                        has_depth="gt_depth" in f,
+                        has_poses="gt_poses" in f,
+                        size=tuple(f["images"].shape[1:3]),
+                    )
+                )
                 self.items += [(c, k) for k in range(len(sn))]
         sizes = {m["size"] for m in self.meta}
         if len(sizes) > 1:
@@ -113,30 +118,34 @@ class SnippetDataset(torch.utils.data.Dataset):
         frames = [int(i) for i in f["snippets"][s_idx]]
         mid = len(frames) // 2
         t = frames[mid]
-        srcs = frames[:mid] + frames[mid + 1:]
+        srcs = frames[:mid] + frames[mid + 1 :]
         rng = np.random.default_rng([self.seed, self.epoch, k])
-        imgs = f["images"][frames[0]:frames[-1] + 1].astype(np.float32) / 255.0  # consecutive frames: one read
+        imgs = f["images"][frames[0] : frames[-1] + 1].astype(np.float32) / 255.0  # consecutive frames: one read
         imgs = imgs[[i - frames[0] for i in frames]]
         if imgs.shape[-1] == 1:
             imgs = np.repeat(imgs, 3, -1)
         K = f["K"][()].astype(np.float64)
         mt, mv = zip(*(self._pair_matches(f, meta, t, s, rng) for s in srcs))
         matches, valid = np.stack(mt), np.stack(mv)
-        weak_abs = f["weak_absolute"][frames[0]:frames[-1] + 1]
+        weak_abs = f["weak_absolute"][frames[0] : frames[-1] + 1]
         wv = f["weak_valid"][()]
         weak = np.stack([np.linalg.inv(weak_abs[s - frames[0]]) @ weak_abs[t - frames[0]] for s in srcs])
-        weak_valid = np.array([bool(np.all(wv[min(s, t):max(s, t)])) for s in srcs])
+        weak_valid = np.array([bool(np.all(wv[min(s, t) : max(s, t)])) for s in srcs])
         out = dict(weak_pose=weak, weak_valid=weak_valid)
         if meta["has_poses"]:
-            gt = f["gt_poses"][frames[0]:frames[-1] + 1]
+            gt = f["gt_poses"][frames[0] : frames[-1] + 1]
             out["gt_pose"] = np.stack([np.linalg.inv(gt[s - frames[0]]) @ gt[t - frames[0]] for s in srcs])
         depth = f["gt_depth"][t].astype(np.float32)[None] if meta["has_depth"] else None
         imgs, K, matches, out, depth = self._augment(imgs, K, matches, out, depth, rng)
-        item = dict(target=torch.from_numpy(np.ascontiguousarray(imgs[mid].transpose(2, 0, 1))),
-                    sources=torch.from_numpy(np.ascontiguousarray(np.delete(imgs, mid, 0).transpose(0, 3, 1, 2))),
-                    K=torch.from_numpy(K.astype(np.float32)), matches=torch.from_numpy(matches),
-                    match_valid=torch.from_numpy(valid), index=k,
-                    **{key: torch.from_numpy(np.asarray(v, np.float32 if v.dtype != bool else bool)) for key, v in out.items()})
+        item = dict(
+            target=torch.from_numpy(np.ascontiguousarray(imgs[mid].transpose(2, 0, 1))),
+            sources=torch.from_numpy(np.ascontiguousarray(np.delete(imgs, mid, 0).transpose(0, 3, 1, 2))),
+            K=torch.from_numpy(K.astype(np.float32)),
+            matches=torch.from_numpy(matches),
+            match_valid=torch.from_numpy(valid),
+            index=k,
+            **{key: torch.from_numpy(np.asarray(v, np.float32 if v.dtype != bool else bool)) for key, v in out.items()},
+        )
         if depth is not None:
             item["depth"] = torch.from_numpy(np.ascontiguousarray(depth))
         return item
@@ -157,14 +166,16 @@ class SnippetDataset(torch.utils.data.Dataset):
             h2, w2 = int(round(H * s)), int(round(W * s))
             y0, x0 = int(rng.integers(0, h2 - H + 1)), int(rng.integers(0, w2 - W + 1))
             sx, sy = w2 / W, h2 / H
-            imgs = np.stack([cv2.resize(im, (w2, h2), interpolation=cv2.INTER_LINEAR)[y0:y0 + H, x0:x0 + W] for im in imgs])
+            imgs = np.stack(
+                [cv2.resize(im, (w2, h2), interpolation=cv2.INTER_LINEAR)[y0 : y0 + H, x0 : x0 + W] for im in imgs]
+            )
             A = np.array([[sx, 0, 0.5 * sx - 0.5 - x0], [0, sy, 0.5 * sy - 0.5 - y0], [0, 0, 1.0]])
             K = A @ K
             matches = matches.copy()
             matches[..., [0, 2]] = matches[..., [0, 2]] * sx + (0.5 * sx - 0.5 - x0)
             matches[..., [1, 3]] = matches[..., [1, 3]] * sy + (0.5 * sy - 0.5 - y0)
             if depth is not None:
-                d = cv2.resize(depth[0], (w2, h2), interpolation=cv2.INTER_NEAREST)[y0:y0 + H, x0:x0 + W]
+                d = cv2.resize(depth[0], (w2, h2), interpolation=cv2.INTER_NEAREST)[y0 : y0 + H, x0 : x0 + W]
                 depth = d[None]
         if a.flip and rng.random() < 0.5:
             imgs = imgs[:, :, ::-1].copy()

@@ -67,7 +67,7 @@ class CPUSyncBatchNorm(nn.BatchNorm2d):
         c = x.shape[1]
         count = stats[2 * c]
         mean = stats[:c] / count
-        var = stats[c:2 * c] / count - mean * mean
+        var = stats[c : 2 * c] / count - mean * mean
         with torch.no_grad():
             self.num_batches_tracked += 1
             m = self.momentum
@@ -83,7 +83,9 @@ def convert_batchnorm(module: nn.Module, device: torch.device) -> nn.Module:
         return nn.SyncBatchNorm.convert_sync_batchnorm(module)
     for name, child in module.named_children():
         if isinstance(child, nn.BatchNorm2d) and not isinstance(child, CPUSyncBatchNorm):
-            new = CPUSyncBatchNorm(child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats)
+            new = CPUSyncBatchNorm(
+                child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats
+            )
             new.load_state_dict(child.state_dict())
             setattr(module, name, new)
         else:

@@ -44,8 +44,9 @@ def pose_vec_to_matrix(vec: torch.Tensor) -> torch.Tensor:
 
 def pixel_grid(h: int, w: int, device=None, dtype=torch.float32) -> torch.Tensor:
     """Homogeneous pixel centres (3, h*w): x, y, 1."""
-    ys, xs = torch.meshgrid(torch.arange(h, device=device, dtype=dtype), torch.arange(w, device=device, dtype=dtype),
-                            indexing="ij")
+    ys, xs = torch.meshgrid(
+        torch.arange(h, device=device, dtype=dtype), torch.arange(w, device=device, dtype=dtype), indexing="ij"
+    )
     return torch.stack([xs.reshape(-1), ys.reshape(-1), torch.ones(h * w, device=device, dtype=dtype)])
 
 
@@ -70,7 +71,7 @@ def inverse_warp(source: torch.Tensor, depth: torch.Tensor, T: torch.Tensor, K: 
     # pixels (for align_corners=False, |g| <= 1 would admit the half-pixel band outside the centres)
     u, v = uv[:, 0], uv[:, 1]
     tol = 1e-3  # pixels: the round-off of K^-1 K in float32, far below any interpolation weight that matters
-    valid = ((u >= -tol) & (u <= W - 1 + tol) & (v >= -tol) & (v <= H - 1 + tol) & (cam_s[:, 2] > 1e-3))
+    valid = (u >= -tol) & (u <= W - 1 + tol) & (v >= -tol) & (v <= H - 1 + tol) & (cam_s[:, 2] > 1e-3)
     valid = valid.view(B, 1, H, W)
     return warped, valid.to(source.dtype)
 
@@ -78,7 +79,9 @@ def inverse_warp(source: torch.Tensor, depth: torch.Tensor, T: torch.Tensor, K: 
 def skew(t: torch.Tensor) -> torch.Tensor:
     """(..., 3) -> (..., 3, 3) cross-product matrices."""
     z = torch.zeros_like(t[..., 0])
-    return torch.stack([z, -t[..., 2], t[..., 1], t[..., 2], z, -t[..., 0], -t[..., 1], t[..., 0], z], -1).view(*t.shape[:-1], 3, 3)
+    return torch.stack([z, -t[..., 2], t[..., 1], t[..., 2], z, -t[..., 0], -t[..., 1], t[..., 0], z], -1).view(
+        *t.shape[:-1], 3, 3
+    )
 
 
 def fundamental_from_pose(T: torch.Tensor, K: torch.Tensor) -> torch.Tensor:

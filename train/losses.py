@@ -18,13 +18,13 @@ from .geometry import epipolar_distance, fundamental_from_pose, matrix_to_euler
 
 def ssim_distance(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """(1 - SSIM) / 2 per pixel and channel, clamped to [0, 1]."""
-    C1, C2 = 0.01 ** 2, 0.03 ** 2
+    C1, C2 = 0.01**2, 0.03**2
     x, y = F.pad(x, (1, 1, 1, 1), mode="reflect"), F.pad(y, (1, 1, 1, 1), mode="reflect")
     mu_x, mu_y = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
-    sxx = F.avg_pool2d(x * x, 3, 1) - mu_x ** 2
-    syy = F.avg_pool2d(y * y, 3, 1) - mu_y ** 2
+    sxx = F.avg_pool2d(x * x, 3, 1) - mu_x**2
+    syy = F.avg_pool2d(y * y, 3, 1) - mu_y**2
     sxy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
-    ssim = ((2 * mu_x * mu_y + C1) * (2 * sxy + C2)) / ((mu_x ** 2 + mu_y ** 2 + C1) * (sxx + syy + C2))
+    ssim = ((2 * mu_x * mu_y + C1) * (2 * sxy + C2)) / ((mu_x**2 + mu_y**2 + C1) * (sxx + syy + C2))
     return ((1 - ssim) / 2).clamp(0, 1)
 
 
@@ -90,8 +90,9 @@ def unit(t: torch.Tensor) -> torch.Tensor:
     return t / t.norm(dim=-1, keepdim=True).clamp(min=torch.finfo(t.dtype).tiny)
 
 
-def pose_prior_loss(T_pred: torch.Tensor, T_weak: torch.Tensor, valid: torch.Tensor, w_r: float = 1.0,
-                    w_t: float = 1.0) -> torch.Tensor:
+def pose_prior_loss(
+    T_pred: torch.Tensor, T_weak: torch.Tensor, valid: torch.Tensor, w_r: float = 1.0, w_t: float = 1.0
+) -> torch.Tensor:
     """w_r ||euler_pred - euler_weak|| + w_t ||t_pred/|t_pred| - t_weak/|t_weak| ||, mean over valid samples."""
     r = (matrix_to_euler(T_pred[..., :3, :3]) - matrix_to_euler(T_weak[..., :3, :3])).norm(dim=-1)
     tp = unit(T_pred[..., :3, 3])

@@ -36,8 +36,11 @@ class DepthPoseModel(nn.Module):
         self.encoder = ResnetEncoder(opts.num_layers)
         self.decoder = DepthDecoder(self.encoder.num_ch_enc)
         self.decoder.init_depth(opts.init_depth, opts.min_depth, opts.max_depth)
-        self.pose = PoseNet(num_sources, opts.pose_rotation_scale, opts.pose_translation_scale) \
-            if opts.pose_source == "network" else None
+        self.pose = (
+            PoseNet(num_sources, opts.pose_rotation_scale, opts.pose_translation_scale)
+            if opts.pose_source == "network"
+            else None
+        )
         self.precision = "fp32"  # set by the trainer (resolved from opts.precision and the device)
 
     def depth(self, image: torch.Tensor):
@@ -94,15 +97,21 @@ def batch_losses(model: DepthPoseModel, batch: dict, opts: Options) -> tuple[tor
     smooth = losses.smoothness_loss(disp, target)
     total = photo + opts.w_smooth * smooth
     terms = dict(photometric=photo.detach(), smoothness=smooth.detach(), mask_kept=kept.detach() / sources.shape[1])
-    geo_terms = [losses.geometric_loss(T[:, s], K, batch["matches"][:, s], batch["match_valid"][:, s])
-                 for s in range(sources.shape[1])]
+    geo_terms = [
+        losses.geometric_loss(T[:, s], K, batch["matches"][:, s], batch["match_valid"][:, s])
+        for s in range(sources.shape[1])
+    ]
     geo = sum(geo_terms)
     terms["geometric_px"] = geo.detach() / len(geo_terms)  # logged for every variant: mean epipolar distance
     if opts.w_geo > 0:
         total = total + opts.w_geo * geo
     if opts.w_pose > 0:
-        prior = sum(losses.pose_prior_loss(T[:, s], batch["weak_pose"][:, s], batch["weak_valid"][:, s],
-                                           opts.w_rot, opts.w_trans) for s in range(sources.shape[1]))
+        prior = sum(
+            losses.pose_prior_loss(
+                T[:, s], batch["weak_pose"][:, s], batch["weak_valid"][:, s], opts.w_rot, opts.w_trans
+            )
+            for s in range(sources.shape[1])
+        )
         total = total + opts.w_pose * prior
         terms["pose_prior"] = prior.detach()
     terms["total"] = total.detach()

@@ -20,8 +20,9 @@ VARIANTS = {
     "baseline_mask": dict(use_mask=True, w_geo=0.0, w_pose=0.0, pose_source="network"),
     "pairwise_matching": dict(use_mask=True, w_geo=0.001, w_pose=0.0, pose_source="network"),
     "prior_weak_pose": dict(use_mask=True, w_geo=0.0, w_pose=0.1, pose_source="network"),
-    "direct_weak_pose": dict(use_mask=True, w_geo=0.0, w_pose=0.0, pose_source="weak", depth_normalization="none",
-                             init_depth=10.0),
+    "direct_weak_pose": dict(
+        use_mask=True, w_geo=0.0, w_pose=0.0, pose_source="weak", depth_normalization="none", init_depth=10.0
+    ),
 }
 
 
@@ -36,24 +37,40 @@ class Options:
     val_caches: list = opt(None, "train_cache.h5 files of the val split (validation loss and pose error)")
     num_matches: int = opt(100, "matches sampled per (target, source) pair, fresh each epoch")
     num_workers: int = opt(0, "DataLoader worker processes (each opens the caches read-only, lazily)")
-    augment: bool = opt(False, "photometric jitter, scale-crop and flip (K, matches and poses transformed with "
-                        "the images, so every variant may use it)")
-    flip: bool = opt(False, "horizontal flip of the whole snippet with probability 0.5 (K, matches, weak and "
-                     "ground-truth poses mirrored): a sequence's left turns become right turns")
+    augment: bool = opt(
+        False,
+        "photometric jitter, scale-crop and flip (K, matches and poses transformed with "
+        "the images, so every variant may use it)",
+    )
+    flip: bool = opt(
+        False,
+        "horizontal flip of the whole snippet with probability 0.5 (K, matches, weak and "
+        "ground-truth poses mirrored): a sequence's left turns become right turns",
+    )
     # model
     variant: str = opt("pairwise_matching", "one of " + ", ".join(VARIANTS), choices=list(VARIANTS))
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])
     min_depth: float = opt(0.1, "lower bound of the predicted depth (sigmoid range), metres")
     max_depth: float = opt(100.0, "upper bound of the predicted depth, metres")
-    depth_normalization: str = opt("mean", "depth the warp uses: mean = 1 / (disp / mean(disp)) per image (the "
-                                   "original code's, scale-free); none = the network's depth (Direct-Weak-Pose, "
-                                   "metric weak poses)", choices=["mean", "none"])
-    init_depth: float = opt(0.0, "initial depth of the decoder everywhere, metres (0 = default initialisation; "
-                            "Direct-Weak-Pose: 10 m, the metric range of a driving scene)")
+    depth_normalization: str = opt(
+        "mean",
+        "depth the warp uses: mean = 1 / (disp / mean(disp)) per image (the "
+        "original code's, scale-free); none = the network's depth (Direct-Weak-Pose, "
+        "metric weak poses)",
+        choices=["mean", "none"],
+    )
+    init_depth: float = opt(
+        0.0,
+        "initial depth of the decoder everywhere, metres (0 = default initialisation; "
+        "Direct-Weak-Pose: 10 m, the metric range of a driving scene)",
+    )
     pose_rotation_scale: float = opt(0.01, "factor on the pose network's Euler angles (radians; SfMLearner: 0.01)")
-    pose_translation_scale: float = opt(0.1, "factor on the pose network's translation, in the units of the "
-                                        "mean-normalised warp depth (one frame of driving is about 0.1 of them: "
-                                        "1 m over a mean inverse depth of 0.1 / m; SfMLearner's 0.01 stalls)")
+    pose_translation_scale: float = opt(
+        0.1,
+        "factor on the pose network's translation, in the units of the "
+        "mean-normalised warp depth (one frame of driving is about 0.1 of them: "
+        "1 m over a mean inverse depth of 0.1 / m; SfMLearner's 0.01 stalls)",
+    )
     # loss
     alpha: float = opt(0.85, "SSIM weight in the image loss")
     use_mask: bool = opt(True, "percentile mask on the image loss (set by the variant)")
@@ -63,21 +80,29 @@ class Options:
     w_pose: float = opt(0.0, "w_p, weak-pose prior (set by the variant)")
     w_rot: float = opt(1.0, "w_r inside the pose prior (Euler angles, radians)")
     w_trans: float = opt(1.0, "w_t inside the pose prior (unit translations)")
-    pose_source: str = opt("network", "network: the pose net; weak: the cached weak poses (Direct-Weak-Pose)",
-                           choices=["network", "weak"])
+    pose_source: str = opt(
+        "network", "network: the pose net; weak: the cached weak poses (Direct-Weak-Pose)", choices=["network", "weak"]
+    )
     # optimisation
     batch_size: int = opt(4, "snippets per step")
     learning_rate: float = opt(1e-4, "Adam learning rate")
     pose_learning_rate: float = opt(0.0, "Adam learning rate of the pose network (0 = learning_rate)")
-    lr_schedule: str = opt("constant", "constant (the paper), or step: the learning rate x 0.1 for the last 20 % "
-                           "of max_steps", choices=["constant", "step"])
+    lr_schedule: str = opt(
+        "constant",
+        "constant (the paper), or step: the learning rate x 0.1 for the last 20 % of max_steps",
+        choices=["constant", "step"],
+    )
     beta1: float = opt(0.9, "Adam beta1")
     beta2: float = opt(0.999, "Adam beta2")
     max_steps: int = opt(200000, "optimizer steps to train")
     seed: int = opt(0, "seed of weights, sampling order and match sampling")
-    precision: str = opt("fp32", "networks' forward passes: fp32, bf16 (autocast; warp, mask and losses stay "
-                         "float32) or auto (bf16 where the device has bfloat16 units: a CUDA GPU or a CPU with "
-                         "AMX / AVX-512 BF16)", choices=["auto", "fp32", "bf16"])
+    precision: str = opt(
+        "fp32",
+        "networks' forward passes: fp32, bf16 (autocast; warp, mask and losses stay "
+        "float32) or auto (bf16 where the device has bfloat16 units: a CUDA GPU or a CPU with "
+        "AMX / AVX-512 BF16)",
+        choices=["auto", "fp32", "bf16"],
+    )
     device: str = opt("auto", "auto (CUDA if present, else CPU), cpu or cuda")
     threads: int = opt(0, "CPU threads for torch (0 = torch's default)")
     # logging and checkpoints

@@ -29,8 +29,17 @@ from .options import Options, dump, parse_options
 
 CHECKPOINT = "checkpoint.pt"
 # options that do not change the result: a checkpoint written under other values of these is resumed
-RUNTIME_OPTIONS = {"max_steps", "log_every", "val_every", "checkpoint_every", "out_dir", "num_workers", "threads",
-                   "device", "val_caches"}
+RUNTIME_OPTIONS = {
+    "max_steps",
+    "log_every",
+    "val_every",
+    "checkpoint_every",
+    "out_dir",
+    "num_workers",
+    "threads",
+    "device",
+    "val_caches",
+}
 
 
 class TrainingError(RuntimeError):
@@ -93,8 +102,8 @@ class PlannedBatches(torch.utils.data.Sampler):
         epoch, b = divmod(step, self.per_epoch)
         g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch)
         glob = self.batch * self.world
-        perm = torch.randperm(self.n, generator=g)[b * glob:(b + 1) * glob]
-        return [(epoch, int(i)) for i in perm[self.rank * self.batch:(self.rank + 1) * self.batch]]
+        perm = torch.randperm(self.n, generator=g)[b * glob : (b + 1) * glob]
+        return [(epoch, int(i)) for i in perm[self.rank * self.batch : (self.rank + 1) * self.batch]]
 
     def __iter__(self):
         for step in range(self.start, self.stop):
@@ -149,8 +158,10 @@ def save_atomic(obj, path: Path) -> None:
 def load_checkpoint(path: Path, opts: Options) -> dict:
     ck = torch.load(path, map_location="cpu", weights_only=False)
     if ck.get("variant") != opts.variant or ck.get("num_layers") != opts.num_layers:
-        raise TrainingError(f"{path}: checkpoint of variant {ck.get('variant')!r} (ResNet-{ck.get('num_layers')}), "
-                            f"this run is {opts.variant!r} (ResNet-{opts.num_layers}); use another --out-dir")
+        raise TrainingError(
+            f"{path}: checkpoint of variant {ck.get('variant')!r} (ResNet-{ck.get('num_layers')}), "
+            f"this run is {opts.variant!r} (ResNet-{opts.num_layers}); use another --out-dir"
+        )
     return ck
 
 
@@ -161,7 +172,7 @@ def validate(model, ds: SnippetDataset, opts: Options, device, max_items: int = 
     rows, pose_err = [], []
     idx = np.linspace(0, len(ds) - 1, min(max_items, len(ds))).astype(int)
     for k0 in range(0, len(idx), opts.batch_size):
-        batch = {k: v.to(device) for k, v in collate([ds[int(i)] for i in idx[k0:k0 + opts.batch_size]]).items()}
+        batch = {k: v.to(device) for k, v in collate([ds[int(i)] for i in idx[k0 : k0 + opts.batch_size]]).items()}
         _, terms = batch_losses(model, batch, opts)
         rows.append(terms_to_floats(terms))
         if "gt_pose" in batch and model.pose is not None:
@@ -211,7 +222,9 @@ class Trainer:
         aug = Augment(photometric=opts.augment, scale_crop=opts.augment, flip=opts.augment or opts.flip)
         self.ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
         if len(self.ds) < opts.batch_size * ctx.world:
-            raise TrainingError(f"{len(self.ds)} training snippets, fewer than one batch of {opts.batch_size * ctx.world}")
+            raise TrainingError(
+                f"{len(self.ds)} training snippets, fewer than one batch of {opts.batch_size * ctx.world}"
+            )
         self.val = SnippetDataset(opts.val_caches, opts.num_matches, None, opts.seed) if opts.val_caches else None
         self.num_sources = self.ds[0]["sources"].shape[0]
         model = DepthPoseModel(opts, self.num_sources)
@@ -220,8 +233,9 @@ class Trainer:
         self.model = model.to(device)
         self.model.precision = resolve_precision(opts.precision, device)
         log(f"networks run in {self.model.precision} on {device}")
-        self.optim = torch.optim.Adam(parameter_groups(self.model, opts), lr=opts.learning_rate,
-                                      betas=(opts.beta1, opts.beta2))
+        self.optim = torch.optim.Adam(
+            parameter_groups(self.model, opts), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2)
+        )
         self.step = 0
         self.log_rows: list[dict] = []
         self.val_rows: list[dict] = []
@@ -263,10 +277,16 @@ class Trainer:
     def make_loader(self):
         """Batches of the remaining steps (their order depends only on the seed and the step)."""
         opts, ctx = self.opts, self.ctx
-        sampler = PlannedBatches(len(self.ds), opts.batch_size, opts.seed, self.step, opts.max_steps, ctx.rank,
-                                 ctx.world)
-        return torch.utils.data.DataLoader(EpochDataset(self.ds), batch_sampler=sampler, num_workers=opts.num_workers,
-                                           collate_fn=collate, persistent_workers=False)
+        sampler = PlannedBatches(
+            len(self.ds), opts.batch_size, opts.seed, self.step, opts.max_steps, ctx.rank, ctx.world
+        )
+        return torch.utils.data.DataLoader(
+            EpochDataset(self.ds),
+            batch_sampler=sampler,
+            num_workers=opts.num_workers,
+            collate_fn=collate,
+            persistent_workers=False,
+        )
 
     def train_step(self, runner, batch: dict):
         """Forward, backward and one optimizer step. Returns the loss terms (tensors) and the finiteness flag of
@@ -309,10 +329,21 @@ class Trainer:
             distributed.barrier(self.ctx)
             return
         opts = self.opts
-        save_atomic(dict(model=self.model.state_dict(), optimizer=self.optim.state_dict(), step=self.step,
-                         variant=opts.variant, num_layers=opts.num_layers, options=opts.to_dict(),
-                         log_rows=self.log_rows, val_rows=self.val_rows, data=self.fingerprint, code=self.code),
-                    self.ck_path)
+        save_atomic(
+            dict(
+                model=self.model.state_dict(),
+                optimizer=self.optim.state_dict(),
+                step=self.step,
+                variant=opts.variant,
+                num_layers=opts.num_layers,
+                options=opts.to_dict(),
+                log_rows=self.log_rows,
+                val_rows=self.val_rows,
+                data=self.fingerprint,
+                code=self.code,
+            ),
+            self.ck_path,
+        )
         _write_csv(self.log_path, self.log_rows)
         _write_csv(self.val_path, self.val_rows)
         distributed.barrier(self.ctx)
@@ -320,10 +351,17 @@ class Trainer:
     def save_weights(self) -> None:
         """weights.pt: the networks, the options and where they were trained (rank 0)."""
         model, device = self.model, self.device
-        weights = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(),
-                       pose=None if model.pose is None else model.pose.state_dict(), options=self.opts.to_dict(),
-                       num_sources=self.num_sources, steps=self.step, device=str(device), processes=self.ctx.world,
-                       device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu")
+        weights = dict(
+            encoder=model.encoder.state_dict(),
+            decoder=model.decoder.state_dict(),
+            pose=None if model.pose is None else model.pose.state_dict(),
+            options=self.opts.to_dict(),
+            num_sources=self.num_sources,
+            steps=self.step,
+            device=str(device),
+            processes=self.ctx.world,
+            device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
+        )
         if self.ctx.main:  # the loop checkpointed the last step (or the run resumed at max_steps from that checkpoint)
             _write_csv(self.log_path, self.log_rows)
             _write_csv(self.val_path, self.val_rows)
@@ -347,12 +385,18 @@ class Trainer:
         runner = self.model
         if ctx.world > 1:
             runner = torch.nn.parallel.DistributedDataParallel(
-                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None
+            )
         loader = self.make_loader()
         start_step = self.step
         board = self._board()
-        bar = tqdm(total=opts.max_steps, initial=self.step, desc=f"train {opts.variant}",
-                   disable=None if ctx.main else True, mininterval=2.0)
+        bar = tqdm(
+            total=opts.max_steps,
+            initial=self.step,
+            desc=f"train {opts.variant}",
+            disable=None if ctx.main else True,
+            mininterval=2.0,
+        )
         t0 = time.perf_counter()
         all_finite = None  # minimum of the steps' finiteness flags since the start, on the device
         for batch in loader:
@@ -362,15 +406,22 @@ class Trainer:
             log_now = step % opts.log_every == 0 or step == opts.max_steps
             checkpoint_now = step % opts.checkpoint_every == 0 or step == opts.max_steps
             if (log_now or checkpoint_now) and all_finite.item() < 1.0:
-                raise TrainingError(f"a loss between steps {max(start_step, step - opts.log_every)} and {step} is "
-                                    f"not finite (terms {terms_to_floats(terms)}); the last good checkpoint "
-                                    f"{self.ck_path if self.ck_path.exists() else '(none yet)'} is kept")
+                raise TrainingError(
+                    f"a loss between steps {max(start_step, step - opts.log_every)} and {step} is "
+                    f"not finite (terms {terms_to_floats(terms)}); the last good checkpoint "
+                    f"{self.ck_path if self.ck_path.exists() else '(none yet)'} is kept"
+                )
             if log_now:
                 terms = self.log_step(terms, t0, board)
-            if ctx.main and self.val is not None and ((opts.val_every and step % opts.val_every == 0)
-                                                      or step == opts.max_steps):
+            if (
+                ctx.main
+                and self.val is not None
+                and ((opts.val_every and step % opts.val_every == 0) or step == opts.max_steps)
+            ):
                 self.validate_step(board)
-                bar.set_postfix({k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")})
+                bar.set_postfix(
+                    {k: f"{v:.4g}" for k, v in terms.items() if k in ("total", "photometric", "geometric_px")}
+                )
             bar.update(1)
             if checkpoint_now:
                 self.save_checkpoint()
@@ -380,8 +431,11 @@ class Trainer:
         if self.step < opts.max_steps:
             raise TrainingError(f"stopped at step {self.step} of {opts.max_steps}")
         self.save_weights()
-        return dict(step=self.step, last=self.log_rows[-1] if self.log_rows else {},
-                    val=self.val_rows[-1] if self.val_rows else {})
+        return dict(
+            step=self.step,
+            last=self.log_rows[-1] if self.log_rows else {},
+            val=self.val_rows[-1] if self.val_rows else {},
+        )
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

@@ -103,7 +103,9 @@ def _check_consecutive(folder: Path, files: list[Path]) -> None:
     gaps = np.nonzero(np.diff(idx) != 1)[0]
     if len(gaps):
         g = gaps[0]
-        raise DataError(folder, f"frames are not consecutive: {files[g].name} is followed by {files[g + 1].name} (missing frame?)")
+        raise DataError(
+            folder, f"frames are not consecutive: {files[g].name} is followed by {files[g + 1].name} (missing frame?)"
+        )
 
 
 def _image_size(path: Path) -> tuple[int, int]:
@@ -152,7 +154,9 @@ def load_odometry_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
         out.stereo_paths = spaths
         out.baseline = float(t_cam[0] - t_st[0])
         if out.baseline <= 0:
-            raise DataError(seq_dir / "calib.txt", f"{stereo} is not to the right of {ds['camera']} (baseline {out.baseline:.3f} m)")
+            raise DataError(
+                seq_dir / "calib.txt", f"{stereo} is not to the right of {ds['camera']} (baseline {out.baseline:.3f} m)"
+            )
     pose_file = root / "poses" / f"{seq}.txt"
     if pose_file.is_file():
         poses0 = kitti.read_poses_file(pose_file, expected=n)[list(keep)]
@@ -234,6 +238,7 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
         velo_dir = drive_dir / "velodyne_points" / "data"
         w, h = out.image_size
         if velo_dir.is_dir():
+
             def velo_depth(i, files=files):
                 pts = kitti.read_velodyne(velo_dir / (files[i].stem + ".bin"))
                 pts = pts[pts[:, 0] > 0]  # in front of the scanner, as the KITTI devkit does
@@ -286,7 +291,9 @@ def parse_split_file(path) -> list[tuple[str, str, str]]:
                 raise DataError(path, f"line {lineno}: expected DATE/DRIVE/image_0N/data/FRAME.png, got {line[:60]!r}")
             out.append((bits[1], Path(bits[-1]).stem, bits[2]))
         elif len(parts) == 3 and parts[1].isdigit() and parts[2] in ("l", "r"):
-            out.append((parts[0].split("/")[-1], f"{int(parts[1]):010d}", "image_02" if parts[2] == "l" else "image_03"))
+            out.append(
+                (parts[0].split("/")[-1], f"{int(parts[1]):010d}", "image_02" if parts[2] == "l" else "image_03")
+            )
         else:
             raise DataError(path, f"line {lineno}: not an SfMLearner or monodepth2 split line: {line[:60]!r}")
     return out
@@ -309,10 +316,12 @@ def resolve_sequence(manifest_path, dataset: str, sequence: str) -> tuple[dict, 
 
     manifest = load_manifest(manifest_path)
     if dataset not in manifest["datasets"]:
-        raise DataError(manifest_path, f"no dataset {dataset!r} in the manifest (it has: "
-                                       f"{', '.join(sorted(manifest['datasets']))})")
+        raise DataError(
+            manifest_path, f"no dataset {dataset!r} in the manifest (it has: {', '.join(sorted(manifest['datasets']))})"
+        )
     ds = manifest["datasets"][dataset]
     if sequence not in ds["sequences"]:
-        raise DataError(manifest_path, f"datasets.{dataset}: no sequence {sequence!r} (it has: "
-                                       f"{', '.join(ds['sequences'])})")
+        raise DataError(
+            manifest_path, f"datasets.{dataset}: no sequence {sequence!r} (it has: {', '.join(ds['sequences'])})"
+        )
     return ds, load_sequence(ds, dataset, sequence)

@@ -152,7 +152,9 @@ def project_points_to_depth(points_cam: np.ndarray, P: np.ndarray, width: int, h
     return depth.reshape(height, width).astype(np.float32)
 
 
-def velodyne_to_rect_cam0(points_velo: np.ndarray, T_cam0_velo: np.ndarray, R_rect: np.ndarray | None = None) -> np.ndarray:
+def velodyne_to_rect_cam0(
+    points_velo: np.ndarray, T_cam0_velo: np.ndarray, R_rect: np.ndarray | None = None
+) -> np.ndarray:
     """Velodyne points (N, >=3) -> the rectified cam0 frame (N, 3): x = R_rect @ T_cam0_velo @ X_velo."""
     T = np.eye(4)
     if R_rect is not None:
@@ -184,7 +186,14 @@ def oxts_to_imu_poses(oxts: np.ndarray) -> np.ndarray:
     ty = scale * EARTH_RADIUS * np.log(np.tan(np.deg2rad(90.0 + lat) / 2.0))
     poses = []
     for i in range(len(oxts)):
-        cr, sr, cp, sp, cy, sy = np.cos(roll[i]), np.sin(roll[i]), np.cos(pitch[i]), np.sin(pitch[i]), np.cos(yaw[i]), np.sin(yaw[i])
+        cr, sr, cp, sp, cy, sy = (
+            np.cos(roll[i]),
+            np.sin(roll[i]),
+            np.cos(pitch[i]),
+            np.sin(pitch[i]),
+            np.cos(yaw[i]),
+            np.sin(yaw[i]),
+        )
         Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
         Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
         Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])

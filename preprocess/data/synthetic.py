@@ -117,7 +117,9 @@ def make_road(rng: np.random.Generator, length: float, ds: float = 0.25) -> Road
     curv = np.array(curv[: int(length / ds) + 1])
     # smooth the curvature so that heading changes continuously (clothoid-like transitions)
     kernel = np.ones(int(6.0 / ds)) / int(6.0 / ds)
-    curv = np.convolve(np.pad(curv, (len(kernel), len(kernel)), mode="edge"), kernel, mode="same")[len(kernel):-len(kernel)]
+    curv = np.convolve(np.pad(curv, (len(kernel), len(kernel)), mode="edge"), kernel, mode="same")[
+        len(kernel) : -len(kernel)
+    ]
     psi = np.concatenate([[0.0], np.cumsum(curv[:-1] * ds)])
     pos = np.zeros((len(psi), 3))
     step = forward_dir(psi) * ds
@@ -186,17 +188,37 @@ def box_faces(center, psi, size, material, seed, color, specular, obj=-1, top=Tr
     for k in range(4):
         a = axes[k]
         normal = np.cross(up, a)  # outward for counter-clockwise seen from above (y down)
-        faces.append(Rect(corners[k], a, up, lengths[k], Hh, -normal, material, seed + k, color, specular, TEX_LOCAL, obj))
+        faces.append(
+            Rect(corners[k], a, up, lengths[k], Hh, -normal, material, seed + k, color, specular, TEX_LOCAL, obj)
+        )
     if top:
         o = base + up * Hh
         faces.append(Rect(o, f, r, L, W, up.copy(), material, seed + 7, color, specular, TEX_LOCAL, obj))
     return faces
 
 
-PALETTE_FACADE = np.array([[0.75, 0.68, 0.55], [0.62, 0.45, 0.38], [0.80, 0.78, 0.72], [0.55, 0.58, 0.62],
-                           [0.70, 0.60, 0.45], [0.50, 0.42, 0.36], [0.85, 0.80, 0.65]])
-PALETTE_CAR = np.array([[0.7, 0.1, 0.1], [0.1, 0.2, 0.6], [0.85, 0.85, 0.85], [0.15, 0.15, 0.15],
-                        [0.5, 0.5, 0.55], [0.1, 0.45, 0.2], [0.8, 0.6, 0.1]])
+PALETTE_FACADE = np.array(
+    [
+        [0.75, 0.68, 0.55],
+        [0.62, 0.45, 0.38],
+        [0.80, 0.78, 0.72],
+        [0.55, 0.58, 0.62],
+        [0.70, 0.60, 0.45],
+        [0.50, 0.42, 0.36],
+        [0.85, 0.80, 0.65],
+    ]
+)
+PALETTE_CAR = np.array(
+    [
+        [0.7, 0.1, 0.1],
+        [0.1, 0.2, 0.6],
+        [0.85, 0.85, 0.85],
+        [0.15, 0.15, 0.15],
+        [0.5, 0.5, 0.55],
+        [0.1, 0.45, 0.2],
+        [0.8, 0.6, 0.1],
+    ]
+)
 
 
 def make_scene(rng: np.random.Generator, road: Road, s_min: float, s_max: float, conf: dict):
@@ -206,16 +228,40 @@ def make_scene(rng: np.random.Generator, road: Road, s_min: float, s_max: float,
     # ground plane (pavement / verge) and road strips
     lo = road.pos.min(0) - 120.0
     hi = road.pos.max(0) + 120.0
-    rects.append(Rect(np.array([lo[0], CAMERA_HEIGHT, lo[2]]), np.array([1.0, 0, 0]), np.array([0, 0, 1.0]),
-                      hi[0] - lo[0], hi[2] - lo[2], np.array([0, -1.0, 0]), GROUND, seed, np.array([0.55, 0.53, 0.5]),
-                      tex=TEX_GROUND))
+    rects.append(
+        Rect(
+            np.array([lo[0], CAMERA_HEIGHT, lo[2]]),
+            np.array([1.0, 0, 0]),
+            np.array([0, 0, 1.0]),
+            hi[0] - lo[0],
+            hi[2] - lo[2],
+            np.array([0, -1.0, 0]),
+            GROUND,
+            seed,
+            np.array([0.55, 0.53, 0.5]),
+            tex=TEX_GROUND,
+        )
+    )
     strip = 2.0
     for s in np.arange(max(road.s[0], s_min - 10), min(road.s[-1], s_max + 60) - strip, strip):
         p, psi = road.at(s)
         f, r = forward_dir(psi), right_dir(psi)
         o = p - r * ROAD_HALF + np.array([0, CAMERA_HEIGHT - 0.003, 0])
-        rects.append(Rect(o, f, r, strip + 0.35, 2 * ROAD_HALF, np.array([0, -1.0, 0]), ROAD, seed + 1,
-                          np.array([0.45, 0.45, 0.46]), tex=TEX_GROUND, u0=float(s)))
+        rects.append(
+            Rect(
+                o,
+                f,
+                r,
+                strip + 0.35,
+                2 * ROAD_HALF,
+                np.array([0, -1.0, 0]),
+                ROAD,
+                seed + 1,
+                np.array([0.45, 0.45, 0.46]),
+                tex=TEX_GROUND,
+                u0=float(s),
+            )
+        )
     # facades on both sides
     for side in (-1.0, 1.0):
         s = s_min - 20.0
@@ -253,23 +299,45 @@ def make_scene(rng: np.random.Generator, road: Road, s_min: float, s_max: float,
                 if rng.random() < 0.65:
                     c = p + side * (ROAD_HALF + 1.0) * right_dir(psi) + np.array([0, CAMERA_HEIGHT, 0])
                     color = PALETTE_CAR[rng.integers(len(PALETTE_CAR))]
-                    rects += box_faces(c, psi + rng.normal(0, 0.03), (4.2, 1.8, 1.5), CAR, int(rng.integers(1 << 30)),
-                                       color, specular=True)
+                    rects += box_faces(
+                        c,
+                        psi + rng.normal(0, 0.03),
+                        (4.2, 1.8, 1.5),
+                        CAR,
+                        int(rng.integers(1 << 30)),
+                        color,
+                        specular=True,
+                    )
                     s += rng.uniform(5.0, 9.0)
                 else:
                     c = p + side * (ROAD_HALF + 0.6) * right_dir(psi) + np.array([0, CAMERA_HEIGHT, 0])
-                    rects += box_faces(c, psi, (0.25, 0.25, rng.uniform(3.0, 5.0)), POLE, int(rng.integers(1 << 30)),
-                                       np.array([0.45, 0.45, 0.42]), specular=False, top=False)
+                    rects += box_faces(
+                        c,
+                        psi,
+                        (0.25, 0.25, rng.uniform(3.0, 5.0)),
+                        POLE,
+                        int(rng.integers(1 << 30)),
+                        np.array([0.45, 0.45, 0.42]),
+                        specular=False,
+                        top=False,
+                    )
                     s += rng.uniform(6.0, 14.0)
     movers = []
     if conf.get("moving_objects", True):
         for k in range(int(rng.integers(2, 4))):
             oncoming = rng.random() < 0.6
-            movers.append(dict(
-                s0=float(s_min + rng.uniform(25.0, 60.0) + 25.0 * k) if oncoming else float(s_min + rng.uniform(8.0, 20.0) + 12 * k),
-                v=-rng.uniform(0.6, 1.3) if oncoming else rng.uniform(0.9, 1.3),
-                lateral=-LANE if oncoming else LANE,
-                color=PALETTE_CAR[rng.integers(len(PALETTE_CAR))], seed=int(rng.integers(1 << 30)), oncoming=oncoming))
+            movers.append(
+                dict(
+                    s0=float(s_min + rng.uniform(25.0, 60.0) + 25.0 * k)
+                    if oncoming
+                    else float(s_min + rng.uniform(8.0, 20.0) + 12 * k),
+                    v=-rng.uniform(0.6, 1.3) if oncoming else rng.uniform(0.9, 1.3),
+                    lateral=-LANE if oncoming else LANE,
+                    color=PALETTE_CAR[rng.integers(len(PALETTE_CAR))],
+                    seed=int(rng.integers(1 << 30)),
+                    oncoming=oncoming,
+                )
+            )
     return rects, movers
 
 
@@ -288,7 +356,7 @@ def mover_rects(road: Road, movers: list[dict], t: int, speed: float) -> list[Re
 # --------------------------------------------------------------------------------------------- texturing
 def _hash(ix, iy, seed):
     """Integer lattice hash -> float in [0, 1). ix, iy int64 arrays, seed int64 array or int."""
-    x = (ix.astype(np.int64) * 374761393 + iy.astype(np.int64) * 668265263 + np.asarray(seed, np.int64) * 1442695041)
+    x = ix.astype(np.int64) * 374761393 + iy.astype(np.int64) * 668265263 + np.asarray(seed, np.int64) * 1442695041
     x = (x & 0xFFFFFFFF).astype(np.uint32)
     x ^= x >> np.uint32(15)
     x *= np.uint32(0x2C1B3C6D)
@@ -461,7 +529,10 @@ def render(rects: list[Rect], cam_to_world: np.ndarray, K: np.ndarray, width: in
     dirs_w = rays @ R_cw.T
     dirs_w /= np.linalg.norm(dirs_w, axis=-1, keepdims=True)
     elev = np.clip(-dirs_w[..., 1], 0, 1)
-    sky = np.array([0.85, 0.9, 0.95])[None, None, :] * (1 - elev[..., None]) + np.array([0.45, 0.6, 0.85]) * elev[..., None]
+    sky = (
+        np.array([0.85, 0.9, 0.95])[None, None, :] * (1 - elev[..., None])
+        + np.array([0.45, 0.6, 0.85]) * elev[..., None]
+    )
     img = sky.copy()
     hit = sid >= 0
     if hit.any():
@@ -488,8 +559,9 @@ def render(rects: list[Rect], cam_to_world: np.ndarray, K: np.ndarray, width: in
         specmask = np.zeros(len(ids))
         for m in np.unique(mats):
             sel = mats == m
-            albedo[sel], specmask[sel] = shade_material(int(m), u[sel], v[sel], ug[sel], vg[sel], seeds[sel],
-                                                        colors[sel], footprint[sel], u0[sel])
+            albedo[sel], specmask[sel] = shade_material(
+                int(m), u[sel], v[sel], ug[sel], vg[sel], seeds[sel], colors[sel], footprint[sel], u0[sel]
+            )
         lambert = 0.45 + 0.6 * np.clip(np.sum(normals * SUN, axis=1), 0, 1)
         rad = albedo * lambert[:, None]
         if conf.get("specular", True):
@@ -566,8 +638,9 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
         for name, P in (("P0", P0), ("P1", P1), ("P2", P0), ("P3", P1)):
             f.write(f"{name}: " + " ".join(f"{v:.12e}" for v in P.reshape(-1)) + "\n")
     np.savetxt(tmp / "times.txt", np.arange(N) * 0.1, fmt="%.6e")
-    (tmp / "generator.json").write_text(json.dumps(dict(conf=conf, sequence=sequence, gains=gains.tolist(),
-                                                        num_moving_objects=len(movers)), indent=1))
+    (tmp / "generator.json").write_text(
+        json.dumps(dict(conf=conf, sequence=sequence, gains=gains.tolist(), num_moving_objects=len(movers)), indent=1)
+    )
     (out_root / "poses").mkdir(parents=True, exist_ok=True)
     pose_tmp = out_root / "poses" / f".{sequence}.txt.partial"
     write_poses_file(pose_tmp, world_from_road @ poses)

@@ -26,8 +26,9 @@ def _augment(desc: np.ndarray, side: str) -> torch.Tensor:
 
 
 @torch.no_grad()
-def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8, mutual: bool = True,
-                      block_rows: int = 512) -> tuple[np.ndarray, np.ndarray]:
+def match_descriptors(
+    desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8, mutual: bool = True, block_rows: int = 512
+) -> tuple[np.ndarray, np.ndarray]:
     """Match descriptors of image a to image b.
 
     Returns ``matches`` (M, 2) int32 (index in a, index in b) and ``dist_ratio`` (M,) float32, the ratio of the
@@ -44,11 +45,11 @@ def match_descriptors(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float = 0.8
     d2 = torch.empty(na)
     col_min = torch.full((nb,), float("inf"))
     for r0 in range(0, na, block_rows):
-        D = A[r0:r0 + block_rows] @ B  # squared distances, (rows, nb)
+        D = A[r0 : r0 + block_rows] @ B  # squared distances, (rows, nb)
         vals, idx = torch.topk(D, 2, dim=1, largest=False, sorted=True)
-        best[r0:r0 + len(D)] = idx[:, 0]
-        d1[r0:r0 + len(D)] = vals[:, 0]
-        d2[r0:r0 + len(D)] = vals[:, 1]
+        best[r0 : r0 + len(D)] = idx[:, 0]
+        d1[r0 : r0 + len(D)] = vals[:, 0]
+        d2[r0 : r0 + len(D)] = vals[:, 1]
         if mutual:
             col_min = torch.minimum(col_min, torch.amin(D, dim=0))
     ratios = d1.clamp_min(0).sqrt() / d2.clamp_min(1e-12).sqrt()
@@ -70,8 +71,13 @@ def resolve_pair_conf(conf: dict) -> dict:
 def match_pair(fa: dict, fb: dict, key: str, conf: dict) -> dict:
     """Match and verify one pair given the two frames' feature dicts; matches index (a, b)."""
     mconf = conf["matching"]
-    matches, _ = match_descriptors(fa["descriptors"], fb["descriptors"], ratio=mconf["ratio"],
-                                   mutual=mconf["mutual"], block_rows=mconf["block_rows"])
+    matches, _ = match_descriptors(
+        fa["descriptors"],
+        fb["descriptors"],
+        ratio=mconf["ratio"],
+        mutual=mconf["mutual"],
+        block_rows=mconf["block_rows"],
+    )
     rconf = dict(conf["ransac"])
     rconf["seed"] = ransac.pair_seed(rconf["seed"], key)
     res = ransac.ransac_fundamental(fa["keypoints"][matches[:, 0]], fb["keypoints"][matches[:, 1]], **rconf)

@@ -18,8 +18,19 @@ import numpy as np
 
 from preprocess.geometry.two_view import sampson_distance
 
-DEFAULT_CONF = dict(threshold=1.0, confidence=0.999, max_iterations=20000, batch_size=64, refit_iterations=3,
-                    irls_steps=3, lm_iterations=10, min_inliers=30, min_inlier_ratio=0.15, min_parallax_px=0.5, seed=0)
+DEFAULT_CONF = dict(
+    threshold=1.0,
+    confidence=0.999,
+    max_iterations=20000,
+    batch_size=64,
+    refit_iterations=3,
+    irls_steps=3,
+    lm_iterations=10,
+    min_inliers=30,
+    min_inlier_ratio=0.15,
+    min_parallax_px=0.5,
+    seed=0,
+)
 
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
@@ -90,7 +101,7 @@ def _sample(rng, n: int, h: int, k: int = 8) -> np.ndarray:
 
 
 def _needed_iterations(inlier_ratio: float, confidence: float, sample_size: int = 8) -> float:
-    p = inlier_ratio ** sample_size
+    p = inlier_ratio**sample_size
     if p >= 1.0 - 1e-12:
         return 1.0
     if p <= 0.0:
@@ -104,8 +115,15 @@ def pair_seed(seed: int, key: str) -> int:
 
 
 def _unverified(n: int, reason: str, iterations: int = 0) -> dict:
-    return dict(F=np.zeros((3, 3)), inliers=np.zeros(n, bool), sampson=np.full(n, np.float32(-1)), verified=False,
-                reason=reason, iterations=iterations, num_inliers=0)
+    return dict(
+        F=np.zeros((3, 3)),
+        inliers=np.zeros(n, bool),
+        sampson=np.full(n, np.float32(-1)),
+        verified=False,
+        reason=reason,
+        iterations=iterations,
+        num_inliers=0,
+    )
 
 
 def degeneracy(x_i: np.ndarray, x_j: np.ndarray, min_parallax_px: float = 0.5) -> str | None:
@@ -123,10 +141,21 @@ def degeneracy(x_i: np.ndarray, x_j: np.ndarray, min_parallax_px: float = 0.5) -
     return None
 
 
-def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0, confidence: float = 0.999,
-                       max_iterations: int = 20000, batch_size: int = 64, refit_iterations: int = 3,
-                       irls_steps: int = 3, lm_iterations: int = 10, min_inliers: int = 30, min_inlier_ratio: float = 0.15,
-                       min_parallax_px: float = 0.5, seed: int = 0) -> dict:
+def ransac_fundamental(
+    x_i: np.ndarray,
+    x_j: np.ndarray,
+    threshold: float = 1.0,
+    confidence: float = 0.999,
+    max_iterations: int = 20000,
+    batch_size: int = 64,
+    refit_iterations: int = 3,
+    irls_steps: int = 3,
+    lm_iterations: int = 10,
+    min_inliers: int = 30,
+    min_inlier_ratio: float = 0.15,
+    min_parallax_px: float = 0.5,
+    seed: int = 0,
+) -> dict:
     """Estimate F (x_j^T F x_i = 0, pixels) robustly.
 
     A model with fewer than ``min_inliers`` inliers, or under ``min_inlier_ratio`` of the matches (random
@@ -142,7 +171,7 @@ def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0,
     rng = np.random.default_rng(seed)
     Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
     xi_n, xj_n = _apply(Ti, x_i), _apply(Tj, x_j)
-    thr2 = threshold ** 2
+    thr2 = threshold**2
     best_score, best_F, best_count = np.inf, None, 0
     iterations, needed = 0, float(max_iterations)
     while iterations < min(needed, max_iterations):
@@ -191,12 +220,20 @@ def ransac_fundamental(x_i: np.ndarray, x_j: np.ndarray, threshold: float = 1.0,
     if not np.all(np.isfinite(F)):
         return _unverified(n, "non-finite fundamental matrix", iterations)
     if count < min_inliers or count < min_inlier_ratio * n:
-        out = _unverified(n, f"only {count} inliers of {n} matches (need {min_inliers} and {min_inlier_ratio:.0%})",
-                          iterations)
+        out = _unverified(
+            n, f"only {count} inliers of {n} matches (need {min_inliers} and {min_inlier_ratio:.0%})", iterations
+        )
         out["sampson"] = d.astype(np.float32)
         return out
-    return dict(F=F, inliers=inl, sampson=d.astype(np.float32), verified=True, reason="", iterations=iterations,
-                num_inliers=count)
+    return dict(
+        F=F,
+        inliers=inl,
+        sampson=d.astype(np.float32),
+        verified=True,
+        reason="",
+        iterations=iterations,
+        num_inliers=count,
+    )
 
 
 def _rodrigues(w):
@@ -229,7 +266,7 @@ def _signed_sampson(F, xi, xj, with_jacobian=False):
     db = np.zeros((len(xi), 3, 3))
     db[:, :2, :] += 2 * Fx[:, :2, None] * xi[:, None, :]  # d (F xi)_k^2, k < 2
     db[:, :, :2] += 2 * xj[:, :, None] * Ftx[:, None, :2]  # d (F^T xj)_l^2, l < 2
-    J = da / np.sqrt(b)[:, None] - (a / (2 * b ** 1.5))[:, None] * db.reshape(-1, 9)
+    J = da / np.sqrt(b)[:, None] - (a / (2 * b**1.5))[:, None] * db.reshape(-1, 9)
     return r, J
 
 

@@ -13,8 +13,9 @@ import numpy as np
 DEFAULT_CONF = dict(row_tolerance=1.0, min_disparity=1.0, ratio=0.8, max_depth=80.0, band_rows=16)
 
 
-def match_rectified(kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity=1.0, ratio=0.8,
-                    band_rows=16) -> np.ndarray:
+def match_rectified(
+    kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity=1.0, ratio=0.8, band_rows=16
+) -> np.ndarray:
     """Matches (M, 2) left index, right index between rectified images (row constraint, positive disparity)."""
     kp_l, kp_r = np.asarray(kp_l, np.float64), np.asarray(kp_r, np.float64)
     if len(kp_l) == 0 or len(kp_r) < 2:
@@ -47,7 +48,9 @@ def match_rectified(kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity
                 part[swap] = part[swap][:, ::-1]
                 best[swap] = best[swap][:, ::-1]
                 best += sq_l[rows_l][:, None]
-                ok = np.isfinite(best[:, 0]) & (np.sqrt(np.maximum(best[:, 0], 0)) < ratio * np.sqrt(np.maximum(best[:, 1], 0)))
+                ok = np.isfinite(best[:, 0]) & (
+                    np.sqrt(np.maximum(best[:, 0], 0)) < ratio * np.sqrt(np.maximum(best[:, 1], 0))
+                )
                 out.append(np.c_[rows_l[ok], cand[part[ok, 0]]])
         y0 += band_rows
     if not out:
@@ -64,8 +67,9 @@ def match_rectified(kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity
 def stereo_points(kp_l, desc_l, kp_r, desc_r, K, baseline, conf=None):
     """3D points (M, 3) in the left camera frame (metres) and the left keypoint indices (M,) they belong to."""
     conf = {**DEFAULT_CONF, **(conf or {})}
-    m = match_rectified(kp_l, desc_l, kp_r, desc_r, conf["row_tolerance"], conf["min_disparity"], conf["ratio"],
-                        conf["band_rows"])
+    m = match_rectified(
+        kp_l, desc_l, kp_r, desc_r, conf["row_tolerance"], conf["min_disparity"], conf["ratio"], conf["band_rows"]
+    )
     if len(m) == 0:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
     xl = np.asarray(kp_l, np.float64)[m[:, 0]]

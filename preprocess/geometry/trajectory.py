@@ -31,7 +31,7 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[
     if np.linalg.det(U) * np.linalg.det(Vt) < 0:
         S[2, 2] = -1
     R = U @ S @ Vt
-    var_s = (xs ** 2).sum() / len(src)
+    var_s = (xs**2).sum() / len(src)
     s = float(np.trace(np.diag(D) @ S) / var_s) if with_scale else 1.0
     t = mu_d - s * R @ mu_s
     return R, t, s
@@ -57,8 +57,14 @@ def align(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> tu
 
 def stats(err: np.ndarray) -> dict:
     err = np.asarray(err, np.float64)
-    return dict(rmse=float(np.sqrt(np.mean(err ** 2))), mean=float(err.mean()), median=float(np.median(err)),
-                std=float(err.std()), max=float(err.max()), min=float(err.min()))
+    return dict(
+        rmse=float(np.sqrt(np.mean(err**2))),
+        mean=float(err.mean()),
+        median=float(np.median(err)),
+        std=float(err.std()),
+        max=float(err.max()),
+        min=float(err.min()),
+    )
 
 
 def ate(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> dict:
@@ -66,9 +72,6 @@ def ate(poses_est: np.ndarray, poses_gt: np.ndarray, mode: str = "sim3") -> dict
     aligned, transform = align(poses_est, poses_gt, mode)
     err = np.linalg.norm(aligned[:, :3, 3] - poses_gt[:, :3, 3], axis=1)
     return dict(alignment=mode, **stats(err), transform=transform)
-
-
-
 
 
 def relative_rotation_errors(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1) -> np.ndarray:
@@ -86,8 +89,9 @@ def path_lengths(poses: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(steps)])
 
 
-def kitti_odometry_errors(poses_est: np.ndarray, poses_gt: np.ndarray, lengths=(100, 200, 300, 400, 500, 600, 700, 800),
-                          step: int = 10) -> dict | None:
+def kitti_odometry_errors(
+    poses_est: np.ndarray, poses_gt: np.ndarray, lengths=(100, 200, 300, 400, 500, 600, 700, 800), step: int = 10
+) -> dict | None:
     """KITTI devkit metric: mean translation error (%) and rotation error (deg / 100 m) over segments."""
     dist = path_lengths(poses_gt)
     t_err, r_err = [], []
@@ -103,8 +107,11 @@ def kitti_odometry_errors(poses_est: np.ndarray, poses_gt: np.ndarray, lengths=(
             r_err.append(np.radians(rotation_angle_deg(E[:3, :3])) / L)
     if not t_err:
         return None
-    return dict(t_rel_percent=float(100 * np.mean(t_err)), r_rel_deg_per_100m=float(np.degrees(np.mean(r_err)) * 100),
-                segments=len(t_err))
+    return dict(
+        t_rel_percent=float(100 * np.mean(t_err)),
+        r_rel_deg_per_100m=float(np.degrees(np.mean(r_err)) * 100),
+        segments=len(t_err),
+    )
 
 
 def rpe(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1, all_pairs: bool = False) -> dict:

@@ -87,15 +87,23 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
         if weak_ids != seq.frame_ids:
             raise DataError(weak_h5, "frames differ from the sequence's (stale cache?)")
         with h5io.atomic_h5(out_h5, conf, code, "train_cache") as f:
-            f.attrs.update(dataset=dataset, sequence=sequence, orig_width=seq.image_size[0],
-                           orig_height=seq.image_size[1], weak_source=fw.attrs["source"])
+            f.attrs.update(
+                dataset=dataset,
+                sequence=sequence,
+                orig_width=seq.image_size[0],
+                orig_height=seq.image_size[1],
+                weak_source=fw.attrs["source"],
+            )
             first = read_image(seq.image_paths[0])
             C = 1 if first.ndim == 2 else 3
             images = f.create_dataset("images", (n, size[1], size[0], C), np.uint8, chunks=(1, size[1], size[0], C))
             for k, p in enumerate(tqdm(seq.image_paths, desc=f"cache {sequence}", disable=None, mininterval=2.0)):
                 img = read_image(p)
                 if img.shape[:2] != first.shape[:2]:
-                    raise DataError(p, f"image is {img.shape[1]}x{img.shape[0]}, the first frame is {first.shape[1]}x{first.shape[0]}")
+                    raise DataError(
+                        p,
+                        f"image is {img.shape[1]}x{img.shape[0]}, the first frame is {first.shape[1]}x{first.shape[0]}",
+                    )
                 small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
                 images[k] = small[..., None] if C == 1 else small[..., ::-1]  # BGR -> RGB
             f.create_dataset("K", data=S @ seq.K)
@@ -118,8 +126,11 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
             f.create_dataset("pairs", data=np.array(pairs, np.int32).reshape(-1, 2))
             f.create_dataset("match_offsets", data=np.array(offsets, np.int64))
             f.create_dataset("matches", data=(np.concatenate(rows) if rows else np.zeros((0, 4))).astype(np.float32))
-            windows = [w for w in snippet_windows(n, L)
-                       if all(verified.get(tuple(sorted((w[len(w) // 2], s))), False) for s in w if s != w[len(w) // 2])]
+            windows = [
+                w
+                for w in snippet_windows(n, L)
+                if all(verified.get(tuple(sorted((w[len(w) // 2], s))), False) for s in w if s != w[len(w) // 2])
+            ]
             f.create_dataset("snippets", data=np.array(windows, np.int32).reshape(-1, L))
             f.create_dataset("weak_absolute", data=fw["absolute"][()])
             f.create_dataset("weak_valid", data=fw["valid"][()])
@@ -132,8 +143,19 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
             f.attrs["num_snippets"] = len(windows)
             f.attrs["snippet_length"] = L
     dropped = len(snippet_windows(n, L)) - len(windows)
-    log.info("%s/%s: cache of %d frames at %dx%d, %d snippets of %d (%d dropped: unverified pairs), %d matches -> %s",
-             dataset, sequence, n, size[0], size[1], len(windows), L, dropped, offsets[-1], out_h5)
+    log.info(
+        "%s/%s: cache of %d frames at %dx%d, %d snippets of %d (%d dropped: unverified pairs), %d matches -> %s",
+        dataset,
+        sequence,
+        n,
+        size[0],
+        size[1],
+        len(windows),
+        L,
+        dropped,
+        offsets[-1],
+        out_h5,
+    )
     return dict(frames=n, snippets=len(windows), dropped=dropped, matches=offsets[-1])
 
 
@@ -147,8 +169,16 @@ def cli(argv=None):
     p.add_argument("--conf", default="{}", help="settings as JSON: height, width, snippet_length")
     a = p.parse_args(argv)
     cv2.setNumThreads(1)
-    main(json.loads(a.conf), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, features_h5=a.features,
-         matches_h5=a.matches, weak_h5=a.weak_poses, out_h5=a.out)
+    main(
+        json.loads(a.conf),
+        manifest_path=a.manifest,
+        dataset=a.dataset,
+        sequence=a.sequence,
+        features_h5=a.features,
+        matches_h5=a.matches,
+        weak_h5=a.weak_poses,
+        out_h5=a.out,
+    )
 
 
 if __name__ == "__main__":

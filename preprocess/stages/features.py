@@ -24,25 +24,36 @@ DEFAULT_CONF = dict(nfeatures=8000, contrast_threshold=0.01, edge_threshold=10.0
 
 def make_sift(conf: dict):
     conf = {**DEFAULT_CONF, **conf}
-    return cv2.SIFT_create(nfeatures=int(conf["nfeatures"]), nOctaveLayers=int(conf["n_octave_layers"]),
-                           contrastThreshold=float(conf["contrast_threshold"]), edgeThreshold=float(conf["edge_threshold"]),
-                           sigma=float(conf["sigma"]), descriptorType=cv2.CV_8U)
+    return cv2.SIFT_create(
+        nfeatures=int(conf["nfeatures"]),
+        nOctaveLayers=int(conf["n_octave_layers"]),
+        contrastThreshold=float(conf["contrast_threshold"]),
+        edgeThreshold=float(conf["edge_threshold"]),
+        sigma=float(conf["sigma"]),
+        descriptorType=cv2.CV_8U,
+    )
 
 
 def extract(sift, gray: np.ndarray) -> dict:
     """SIFT on one 8-bit grayscale image -> keypoints (N, 2) px, scales, orientations (deg), responses, descriptors."""
     kps, desc = sift.detectAndCompute(gray, None)
     if desc is None or len(kps) == 0:
-        return dict(keypoints=np.zeros((0, 2), np.float32), scales=np.zeros(0, np.float32),
-                    orientations=np.zeros(0, np.float32), responses=np.zeros(0, np.float32),
-                    descriptors=np.zeros((0, 128), np.uint8))
+        return dict(
+            keypoints=np.zeros((0, 2), np.float32),
+            scales=np.zeros(0, np.float32),
+            orientations=np.zeros(0, np.float32),
+            responses=np.zeros(0, np.float32),
+            descriptors=np.zeros((0, 128), np.uint8),
+        )
     if desc.dtype != np.uint8:
         raise RuntimeError(f"SIFT returned {desc.dtype} descriptors; expected uint8 (descriptorType=CV_8U)")
-    return dict(keypoints=np.array([k.pt for k in kps], np.float32),
-                scales=np.array([k.size for k in kps], np.float32),
-                orientations=np.array([k.angle for k in kps], np.float32),
-                responses=np.array([k.response for k in kps], np.float32),
-                descriptors=desc)
+    return dict(
+        keypoints=np.array([k.pt for k in kps], np.float32),
+        scales=np.array([k.size for k in kps], np.float32),
+        orientations=np.array([k.angle for k in kps], np.float32),
+        responses=np.array([k.response for k in kps], np.float32),
+        descriptors=desc,
+    )
 
 
 def main(conf: dict, manifest_path, dataset: str, sequence: str, out_h5, stereo: bool = False) -> dict:
@@ -66,14 +77,25 @@ def main(conf: dict, manifest_path, dataset: str, sequence: str, out_h5, stereo:
         for fid, path in tqdm(list(zip(seq.frame_ids, paths)), desc=f"sift {sequence}", disable=None, mininterval=2.0):
             img = read_image(path, gray=True)
             if (img.shape[1], img.shape[0]) != tuple(seq.image_size):
-                raise DataError(path, f"image is {img.shape[1]}x{img.shape[0]}, the sequence's first frame is {seq.image_size[0]}x{seq.image_size[1]}")
+                raise DataError(
+                    path,
+                    f"image is {img.shape[1]}x{img.shape[0]}, the sequence's first frame is {seq.image_size[0]}x{seq.image_size[1]}",
+                )
             feats = extract(sift, img)
             h5io.write_frame_features(f, fid, feats, seq.image_size)
             counts.append(len(feats["keypoints"]))
         f.attrs["num_frames"] = len(counts)
     stats = dict(frames=len(counts), mean=float(np.mean(counts)), min=int(np.min(counts)), max=int(np.max(counts)))
-    log.info("%s/%s: SIFT on %d frames, keypoints per frame mean %.0f (min %d, max %d) -> %s", dataset, sequence,
-             stats["frames"], stats["mean"], stats["min"], stats["max"], out_h5)
+    log.info(
+        "%s/%s: SIFT on %d frames, keypoints per frame mean %.0f (min %d, max %d) -> %s",
+        dataset,
+        sequence,
+        stats["frames"],
+        stats["mean"],
+        stats["min"],
+        stats["max"],
+        out_h5,
+    )
     return stats
 
 
@@ -86,8 +108,14 @@ def cli(argv=None):
     p.add_argument("--stereo", action="store_true", help="extract on the stereo partner's images instead")
     a = p.parse_args(argv)
     cv2.setNumThreads(a.threads)
-    main(json.loads(a.conf), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, out_h5=a.out,
-         stereo=a.stereo)
+    main(
+        json.loads(a.conf),
+        manifest_path=a.manifest,
+        dataset=a.dataset,
+        sequence=a.sequence,
+        out_h5=a.out,
+        stereo=a.stereo,
+    )
 
 
 if __name__ == "__main__":

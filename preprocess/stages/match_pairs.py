@@ -50,19 +50,32 @@ def main(conf: dict, features_h5, out_h5, threads: int = 1) -> list[dict]:
                 key = h5io.pair_key(i, j)
                 res = matching.match_pair(cache[i], cache[j], key, conf)
                 h5io.write_pair(out, i, j, res)
-                rows.append(dict(pair=key, putative=len(res["matches"]), inliers=res["num_inliers"],
-                                 verified=res["verified"], reason=res["reason"]))
+                rows.append(
+                    dict(
+                        pair=key,
+                        putative=len(res["matches"]),
+                        inliers=res["num_inliers"],
+                        verified=res["verified"],
+                        reason=res["reason"],
+                    )
+                )
                 # keep only the frames later pairs still need (memory does not grow with the sequence)
-                keep = set(ids[max(0, ids.index(j) - conf["snippet_length"]):])
+                keep = set(ids[max(0, ids.index(j) - conf["snippet_length"]) :])
                 for fid in [f for f in cache if f not in keep]:
                     del cache[fid]
             out.attrs["num_pairs"] = len(rows)
             out.attrs["num_unverified"] = sum(not r["verified"] for r in rows)
     inl = [r["inliers"] for r in rows if r["verified"]]
     bad = [r for r in rows if not r["verified"]]
-    log.info("%d pairs matched: putative mean %.0f, inliers mean %.0f (min %s), %d unverified -> %s", len(rows),
-             np.mean([r["putative"] for r in rows]) if rows else 0, np.mean(inl) if inl else 0,
-             min(inl) if inl else "-", len(bad), out_h5)
+    log.info(
+        "%d pairs matched: putative mean %.0f, inliers mean %.0f (min %s), %d unverified -> %s",
+        len(rows),
+        np.mean([r["putative"] for r in rows]) if rows else 0,
+        np.mean(inl) if inl else 0,
+        min(inl) if inl else "-",
+        len(bad),
+        out_h5,
+    )
     for r in bad:
         log.warning("pair %s unverified: %s", r["pair"], r["reason"])
     return rows

@@ -21,8 +21,17 @@ def summary_rows(matches_h5) -> list[dict]:
             p = h5io.read_pair(f, lo, hi)
             n, k = len(p["matches"]), int(p["inliers"].sum())
             med = float(np.median(p["sampson"][p["inliers"]])) if k else float("nan")
-            rows.append(dict(pair=f"{lo}/{hi}", putative=n, inliers=k, inlier_ratio=k / n if n else 0.0,
-                             median_sampson_px=med, verified=bool(p["verified"]), reason=p["reason"]))
+            rows.append(
+                dict(
+                    pair=f"{lo}/{hi}",
+                    putative=n,
+                    inliers=k,
+                    inlier_ratio=k / n if n else 0.0,
+                    median_sampson_px=med,
+                    verified=bool(p["verified"]),
+                    reason=p["reason"],
+                )
+            )
     return rows
 
 
@@ -31,8 +40,10 @@ def write_tsv(rows, path) -> None:
     with open(tmp, "w") as f:
         f.write("pair\tputative\tinliers\tinlier_ratio\tmedian_sampson_px\tverified\treason\n")
         for r in rows:
-            f.write(f"{r['pair']}\t{r['putative']}\t{r['inliers']}\t{r['inlier_ratio']:.4f}\t"
-                    f"{r['median_sampson_px']:.4f}\t{int(r['verified'])}\t{r['reason']}\n")
+            f.write(
+                f"{r['pair']}\t{r['putative']}\t{r['inliers']}\t{r['inlier_ratio']:.4f}\t"
+                f"{r['median_sampson_px']:.4f}\t{int(r['verified'])}\t{r['reason']}\n"
+            )
     os.replace(tmp, path)
 
 
@@ -52,7 +63,10 @@ def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) 
             p = h5io.read_pair(fm, lo, hi)
             ka = h5io.read_frame_features(ff, lo)["keypoints"]
             kb = h5io.read_frame_features(ff, hi)["keypoints"]
-            ia, ib = read_image(seq.image_paths[index[lo]], gray=True), read_image(seq.image_paths[index[hi]], gray=True)
+            ia, ib = (
+                read_image(seq.image_paths[index[lo]], gray=True),
+                read_image(seq.image_paths[index[hi]], gray=True),
+            )
             h = ia.shape[0]
             ax.imshow(np.vstack([ia, ib]), cmap="gray")
             m = p["matches"][p["inliers"]]
@@ -91,8 +105,12 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, tsv, p
     write_tsv(rows, tsv)
     write_png(rows, seq, features_h5, matches_h5, png, conf["pairs_to_draw"])
     ok = [r for r in rows if r["verified"]]
-    get_logger().info("%d pairs, %d verified, median inliers %s", len(rows), len(ok),
-                      int(np.median([r["inliers"] for r in ok])) if ok else "-")
+    get_logger().info(
+        "%d pairs, %d verified, median inliers %s",
+        len(rows),
+        len(ok),
+        int(np.median([r["inliers"] for r in ok])) if ok else "-",
+    )
     return rows
 
 
@@ -105,8 +123,16 @@ def cli(argv=None):
     p.add_argument("--png", type=Path, required=True, help="summary figure to write")
     p.add_argument("--pairs", type=int, default=3, help="pairs to draw")
     a = p.parse_args(argv)
-    main(dict(pairs_to_draw=a.pairs), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence,
-         features_h5=a.features, matches_h5=a.matches, tsv=a.tsv, png=a.png)
+    main(
+        dict(pairs_to_draw=a.pairs),
+        manifest_path=a.manifest,
+        dataset=a.dataset,
+        sequence=a.sequence,
+        features_h5=a.features,
+        matches_h5=a.matches,
+        tsv=a.tsv,
+        png=a.png,
+    )
 
 
 if __name__ == "__main__":

@@ -27,7 +27,9 @@ def check_images(paths, expected_size, what="image") -> None:
         img = read_image(p)
         size = (img.shape[1], img.shape[0])
         if size != tuple(expected_size):
-            raise DataError(p, f"{what} is {size[0]}x{size[1]}, the sequence's first frame is {expected_size[0]}x{expected_size[1]}")
+            raise DataError(
+                p, f"{what} is {size[0]}x{size[1]}, the sequence's first frame is {expected_size[0]}x{expected_size[1]}"
+            )
 
 
 def sequence_summary(seq: Sequence) -> dict:
@@ -44,7 +46,9 @@ def sequence_summary(seq: Sequence) -> dict:
         baseline=None if seq.baseline is None else round(seq.baseline, 6),
         gt_poses=seq.poses is not None,
         gt_depth=seq.depth_loader is not None,
-        path_length_m=None if seq.poses is None else round(float(np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1).sum()), 3),
+        path_length_m=None
+        if seq.poses is None
+        else round(float(np.linalg.norm(np.diff(seq.poses[:, :3, 3], axis=0), axis=1).sum()), 3),
     )
 
 
@@ -62,15 +66,26 @@ def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
     if seq.depth_loader is not None:
         d = seq.depth(0)
         if d.shape != (seq.image_size[1], seq.image_size[0]):
-            raise DataError(dataset, f"ground-truth depth of frame {seq.frame_ids[0]} is {d.shape[1]}x{d.shape[0]}, images are {seq.image_size[0]}x{seq.image_size[1]}")
+            raise DataError(
+                dataset,
+                f"ground-truth depth of frame {seq.frame_ids[0]} is {d.shape[1]}x{d.shape[0]}, images are {seq.image_size[0]}x{seq.image_size[1]}",
+            )
     summary = sequence_summary(seq)
     out_json = Path(out_json)
     out_json.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_json.with_name(out_json.name + ".tmp")
     tmp.write_text(json.dumps(summary, indent=1) + "\n")
     os.replace(tmp, out_json)
-    log.info("%s/%s: %d frames %dx%d, stereo %s, gt poses %s, gt depth %s", dataset, sequence, len(seq),
-             *seq.image_size, summary["stereo"], summary["gt_poses"], summary["gt_depth"])
+    log.info(
+        "%s/%s: %d frames %dx%d, stereo %s, gt poses %s, gt depth %s",
+        dataset,
+        sequence,
+        len(seq),
+        *seq.image_size,
+        summary["stereo"],
+        summary["gt_poses"],
+        summary["gt_depth"],
+    )
     return summary
 
 

@@ -41,10 +41,21 @@ from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
 
-DEFAULT_CONF = dict(source=None, pnp_threshold=2.0, pnp_iterations=1000, pnp_confidence=0.999, refine_lm=True,
-                    min_points=30, min_inliers=20, guard_rotation_deg=2.0, guard_translation_deg=15.0,
-                    max_depth=80.0, triangulation_max_error=2.0, min_parallax_deg=0.2,
-                    stereo=dict(stereo.DEFAULT_CONF))
+DEFAULT_CONF = dict(
+    source=None,
+    pnp_threshold=2.0,
+    pnp_iterations=1000,
+    pnp_confidence=0.999,
+    refine_lm=True,
+    min_points=30,
+    min_inliers=20,
+    guard_rotation_deg=2.0,
+    guard_translation_deg=15.0,
+    max_depth=80.0,
+    triangulation_max_error=2.0,
+    min_parallax_deg=0.2,
+    stereo=dict(stereo.DEFAULT_CONF),
+)
 
 
 def default_source(ds: dict, seq: Sequence) -> str:
@@ -76,14 +87,24 @@ def solve_pnp(X, x, K, conf) -> dict:
     """EPnP + RANSAC (+ LM): T (4x4, points of X's frame -> camera of x), inliers count, or a failure reason."""
     if len(X) < conf["min_points"]:
         return dict(ok=False, reason=f"{len(X)} 2D-3D matches (< {conf['min_points']})", points=len(X), inliers=0)
-    ok, rvec, tvec, inl = cv2.solvePnPRansac(np.ascontiguousarray(X, np.float64), np.ascontiguousarray(x, np.float64),
-                                             K, None, iterationsCount=int(conf["pnp_iterations"]),
-                                             reprojectionError=float(conf["pnp_threshold"]),
-                                             confidence=float(conf["pnp_confidence"]), flags=cv2.SOLVEPNP_EPNP)
+    ok, rvec, tvec, inl = cv2.solvePnPRansac(
+        np.ascontiguousarray(X, np.float64),
+        np.ascontiguousarray(x, np.float64),
+        K,
+        None,
+        iterationsCount=int(conf["pnp_iterations"]),
+        reprojectionError=float(conf["pnp_threshold"]),
+        confidence=float(conf["pnp_confidence"]),
+        flags=cv2.SOLVEPNP_EPNP,
+    )
     n_inl = 0 if inl is None else len(inl)
     if not ok or n_inl < conf["min_inliers"]:
-        return dict(ok=False, reason=f"EPnP RANSAC found {n_inl} inliers (< {conf['min_inliers']})", points=len(X),
-                    inliers=n_inl)
+        return dict(
+            ok=False,
+            reason=f"EPnP RANSAC found {n_inl} inliers (< {conf['min_inliers']})",
+            points=len(X),
+            inliers=n_inl,
+        )
     if conf["refine_lm"]:
         idx = inl.ravel()
         rvec, tvec = cv2.solvePnPRefineLM(X[idx].astype(np.float64), x[idx].astype(np.float64), K, None, rvec, tvec)
@@ -148,8 +169,15 @@ class WeakPoseEstimator:
         f = self.features(fid)
         if self.source == "stereo":
             r = self.features(fid, stereo_partner=True)
-            return stereo.stereo_points(f["keypoints"], f["descriptors"], r["keypoints"], r["descriptors"], self.K,
-                                        self.seq.baseline, dict(self.conf["stereo"], max_depth=self.conf["max_depth"]))
+            return stereo.stereo_points(
+                f["keypoints"],
+                f["descriptors"],
+                r["keypoints"],
+                r["descriptors"],
+                self.K,
+                self.seq.baseline,
+                dict(self.conf["stereo"], max_depth=self.conf["max_depth"]),
+            )
         D = self.seq.depth(i)
         kp = f["keypoints"]
         u = np.clip(np.round(kp[:, 0]).astype(int), 0, D.shape[1] - 1)
@@ -171,8 +199,13 @@ class WeakPoseEstimator:
         """stereo / depth: EPnP from the 3D points of frame i to the matched keypoints of frame j."""
         p = self.pair(i, j)
         if not p["verified"]:
-            return dict(ok=False, static="no camera motion" in p["reason"], reason=f"matches unverified: {p['reason']}",
-                        points=0, inliers=0)
+            return dict(
+                ok=False,
+                static="no camera motion" in p["reason"],
+                reason=f"matches unverified: {p['reason']}",
+                points=0,
+                inliers=0,
+            )
         X, idx = self.points3d(i)
         R_f, _, fa, fb, m = self._f_rotation(p, i, j)
         lookup = np.full(len(fa), -1)
@@ -190,8 +223,13 @@ class WeakPoseEstimator:
         p = self.pair(i, j)
         if not p["verified"]:
             self.mono_map = {}
-            return dict(ok=False, static="no camera motion" in p["reason"], reason=f"matches unverified: {p['reason']}",
-                        points=0, inliers=0)
+            return dict(
+                ok=False,
+                static="no camera motion" in p["reason"],
+                reason=f"matches unverified: {p['reason']}",
+                points=0,
+                inliers=0,
+            )
         R, t_dir, fa, fb, m = self._f_rotation(p, i, j)
         t_dir = t_dir / np.linalg.norm(t_dir)
         res = dict(ok=True, points=0, inliers=0, reason="")
@@ -206,8 +244,10 @@ class WeakPoseEstimator:
                 if dev_r <= self.conf["guard_rotation_deg"] and dev_t <= self.conf["guard_translation_deg"]:
                     self.mono_scale = float(np.linalg.norm(pnp["T"][:3, 3]))
                 else:
-                    res.update(reason=f"scale kept: PnP deviates {dev_r:.2f} deg / {dev_t:.1f} deg from F (guard)",
-                               scale_fallback=True)
+                    res.update(
+                        reason=f"scale kept: PnP deviates {dev_r:.2f} deg / {dev_t:.1f} deg from F (guard)",
+                        scale_fallback=True,
+                    )
             else:
                 res.update(reason=f"scale kept: {pnp['reason']}", scale_fallback=True)
         elif i > 0:
@@ -276,8 +316,16 @@ def estimate_sequence(est: WeakPoseEstimator, log=None) -> dict:
     for k in range(n - 1):
         absolute[k + 1] = absolute[k] @ np.linalg.inv(rel[k])
     counts = {m: method.count(m) for m in ("pnp", "scale_kept", "static", "skip_pair", "constant_velocity")}
-    return dict(relative=rel, absolute=absolute, method=method, reason=reason, points=points, inliers=inliers,
-                valid=valid, counts=counts)
+    return dict(
+        relative=rel,
+        absolute=absolute,
+        method=method,
+        reason=reason,
+        points=points,
+        inliers=inliers,
+        valid=valid,
+        counts=counts,
+    )
 
 
 def evaluate(result: dict, seq: Sequence) -> dict | None:
@@ -287,9 +335,13 @@ def evaluate(result: dict, seq: Sequence) -> dict | None:
     gt = np.linalg.inv(seq.poses[0]) @ seq.poses
     est = result["absolute"]
     rre = trajectory.relative_rotation_errors(est, gt)
-    out = dict(frames=len(gt), path_length_m=float(trajectory.path_lengths(gt)[-1]),
-               relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
-               kitti=trajectory.kitti_odometry_errors(est, gt), fallbacks=result["counts"])
+    out = dict(
+        frames=len(gt),
+        path_length_m=float(trajectory.path_lengths(gt)[-1]),
+        relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
+        kitti=trajectory.kitti_odometry_errors(est, gt),
+        fallbacks=result["counts"],
+    )
     for mode in ("sim3",) if result.get("source") == "mono" else ("sim3", "se3"):
         try:
             out[f"ate_{mode}"] = trajectory.ate(est, gt, mode)
@@ -340,7 +392,9 @@ def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, 
         f.create_dataset("frame_ids", data=np.array(seq.frame_ids, dtype="S"))
         f.create_dataset("absolute", data=result["absolute"])
         f.create_dataset("relative", data=result["relative"])
-        f.create_dataset("pairs", data=np.array([[a, b] for a, b in zip(seq.frame_ids[:-1], seq.frame_ids[1:])], dtype="S"))
+        f.create_dataset(
+            "pairs", data=np.array([[a, b] for a, b in zip(seq.frame_ids[:-1], seq.frame_ids[1:])], dtype="S")
+        )
         f.create_dataset("valid", data=result["valid"])
         f.create_dataset("num_points", data=result["points"])
         f.create_dataset("num_inliers", data=result["inliers"])
@@ -351,14 +405,28 @@ def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, 
     os.replace(tmp, out_txt)
 
 
-def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, out_h5, out_txt, eval_json=None, eval_png=None,
-         stereo_h5=None, match_conf=None) -> dict:
+def main(
+    conf,
+    manifest_path,
+    dataset,
+    sequence,
+    features_h5,
+    matches_h5,
+    out_h5,
+    out_txt,
+    eval_json=None,
+    eval_png=None,
+    stereo_h5=None,
+    match_conf=None,
+) -> dict:
     log = get_logger()
     conf = merge_conf(DEFAULT_CONF, conf, "weak_poses")
     ds, seq = resolve_sequence(manifest_path, dataset, sequence)
     source = conf["source"] or default_source(ds, seq)
     if source == "stereo" and (seq.stereo_paths is None or stereo_h5 is None):
-        raise DataError(manifest_path, f"datasets.{dataset}: weak_pose_source stereo needs a stereo_camera and its features")
+        raise DataError(
+            manifest_path, f"datasets.{dataset}: weak_pose_source stereo needs a stereo_camera and its features"
+        )
     if source == "depth" and seq.depth_loader is None:
         raise DataError(manifest_path, f"datasets.{dataset}: weak_pose_source depth needs ground-truth depth")
     conf["source"] = source
@@ -378,15 +446,23 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, out_h5
     ev = evaluate(result, seq)
     if eval_json:
         tmp = Path(str(eval_json) + ".tmp")
-        tmp.write_text(json.dumps(dict(source=source, dataset=dataset, sequence=sequence, **(ev or {"ground_truth": False})),
-                                  indent=1) + "\n")
+        tmp.write_text(
+            json.dumps(
+                dict(source=source, dataset=dataset, sequence=sequence, **(ev or {"ground_truth": False})), indent=1
+            )
+            + "\n"
+        )
         os.replace(tmp, eval_json)
     if eval_png:
         title = f"{dataset}/{sequence}: weak poses ({source})"
         if ev and ev["ate_sim3"]:
             title += f"\nATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m, median {ev['ate_sim3']['median']:.3f} m"
         plot_trajectory(result, seq, eval_png, title)
-    msg = f" ATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m median {ev['ate_sim3']['median']:.3f} m" if ev and ev["ate_sim3"] else ""
+    msg = (
+        f" ATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m median {ev['ate_sim3']['median']:.3f} m"
+        if ev and ev["ate_sim3"]
+        else ""
+    )
     log.info("%s/%s: %d pairs by %s, fallbacks %s.%s", dataset, sequence, len(seq) - 1, source, result["counts"], msg)
     return dict(result=result, evaluation=ev)
 
@@ -404,9 +480,19 @@ def cli(argv=None):
     p.add_argument("--conf", default="{}", help="settings as JSON (keys of DEFAULT_CONF)")
     a = p.parse_args(argv)
     cv2.setNumThreads(1)
-    main(json.loads(a.conf), manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, features_h5=a.features,
-         matches_h5=a.matches, out_h5=a.out, out_txt=a.txt, eval_json=a.eval_json, eval_png=a.eval_png,
-         stereo_h5=a.stereo_features)
+    main(
+        json.loads(a.conf),
+        manifest_path=a.manifest,
+        dataset=a.dataset,
+        sequence=a.sequence,
+        features_h5=a.features,
+        matches_h5=a.matches,
+        out_h5=a.out,
+        out_txt=a.txt,
+        eval_json=a.eval_json,
+        eval_png=a.eval_png,
+        stereo_h5=a.stereo_features,
+    )
 
 
 if __name__ == "__main__":

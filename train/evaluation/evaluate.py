@@ -35,8 +35,9 @@ from preprocess.geometry import trajectory
 from preprocess.utils.h5io import open_cache
 
 
-def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3,
-                  garg_crop: bool = False) -> dict:
+def depth_metrics(
+    pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3, garg_crop: bool = False
+) -> dict:
     """pred, gt (N, H, W) metres (pred in any scale). Returns the mean of each metric and the image count."""
     rows = []
     for p, g in zip(pred.astype(np.float64), gt.astype(np.float64)):
@@ -44,23 +45,34 @@ def depth_metrics(pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth
         if garg_crop:
             h, w = g.shape
             crop = np.zeros_like(mask)
-            crop[int(0.40810811 * h):int(0.99189189 * h), int(0.03594771 * w):int(0.96405229 * w)] = True
+            crop[int(0.40810811 * h) : int(0.99189189 * h), int(0.03594771 * w) : int(0.96405229 * w)] = True
             mask &= crop
         if mask.sum() < 10:
             continue
         pv, gv = p[mask], g[mask]
         pv = np.clip(pv * np.median(gv) / np.median(pv), min_depth, cap)
         thresh = np.maximum(gv / pv, pv / gv)
-        rows.append(dict(abs_rel=np.mean(np.abs(gv - pv) / gv), sq_rel=np.mean((gv - pv) ** 2 / gv),
-                         rmse=np.sqrt(np.mean((gv - pv) ** 2)), rmse_log=np.sqrt(np.mean((np.log(gv) - np.log(pv)) ** 2)),
-                         a1=np.mean(thresh < 1.25), a2=np.mean(thresh < 1.25 ** 2), a3=np.mean(thresh < 1.25 ** 3)))
+        rows.append(
+            dict(
+                abs_rel=np.mean(np.abs(gv - pv) / gv),
+                sq_rel=np.mean((gv - pv) ** 2 / gv),
+                rmse=np.sqrt(np.mean((gv - pv) ** 2)),
+                rmse_log=np.sqrt(np.mean((np.log(gv) - np.log(pv)) ** 2)),
+                a1=np.mean(thresh < 1.25),
+                a2=np.mean(thresh < 1.25**2),
+                a3=np.mean(thresh < 1.25**3),
+            )
+        )
     if not rows:
         return dict(images=0)
-    return dict(images=len(rows), cap_m=cap, garg_crop=garg_crop, **{k: float(np.mean([r[k] for r in rows])) for k in rows[0]})
+    return dict(
+        images=len(rows), cap_m=cap, garg_crop=garg_crop, **{k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
+    )
 
 
-def border_interior_abs_rel(pred: np.ndarray, gt: np.ndarray, border: int = 4, cap: float = 80.0,
-                            min_depth: float = 1e-3) -> dict:
+def border_interior_abs_rel(
+    pred: np.ndarray, gt: np.ndarray, border: int = 4, cap: float = 80.0, min_depth: float = 1e-3
+) -> dict:
     """Abs Rel of the outer ``border`` pixels and of the interior, separately, after the same per-image median
     scaling as ``depth_metrics`` (over the whole image): the check that the image edges learn like the rest."""
     out = {"border_px": border}
@@ -119,8 +131,10 @@ def full_resolution_constant_depth(seq, garg_crop: bool) -> dict:
     constant resized is the same constant: one reference for both resize protocols)."""
     gts = np.stack([seq.depth(k) for k in range(len(seq))])
     size = seq.image_size
-    return {f"cap{cap:.0f}": dict(constant_depth_metrics(gts, cap, garg_crop), resolution=f"{size[0]}x{size[1]}")
-            for cap in (80.0, 50.0)}
+    return {
+        f"cap{cap:.0f}": dict(constant_depth_metrics(gts, cap, garg_crop), resolution=f"{size[0]}x{size[1]}")
+        for cap in (80.0, 50.0)
+    }
 
 
 def snippet_poses_from_predictions(poses: np.ndarray) -> np.ndarray:
@@ -149,8 +163,9 @@ def snippet_errors(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.n
 def snippet_ate(pred_snippets: np.ndarray, gt_abs: np.ndarray, snippets: np.ndarray) -> dict:
     """The field's snippet ATE: mean and std of ``snippet_errors`` over snippets."""
     errs = snippet_errors(pred_snippets, gt_abs, snippets)
-    return dict(protocol=f"snippet{snippets.shape[1]}", mean=float(errs.mean()), std=float(errs.std()),
-                snippets=len(errs))
+    return dict(
+        protocol=f"snippet{snippets.shape[1]}", mean=float(errs.mean()), std=float(errs.std()), snippets=len(errs)
+    )
 
 
 def _project_so3(M):
@@ -187,8 +202,15 @@ def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray)
     traj = chain_snippets(poses, snippets, len(gt_abs))
     gt = np.linalg.inv(gt_abs[0]) @ gt_abs
     r = trajectory.ate(traj, gt, "sim3")
-    return dict(protocol="full", alignment="sim3", rmse=r["rmse"], median=r["median"], mean=r["mean"], max=r["max"],
-                scale=r["transform"]["scale"]), traj
+    return dict(
+        protocol="full",
+        alignment="sim3",
+        rmse=r["rmse"],
+        median=r["median"],
+        mean=r["mean"],
+        max=r["max"],
+        scale=r["transform"]["scale"],
+    ), traj
 
 
 def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> dict:
@@ -219,8 +241,11 @@ def main(argv=None):
     p.add_argument("--pred-untrained", type=Path, help="predictions .npz of untrained networks (reference)")
     p.add_argument("--cap", type=float, default=80.0, help="depth cap, metres (80 or 50)")
     p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
-    p.add_argument("--manifest", type=Path, help="with --dataset/--sequence: also evaluate depth against the "
-                                                 "dataset's ground truth at full resolution")
+    p.add_argument(
+        "--manifest",
+        type=Path,
+        help="with --dataset/--sequence: also evaluate depth against the dataset's ground truth at full resolution",
+    )
     p.add_argument("--dataset", help="dataset name in the manifest")
     p.add_argument("--sequence", help="sequence name")
     a = p.parse_args(argv)

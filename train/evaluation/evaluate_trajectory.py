@@ -32,9 +32,13 @@ from .evaluate import snippet_ate, snippet_errors
 def quat_to_matrix(q) -> np.ndarray:
     """(x, y, z, w) unit quaternion (TUM order) -> 3x3."""
     x, y, z, w = np.asarray(q, np.float64) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def matrix_to_quat(R) -> np.ndarray:
@@ -109,8 +113,11 @@ def load_pair(gt_path, est_path, fmt: str, max_diff: float):
     if fmt == "kitti":
         gt, est = read_poses_file(gt_path), read_poses_file(est_path)
         if len(gt) != len(est):
-            raise DataError(est_path, f"{len(est)} poses, ground truth {gt_path} has {len(gt)} (KITTI files need one "
-                                      "pose per frame; use TUM files with timestamps to associate)")
+            raise DataError(
+                est_path,
+                f"{len(est)} poses, ground truth {gt_path} has {len(gt)} (KITTI files need one "
+                "pose per frame; use TUM files with timestamps to associate)",
+            )
         return gt, est
     sg, gt = read_tum(gt_path)
     se, est = read_tum(est_path)
@@ -123,23 +130,39 @@ def load_pair(gt_path, est_path, fmt: str, max_diff: float):
 def evaluate(gt: np.ndarray, est: np.ndarray, align: str = "sim3", protocol: str = "full") -> dict:
     if protocol == "full":
         r = trajectory.ate(est, gt, align)
-        return dict(protocol="full", alignment=align, poses=len(gt), scale=r["transform"]["scale"],
-                    **{k: r[k] for k in ("rmse", "median", "mean", "std", "max")})
+        return dict(
+            protocol="full",
+            alignment=align,
+            poses=len(gt),
+            scale=r["transform"]["scale"],
+            **{k: r[k] for k in ("rmse", "median", "mean", "std", "max")},
+        )
     if protocol in ("snippet3", "snippet5"):
         L = int(protocol[-1])
         windows = np.array([np.arange(k, k + L) for k in range(len(gt) - L + 1)])
         pred = np.stack([np.linalg.inv(est[w[0]]) @ est[w] for w in windows])
         per = snippet_errors(pred, gt, windows)
         out = snippet_ate(pred, gt, windows)
-        return dict(out, alignment="per-snippet scale", poses=len(gt), **{k: v for k, v in trajectory.stats(per).items()
-                                                                         if k != "min"})
+        return dict(
+            out,
+            alignment="per-snippet scale",
+            poses=len(gt),
+            **{k: v for k, v in trajectory.stats(per).items() if k != "min"},
+        )
     if protocol == "kitti":
         k = trajectory.kitti_odometry_errors(est, gt)
         if k is None:
-            raise DataError("protocol kitti", f"trajectory of {trajectory.path_lengths(gt)[-1]:.0f} m is shorter than 100 m")
+            raise DataError(
+                "protocol kitti", f"trajectory of {trajectory.path_lengths(gt)[-1]:.0f} m is shorter than 100 m"
+            )
         aligned_err = trajectory.ate(est, gt, "none")
-        return dict(protocol="kitti", alignment="none", poses=len(gt), **k,
-                    **{m: aligned_err[m] for m in ("rmse", "median", "mean", "std", "max")})
+        return dict(
+            protocol="kitti",
+            alignment="none",
+            poses=len(gt),
+            **k,
+            **{m: aligned_err[m] for m in ("rmse", "median", "mean", "std", "max")},
+        )
     raise ValueError(f"unknown protocol {protocol!r}")
 
 
@@ -148,7 +171,9 @@ def main(argv=None):
     p.add_argument("gt", type=Path, help="ground-truth trajectory file")
     p.add_argument("pred", type=Path, help="estimated trajectory file")
     p.add_argument("--format", choices=["kitti", "tum"], default="kitti", help="file format of both files")
-    p.add_argument("--align", choices=["sim3", "se3", "scale", "none"], default="sim3", help="alignment (protocol full)")
+    p.add_argument(
+        "--align", choices=["sim3", "se3", "scale", "none"], default="sim3", help="alignment (protocol full)"
+    )
     p.add_argument("--protocol", choices=["full", "snippet3", "snippet5", "kitti"], default="full", help="protocol")
     p.add_argument("--max-diff", type=float, default=0.01, help="TUM association: max stamp difference, seconds")
     a = p.parse_args(argv)

@@ -30,13 +30,13 @@ def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
             images = images.expand(-1, 3, -1, -1)
         snippets = f["snippets"][()]
         frame_ids = f["frame_ids"][()]
-    depth = torch.cat([model.depth(images[k:k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
+    depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
     out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None and len(snippets):
         mid = snippets.shape[1] // 2
         poses = []
         for k in range(0, len(snippets), batch):
-            sn = snippets[k:k + batch]
+            sn = snippets[k : k + batch]
             tgt = images[sn[:, mid]]
             src = torch.stack([images[sn[:, j]] for j in range(sn.shape[1]) if j != mid], 1)
             poses.append(model.poses(tgt, src))

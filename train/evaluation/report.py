@@ -33,13 +33,25 @@ from preprocess.utils.h5io import open_cache
 from .evaluate import chain_snippets
 from .evaluate_trajectory import evaluate as evaluate_traj
 
-DEPTH_COLS = [("abs_rel", "Abs Rel"), ("sq_rel", "Sq Rel"), ("rmse", "RMSE"), ("rmse_log", "RMSE log"),
-              ("a1", "δ<1.25"), ("a2", "δ<1.25²"), ("a3", "δ<1.25³")]
+DEPTH_COLS = [
+    ("abs_rel", "Abs Rel"),
+    ("sq_rel", "Sq Rel"),
+    ("rmse", "RMSE"),
+    ("rmse_log", "RMSE log"),
+    ("a1", "δ<1.25"),
+    ("a2", "δ<1.25²"),
+    ("a3", "δ<1.25³"),
+]
 
 
 TABLE1_KEY = ("depth_full_resolution", "disparity_resized_cap80")  # the protocol of Table I and the ablation
-TABLE2_KEYS = ("depth", "depth_cap50", TABLE1_KEY, ("depth_full_resolution", "disparity_resized_cap50"),
-               ("depth_full_resolution", "depth_resized_cap80"))
+TABLE2_KEYS = (
+    "depth",
+    "depth_cap50",
+    TABLE1_KEY,
+    ("depth_full_resolution", "disparity_resized_cap50"),
+    ("depth_full_resolution", "depth_resized_cap80"),
+)
 CONSTANT_DEPTH = "constant depth (median-scaled)"
 INITIAL = "(initial networks, as training starts)"
 
@@ -47,10 +59,17 @@ INITIAL = "(initial networks, as training starts)"
 def run_info(run_dir: Path) -> dict:
     w = torch.load(run_dir / "weights.pt", map_location="cpu", weights_only=False)
     o = w["options"]
-    return dict(run=run_dir.name, group=re.sub(r"@seed=\d+", "", run_dir.name), seed=o["seed"],
-                dataset=run_dir.parent.name, steps=w.get("steps", o["max_steps"]),
-                device=w.get("device_name", w.get("device", "?")), encoder=f"ResNet-{o['num_layers']}",
-                variant=o["variant"], has_pose=w["pose"] is not None)
+    return dict(
+        run=run_dir.name,
+        group=re.sub(r"@seed=\d+", "", run_dir.name),
+        seed=o["seed"],
+        dataset=run_dir.parent.name,
+        steps=w.get("steps", o["max_steps"]),
+        device=w.get("device_name", w.get("device", "?")),
+        encoder=f"ResNet-{o['num_layers']}",
+        variant=o["variant"],
+        has_pose=w["pose"] is not None,
+    )
 
 
 def seq_key(path) -> str:
@@ -60,7 +79,7 @@ def seq_key(path) -> str:
 
 
 def _lookup(d: dict, key):
-    for k in (key if isinstance(key, tuple) else (key,)):
+    for k in key if isinstance(key, tuple) else (key,):
         if not isinstance(d, dict) or k not in d:
             return None
         d = d[k]
@@ -72,7 +91,7 @@ def constant_key(key):
     ground truth and cap (a constant resized is the same constant: both resize protocols share one)."""
     if isinstance(key, tuple):
         return ("constant_depth_full_resolution", "cap" + key[1].rsplit("cap", 1)[1])
-    return "constant_depth" + key[len("depth"):]
+    return "constant_depth" + key[len("depth") :]
 
 
 def mean_depth(ev: dict, which: str, key) -> dict | None:
@@ -106,13 +125,20 @@ def first_run_per_dataset(runs) -> dict:
 def depth_table(runs, evals, key="depth") -> list[str]:
     """Rows at the protocol ``key`` (a name or a path of names in the evaluation JSON), image-weighted means over
     the test sequences: each run, each run's initial networks, and the constant depth of each dataset."""
-    head = "| run | dataset | split (sequences) | protocol | steps | device | " + " | ".join(c for _, c in DEPTH_COLS) + " |"
+    head = (
+        "| run | dataset | split (sequences) | protocol | steps | device | "
+        + " | ".join(c for _, c in DEPTH_COLS)
+        + " |"
+    )
     lines = [head, "|" + "---|" * (6 + len(DEPTH_COLS))]
 
     def row(name, dataset, ev, m, steps, device):
         seqs = ", ".join(k.split("/")[1] for k in ev)
-        lines.append(f"| {name} | {dataset} | test ({seqs}) | {depth_protocol(m)} | {steps} | {device} | "
-                     + " | ".join(f"{m[c]:.3f}" for c, _ in DEPTH_COLS) + " |")
+        lines.append(
+            f"| {name} | {dataset} | test ({seqs}) | {depth_protocol(m)} | {steps} | {device} | "
+            + " | ".join(f"{m[c]:.3f}" for c, _ in DEPTH_COLS)
+            + " |"
+        )
 
     for which in ("trained", "untrained"):
         for r in runs:
@@ -137,8 +163,11 @@ def border_table(runs, evals) -> list[str]:
     cap of ``depth``), image-weighted over the test sequences."""
     lines = ["| run | dataset | border width (px) | border Abs Rel | interior Abs Rel |", "|---|---|---|---|---|"]
     for r in runs:
-        parts = [(e["trained"]["depth_border"], e["trained"]["depth"]["images"]) for e in evals[r["path"]].values()
-                 if "depth_border" in e.get("trained", {})]
+        parts = [
+            (e["trained"]["depth_border"], e["trained"]["depth"]["images"])
+            for e in evals[r["path"]].values()
+            if "depth_border" in e.get("trained", {})
+        ]
         if not parts:
             continue
         n = sum(w for _, w in parts)
@@ -184,19 +213,24 @@ def straight_line_full(gt: np.ndarray) -> dict:
     frames = np.stack([np.ones(len(gt)), np.arange(len(gt))], axis=1)
     fit, *_ = np.linalg.lstsq(frames, gt[:, :3, 3], rcond=None)
     err = np.linalg.norm(gt[:, :3, 3] - frames @ fit, axis=1)
-    return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err ** 2))))
+    return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err**2))))
 
 
 def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
     """Each run and its initial networks (their predicted snippets), then for each test sequence the reference
     trajectories: the weak poses, the ground truth itself, the straight line; external files on the first."""
-    lines = ["| trajectory | dataset | sequence | steps | device | snippet ATE (m), protocol snippet3 | "
-             "full: median (m) | full: RMSE (m) |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| trajectory | dataset | sequence | steps | device | snippet ATE (m), protocol snippet3 | "
+        "full: median (m) | full: RMSE (m) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
 
     def row(name, seq, steps, device, sn, full):
         ds, s = seq.split("/")
-        lines.append(f"| {name} | {ds} | {s} | {steps} | {device} | {sn['mean']:.4f} ± {sn['std']:.4f} | "
-                     f"{full['median']:.3f} | {full['rmse']:.3f} |")
+        lines.append(
+            f"| {name} | {ds} | {s} | {steps} | {device} | {sn['mean']:.4f} ± {sn['std']:.4f} | "
+            f"{full['median']:.3f} | {full['rmse']:.3f} |"
+        )
 
     for r in runs:
         if not r["has_pose"]:
@@ -214,8 +248,14 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
     def reference(label, seq, est, device):
         gt = gt_by_seq.get(seq)
         if gt is not None and len(est) == len(gt):
-            row(label, seq, "-", device, evaluate_traj(gt, est, protocol="snippet3"),
-                evaluate_traj(gt, est, align="sim3", protocol="full"))
+            row(
+                label,
+                seq,
+                "-",
+                device,
+                evaluate_traj(gt, est, protocol="snippet3"),
+                evaluate_traj(gt, est, align="sim3", protocol="full"),
+            )
 
     for seq, gt in gt_by_seq.items():
         for label, path in weak:
@@ -232,14 +272,22 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
 
 
 # ablation column -> (heading, decimals, which side is better)
-SUMMARY_COLS = {"abs_rel": ("Abs Rel", 3, "lower"), "a1": ("δ<1.25", 3, "higher"),
-                "snippet_ate": ("snippet ATE (m)", 4, "lower"), "full_median": ("full: median (m)", 3, "lower")}
+SUMMARY_COLS = {
+    "abs_rel": ("Abs Rel", 3, "lower"),
+    "a1": ("δ<1.25", 3, "higher"),
+    "snippet_ate": ("snippet ATE (m)", 4, "lower"),
+    "full_median": ("full: median (m)", 3, "lower"),
+}
 CLAIMS = [
     ("(a) the mask helps", "baseline_mask", "baseline_nomask", ("abs_rel", "snippet_ate")),
     ("(b) Pairwise-Matching beats the baseline", "pairwise_matching", "baseline_mask", ("abs_rel", "snippet_ate")),
     ("(c) Pairwise-Matching beats Prior-Weak-Pose", "pairwise_matching", "prior_weak_pose", ("abs_rel", "snippet_ate")),
-    ("(c) Pairwise-Matching beats Direct-Weak-Pose (no pose network: depth only)", "pairwise_matching",
-     "direct_weak_pose", ("abs_rel",)),
+    (
+        "(c) Pairwise-Matching beats Direct-Weak-Pose (no pose network: depth only)",
+        "pairwise_matching",
+        "direct_weak_pose",
+        ("abs_rel",),
+    ),
 ]
 
 
@@ -250,10 +298,14 @@ def run_summary(ev: dict, which: str) -> dict:
     depth = mean_depth(ev, which, TABLE1_KEY)
     poses = [e[which] for e in ev.values() if "snippet_ate" in e.get(which, {})]
     snippets = sum(p["snippet_ate"]["snippets"] for p in poses)
-    return dict(abs_rel=None if depth is None else depth["abs_rel"], a1=None if depth is None else depth["a1"],
-                snippet_ate=sum(p["snippet_ate"]["mean"] * p["snippet_ate"]["snippets"] for p in poses) / snippets
-                if poses else None,
-                full_median=float(np.mean([p["full_trajectory"]["median"] for p in poses])) if poses else None)
+    return dict(
+        abs_rel=None if depth is None else depth["abs_rel"],
+        a1=None if depth is None else depth["a1"],
+        snippet_ate=sum(p["snippet_ate"]["mean"] * p["snippet_ate"]["snippets"] for p in poses) / snippets
+        if poses
+        else None,
+        full_median=float(np.mean([p["full_trajectory"]["median"] for p in poses])) if poses else None,
+    )
 
 
 def seed_stats(values) -> dict | None:
@@ -272,8 +324,9 @@ def seed_groups(runs, evals, which="trained") -> dict:
     out = {}
     for key, rs in members.items():
         per = [run_summary(evals[r["path"]], which) for r in rs]
-        out[key] = dict(runs=rs, seeds=[r["seed"] for r in rs],
-                        **{c: seed_stats([p[c] for p in per]) for c in SUMMARY_COLS})
+        out[key] = dict(
+            runs=rs, seeds=[r["seed"] for r in rs], **{c: seed_stats([p[c] for p in per]) for c in SUMMARY_COLS}
+        )
     return out
 
 
@@ -292,20 +345,29 @@ def seed_tables(runs, evals) -> list[str]:
     lines = [f"| runs (seeds pooled) | dataset | n | seeds | {cols} |", "|" + "---|" * (4 + len(SUMMARY_COLS))]
     for which, suffix in (("trained", ""), ("untrained", f" {INITIAL}")):
         for (dataset, group), g in seed_groups(runs, evals, which).items():
-            lines.append(f"| {group}{suffix} | {dataset} | {len(g['runs'])} | {', '.join(map(str, g['seeds']))} | "
-                         + " | ".join(format_stat(g[c], d) for c, (_, d, _) in SUMMARY_COLS.items()) + " |")
+            lines.append(
+                f"| {group}{suffix} | {dataset} | {len(g['runs'])} | {', '.join(map(str, g['seeds']))} | "
+                + " | ".join(format_stat(g[c], d) for c, (_, d, _) in SUMMARY_COLS.items())
+                + " |"
+            )
     for dataset, r in first_run_per_dataset(runs).items():
         m = mean_depth(evals[r["path"]], "trained", constant_key(TABLE1_KEY))
         if m is not None:
             cells = [f"{m[c]:.{d}f}" if c in m else "-" for c, (_, d, _) in SUMMARY_COLS.items()]
             lines.append(f"| {CONSTANT_DEPTH} | {dataset} | - | - | " + " | ".join(cells) + " |")
-    lines += ["", "Per seed:", "", f"| run | dataset | seed | steps | device | {cols} |",
-              "|" + "---|" * (5 + len(SUMMARY_COLS))]
+    lines += [
+        "",
+        "Per seed:",
+        "",
+        f"| run | dataset | seed | steps | device | {cols} |",
+        "|" + "---|" * (5 + len(SUMMARY_COLS)),
+    ]
     for r in runs:
         s = run_summary(evals[r["path"]], "trained")
         cells = ["not measured" if s[c] is None else f"{s[c]:.{d}f}" for c, (_, d, _) in SUMMARY_COLS.items()]
-        lines.append(f"| {r['run']} | {r['dataset']} | {r['seed']} | {r['steps']} | {r['device']} | "
-                     + " | ".join(cells) + " |")
+        lines.append(
+            f"| {r['run']} | {r['dataset']} | {r['seed']} | {r['steps']} | {r['device']} | " + " | ".join(cells) + " |"
+        )
     return lines
 
 
@@ -318,8 +380,12 @@ def compare(better: dict | None, other: dict | None, metric: str) -> dict:
     diff = a["mean"] - b["mean"]
     lower = SUMMARY_COLS[metric][2] == "lower"
     pooled = math.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2) if a["std"] is not None and b["std"] is not None else None
-    return dict(verdict="holds" if (diff < 0 if lower else diff > 0) else "does not hold", difference=diff,
-                pooled=pooled, n=(a["n"], b["n"]))
+    return dict(
+        verdict="holds" if (diff < 0 if lower else diff > 0) else "does not hold",
+        difference=diff,
+        pooled=pooled,
+        n=(a["n"], b["n"]),
+    )
 
 
 def claim_verdict(rows) -> str:
@@ -333,12 +399,15 @@ def claim_verdict(rows) -> str:
 def claims_section(runs, evals) -> list[str]:
     """The paper's claims checked on the seed groups of each dataset; every word follows from the numbers."""
     groups = seed_groups(runs, evals)
-    lines = ["A claim holds on a metric when the claimed-better variant's mean over seeds is better (lower Abs Rel "
-             "and snippet ATE, Table I's depth protocol, the test sequences); difference = claimed-better minus "
-             "other, in the metric's units and in units of the pooled standard deviation sqrt((s1² + s2²) / 2) of "
-             "the two groups (std over seeds, ddof=1).", "",
-             "| claim | dataset | claimed better vs other | metric | difference of means | in pooled std | n | verdict |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "A claim holds on a metric when the claimed-better variant's mean over seeds is better (lower Abs Rel "
+        "and snippet ATE, Table I's depth protocol, the test sequences); difference = claimed-better minus "
+        "other, in the metric's units and in units of the pooled standard deviation sqrt((s1² + s2²) / 2) of "
+        "the two groups (std over seeds, ddof=1).",
+        "",
+        "| claim | dataset | claimed better vs other | metric | difference of means | in pooled std | n | verdict |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     summary, small, with_std = [], 0, 0
     for dataset in dict.fromkeys(r["dataset"] for r in runs):
         for claim, better, other, metrics in CLAIMS:
@@ -361,16 +430,21 @@ def claims_section(runs, evals) -> list[str]:
                     with_std += 1
                     small += abs(c["difference"]) < c["pooled"]
                 details.append(f"{name}: {c['verdict']}, {diff}, {said}")
-                lines.append(f"| {claim} | {dataset} | {better} vs {other} | {name} | {diff} | {units} | {n} "
-                             f"| {c['verdict']} |")
+                lines.append(
+                    f"| {claim} | {dataset} | {better} vs {other} | {name} | {diff} | {units} | {n} | {c['verdict']} |"
+                )
             summary.append(f"- {claim} ({dataset}): **{claim_verdict(rows)}** ({'; '.join(details)}).")
     lines += [""] + summary + [""]
     if with_std:
-        lines.append(f"Of the {with_std} measured differences with a pooled std, {small} are smaller than one pooled "
-                     "standard deviation (within the spread over seeds).")
+        lines.append(
+            f"Of the {with_std} measured differences with a pooled std, {small} are smaller than one pooled "
+            "standard deviation (within the spread over seeds)."
+        )
     else:
-        lines.append("No difference has a pooled standard deviation (one seed per variant): the verdicts do not "
-                     "separate the variants from seed-to-seed noise.")
+        lines.append(
+            "No difference has a pooled standard deviation (one seed per variant): the verdicts do not "
+            "separate the variants from seed-to-seed noise."
+        )
     return lines
 
 
@@ -455,8 +529,7 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
     return save_figure(fig, path)
 
 
-def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None,
-          ablation=False) -> str:
+def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None, ablation=False) -> str:
     runs = []
     evals, preds = {}, {}
     for d in map(Path, run_dirs):
@@ -480,37 +553,63 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
     main_run = next((r for r in runs if r["run"] == default_run), runs[0] if runs else None)
     depth_png = depth_figure(main_run, preds, cache_by_seq, out.with_name(out.stem + "_depth.png")) if runs else None
     machine = f"{platform.machine()}, {os.cpu_count()} CPU cores, torch {torch.__version__}"
-    lines = [f"# {title}", "", f"Generated from the metrics files by `train/evaluation/report.py` on {machine}. Training "
-             "device per row. The embedded dataset is synthetic and the runs are short CPU runs: these numbers are "
-             "not comparable with the paper's KITTI figures (see README). Reference rows: "
-             f"\"{CONSTANT_DEPTH}\" predicts one depth for every pixel (what a depth network must beat); \"RUN "
-             f"{INITIAL}\" are the freshly initialised networks of the run (its options and seed), before any step.",
-             ""]
-    lines += ["## Table I: ablation (depth, test split)", "", "Depth at the ground truth's full resolution, the "
-              "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.", ""]
+    lines = [
+        f"# {title}",
+        "",
+        f"Generated from the metrics files by `train/evaluation/report.py` on {machine}. Training "
+        "device per row. The embedded dataset is synthetic and the runs are short CPU runs: these numbers are "
+        "not comparable with the paper's KITTI figures (see README). Reference rows: "
+        f'"{CONSTANT_DEPTH}" predicts one depth for every pixel (what a depth network must beat); "RUN '
+        f'{INITIAL}" are the freshly initialised networks of the run (its options and seed), before any step.',
+        "",
+    ]
+    lines += [
+        "## Table I: ablation (depth, test split)",
+        "",
+        "Depth at the ground truth's full resolution, the "
+        "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.",
+        "",
+    ]
     lines += depth_table(runs, evals, TABLE1_KEY) + [""]
     default = [r for r in runs if r["run"] == (default_run or runs[0]["run"])]
     table2 = depth_table(default, evals, TABLE2_KEYS[0])
     for key in TABLE2_KEYS[1:]:
         table2 += depth_table(default, evals, key)[2:]
     lines += ["## Table II: depth", ""] + table2 + [""]
-    lines += ["Border and interior (Abs Rel of the outer pixels and of the rest, training resolution, the same "
-              "median scaling):", ""] + border_table(runs, evals) + [""]
-    lines += ["## Table III: pose", "", "Snippet ATE: the field's protocol (3-frame windows, positions relative to the "
-              "first frame, one least-squares scale per window; mean ± std). Full: snippet motions averaged and "
-              "chained, Sim(3)-aligned to ground truth, translation error. The reference trajectories are scored "
-              "over every 3-frame window: the ground truth itself (zero error: the protocols' sanity check) and "
-              "a straight line at the ground truth's mean speed along its mean direction, never turning (the full "
-              "trajectory of a pose network that learned no turns; its Sim(3) alignment is the least-squares line "
-              "fit of the ground truth), and a constant forward motion along the camera's own axis with no "
-              "rotation (the snippet-protocol floor: a pose network that learned nothing but driving forward; "
-              "its full trajectory is a straight line too).", ""]
+    lines += (
+        [
+            "Border and interior (Abs Rel of the outer pixels and of the rest, training resolution, the same "
+            "median scaling):",
+            "",
+        ]
+        + border_table(runs, evals)
+        + [""]
+    )
+    lines += [
+        "## Table III: pose",
+        "",
+        "Snippet ATE: the field's protocol (3-frame windows, positions relative to the "
+        "first frame, one least-squares scale per window; mean ± std). Full: snippet motions averaged and "
+        "chained, Sim(3)-aligned to ground truth, translation error. The reference trajectories are scored "
+        "over every 3-frame window: the ground truth itself (zero error: the protocols' sanity check) and "
+        "a straight line at the ground truth's mean speed along its mean direction, never turning (the full "
+        "trajectory of a pose network that learned no turns; its Sim(3) alignment is the least-squares line "
+        "fit of the ground truth), and a constant forward motion along the camera's own axis with no "
+        "rotation (the snippet-protocol floor: a pose network that learned nothing but driving forward; "
+        "its full trajectory is a straight line too).",
+        "",
+    ]
     lines += pose_rows(runs, evals, weak, ext, gt_by_seq) + [""]
     if ablation:
-        lines += ["## Ablation over seeds", "", "Runs grouped by name without `@seed=N`: mean ± std over seeds "
-                  "(std with ddof=1; n seeds). Depth at Table I's protocol, image-weighted over the test sequences; "
-                  "snippet ATE snippet-weighted; full: the full trajectory's median error, mean over the test "
-                  "sequences.", ""]
+        lines += [
+            "## Ablation over seeds",
+            "",
+            "Runs grouped by name without `@seed=N`: mean ± std over seeds "
+            "(std with ddof=1; n seeds). Depth at Table I's protocol, image-weighted over the test sequences; "
+            "snippet ATE snippet-weighted; full: the full trajectory's median error, mean over the test "
+            "sequences.",
+            "",
+        ]
         lines += seed_tables(runs, evals) + [""]
         lines += ["## Claims", ""] + claims_section(runs, evals) + [""]
     if traj_png:
@@ -529,8 +628,12 @@ def main(argv=None):
     p.add_argument("--out", type=Path, required=True, help="report .md to write (figures beside it)")
     p.add_argument("--runs", nargs="+", required=True, help="training run folders (results/train/DATASET/RUN)")
     p.add_argument("--caches", nargs="+", required=True, help="train_cache.h5 of the test sequences")
-    p.add_argument("--weak", nargs="*", default=[], help="weak_poses.txt of the test sequences (the "
-                                                         "weak_poses_eval.json beside each names its source)")
+    p.add_argument(
+        "--weak",
+        nargs="*",
+        default=[],
+        help="weak_poses.txt of the test sequences (the weak_poses_eval.json beside each names its source)",
+    )
     p.add_argument("--external", nargs="*", default=[], help="NAME=KITTI_FILE extra trajectories (e.g. ORB-SLAM2)")
     p.add_argument("--title", default="Report", help="report title")
     p.add_argument("--default-run", help="run of Table II and the depth figure (default: the first of --runs)")
