@@ -114,7 +114,7 @@ def test_matching_setting_change_reruns_matching_only(workdir, tmp_path):
 
 
 def test_matching_code_change_reruns_matching_only(workdir):
-    src = workdir / "preprocess" / "ransac.py"
+    src = workdir / "preprocess" / "geometry" / "ransac.py"
     original = src.read_text()
     try:
         src.write_text(original + "\n# a change to the verification code\n")
@@ -123,6 +123,33 @@ def test_matching_code_change_reruns_matching_only(workdir):
         src.write_text(original)
     jobs = planned(out)
     assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
+
+
+@pytest.mark.parametrize(
+    "edited, expected",
+    [
+        # a reader: every job that loads the sequence reruns, and everything downstream
+        ("preprocess/data/kitti.py", {"extract_features": 4, "validate_sequence": 2, "match_pairs": 2}),
+        ("preprocess/geometry/ransac.py", {"match_pairs": 2, "weak_poses": 2}),
+        ("train/evaluation/report.py", {"report": 1, "all": 1}),
+    ],
+)
+def test_code_versions_follow_the_imports(workdir, edited, expected):
+    """The rules' code versions come from the import graph: editing a module reruns the stages importing it."""
+    src = workdir / edited
+    original = src.read_text()
+    try:
+        src.write_text(original + "\n# edited\n")
+        code, out = snakemake(workdir, "-n", "all", *TINY)
+    finally:
+        src.write_text(original)
+    jobs = planned(out)
+    assert code == 0, out[-2000:]
+    assert all(jobs.get(k) == v for k, v in expected.items()), jobs
+    if edited.startswith("train/evaluation/report"):
+        assert jobs == expected, jobs  # nothing but the report
+    if "ransac" in edited:
+        assert "extract_features" not in jobs, jobs
 
 
 def test_feature_setting_change_reruns_features_and_matching(workdir, tmp_path):

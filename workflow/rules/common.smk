@@ -9,7 +9,7 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 from preprocess.data.manifest import load_manifest
-from preprocess.utils.code_version import code_version
+from preprocess.utils.code_version import code_version as module_code_version
 from preprocess.utils.errors import DataError
 from train.options import VARIANTS, Options
 
@@ -34,6 +34,12 @@ SYNTHETIC = {d: MANIFEST["datasets"][d] for d in DATASETS if MANIFEST["datasets"
 
 def results(dataset, sequence, name):
     return f"results/{dataset}/{sequence}/{name}"
+
+
+def code_version(*modules):
+    """The code version of stage modules (``preprocess.utils.code_version``: each module and every project module
+    it imports), read from the packages beside this Snakefile, which the rules' ``python -m`` runs."""
+    return module_code_version(*modules, root=Path(workflow.basedir))
 
 
 def logged(command):
