@@ -11,6 +11,8 @@ Layouts:
   PNGs (uint16, metres x 256) in ``ROOT/sequences/SS/depth_N/`` or velodyne scans in ``velodyne/``.
 - kitti_raw: ``ROOT/DATE/DATE_drive_XXXX_sync/image_0N/data/*.png``, ``ROOT/DATE/calib_cam_to_cam.txt``,
   ``calib_velo_to_cam.txt`` (+ ``calib_imu_to_velo.txt`` and ``oxts/data`` for poses), ``velodyne_points/data``.
+- image_folder: ``ROOT/SEQ/*.png|*.jpg`` with K (and optional lens distortion and poses) from the manifest
+  (``preprocess.data.image_folder``).
 """
 
 from __future__ import annotations
@@ -306,6 +308,10 @@ def load_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
         return load_odometry_sequence(ds, dataset, seq)
     if fmt == "kitti_raw":
         return load_raw_sequence(ds, dataset, seq)
+    if fmt == "image_folder":
+        from preprocess.data.image_folder import load_image_folder_sequence
+
+        return load_image_folder_sequence(ds, dataset, seq)
     raise DataError(dataset, f"unknown format {fmt!r}")
 
 

@@ -71,7 +71,23 @@ def validate_manifest(data, path="manifest") -> dict:
             raise DataError(path, f"invalid manifest: {where}.synthetic: only allowed with format synthetic")
         if "split_files" in ds and ds["format"] != "kitti_raw":
             raise DataError(path, f"invalid manifest: {where}.split_files: only allowed with format kitti_raw")
-        if ds.get("stereo_camera") == ds["camera"]:
+        for key in ("intrinsics", "distortion", "poses"):
+            if key in ds and ds["format"] != "image_folder":
+                raise DataError(path, f"invalid manifest: {where}.{key}: only allowed with format image_folder")
+        if "distortion" in ds and len(ds["distortion"]) not in (4, 5, 8, 12, 14):
+            raise DataError(
+                path,
+                f"invalid manifest: {where}.distortion: OpenCV takes 4, 5, 8, 12 or 14 coefficients, "
+                f"got {len(ds['distortion'])}",
+            )
+        if ds["format"] == "image_folder" and ("camera" in ds or "stereo_camera" in ds):
+            key = "camera" if "camera" in ds else "stereo_camera"
+            raise DataError(
+                path,
+                f"invalid manifest: {where}.{key}: not used by format image_folder (one camera, "
+                "its images in ROOT/SEQ/)",
+            )
+        if ds.get("stereo_camera") is not None and ds.get("stereo_camera") == ds.get("camera"):
             raise DataError(path, f"invalid manifest: {where}.stereo_camera: must differ from camera")
         ds["root"] = str((base / ds["root"]).resolve()) if not Path(ds["root"]).is_absolute() else ds["root"]
         for split, f in ds.get("split_files", {}).items():

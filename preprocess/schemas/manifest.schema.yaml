@@ -22,12 +22,18 @@ $defs:
       pattern: "^[A-Za-z0-9_.-]+$"
   dataset:
     type: object
-    required: [format, root, sequences, camera, splits]
+    required: [format, root, sequences, splits]
     additionalProperties: false
+    if:
+      properties: {format: {const: image_folder}}
+    then:
+      required: [intrinsics]
+    else:
+      required: [camera]
     properties:
       format:
-        enum: [synthetic, kitti_odometry, kitti_raw]
-        description: on-disk layout of the dataset
+        enum: [synthetic, kitti_odometry, kitti_raw, image_folder]
+        description: on-disk layout of the dataset (image_folder - ROOT/SEQ/*.png or *.jpg of one calibrated camera)
       root:
         type: string
         minLength: 1
@@ -72,6 +78,26 @@ $defs:
         description: where the weak-pose stage takes 3D points from (default stereo if a stereo camera is given, else depth for synthetic, else mono)
       synthetic:
         $ref: "#/$defs/synthetic"
+      intrinsics:
+        type: object
+        additionalProperties: false
+        required: [fx, fy, cx, cy]
+        description: image_folder only - pinhole intrinsics in pixels of the images as stored
+        properties:
+          fx: {type: number, exclusiveMinimum: 0}
+          fy: {type: number, exclusiveMinimum: 0}
+          cx: {type: number}
+          cy: {type: number}
+      distortion:
+        type: array
+        items: {type: number}
+        minItems: 4
+        maxItems: 14
+        description: "image_folder only - OpenCV distortion coefficients k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]] (4, 5, 8, 12 or 14 numbers)"
+      poses:
+        type: string
+        minLength: 1
+        description: "image_folder only - ground-truth file in each sequence folder (ROOT/SEQ/NAME), camera-to-world, one line per image in file order - KITTI (12 numbers) or TUM (t tx ty tz qx qy qz qw)"
   synthetic:
     type: object
     additionalProperties: false

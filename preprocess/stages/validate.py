@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from preprocess.data.datasets import Sequence, resolve_sequence
+from preprocess.data.image_folder import undistort_sequence
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
 
@@ -60,6 +61,7 @@ def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
     log = get_logger()
     merge_conf(DEFAULT_CONF, conf, "validate")
     _, seq = resolve_sequence(manifest_path, dataset, sequence)
+    undistort_sequence(seq, log)  # image_folder with lens distortion: every later stage reads these copies
     check_images(seq.image_paths, seq.image_size)
     if seq.stereo_paths is not None:
         check_images(seq.stereo_paths, seq.image_size, "stereo image")
@@ -71,6 +73,12 @@ def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
                 f"ground-truth depth of frame {seq.frame_ids[0]} is {d.shape[1]}x{d.shape[0]}, images are {seq.image_size[0]}x{seq.image_size[1]}",
             )
     summary = sequence_summary(seq)
+    if "undistortion" in seq.extra:  # K above is the undistorted images' K
+        summary["undistorted"] = dict(
+            folder=str(seq.extra["undistortion"]["folder"]),
+            K_distorted=np.round(seq.extra["undistortion"]["K"], 6).tolist(),
+            distortion=[float(d) for d in seq.extra["undistortion"]["dist"]],
+        )
     out_json = Path(out_json)
     out_json.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_json.with_name(out_json.name + ".tmp")
