@@ -2,7 +2,7 @@
 
 Runs ``match_pairs.main`` and ``weak_poses.main`` one after the other on the same cached features (imports
 done before timing), for the embedded dataset (stereo source) and, if present, the real KITTI sample (mono).
-The SIFT of the stereo partner belongs to the features stage (``extract_stereo_features``) and is not counted.
+The SIFT of the stereo partner belongs to the features stage (``extract_features`` for ``features_stereo.h5``) and is not counted.
 
     python bench/bench_weak_poses.py [--frames 40]
 """

@@ -339,3 +339,14 @@ def test_constant_forward_motion_is_exact_on_a_straight_drive_and_not_on_a_turn(
     turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2] = np.cos(yaw), np.sin(yaw), -np.sin(yaw), np.cos(yaw)
     turn[:, :3, 3] = np.cumsum(turn[:, :3, 2], axis=0)  # one metre per frame along the turning optical axis
     assert evaluate_traj(turn, report.constant_forward_motion(n), protocol="snippet3")["mean"] > 1e-3
+
+
+def test_a_test_split_without_ground_truth_depth_or_poses_says_so_in_one_line(tmp_path):
+    res = tmp_path / "results"
+    write_cache(res / "cam" / "03" / "train_cache.h5", curved_gt())
+    run = res / "train" / "cam" / "pairwise_matching"
+    write_run(run, "pairwise_matching", 0, {}, {})  # evaluate.py writes no depth / pose entries without ground truth
+    text = report.build(res / "report.md", [run], [res / "cam" / "03" / "train_cache.h5"], [], {})
+    assert "No ground-truth depth in the test split of cam: depth is not evaluated." in text
+    assert "No ground-truth poses in the test split of cam: poses are not evaluated." in text
+    assert "| run | dataset |" not in text and "| trajectory |" not in text  # no empty tables

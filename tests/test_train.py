@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from helpers import synthetic_pipeline
+from helpers import REPO, synthetic_pipeline
 
 from train import losses
 from train.data import SnippetDataset
@@ -453,3 +453,49 @@ def test_checkpoint_of_other_training_code_is_set_aside(small_cache, tmp_path, m
     assert any("training code" in m and "from scratch" in m for m in said), said
     assert (tmp_path / "checkpoint.pt.stale").exists()
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["code"] == "edited"
+
+
+def test_paper_setting_parses_to_the_defaults_and_trains_two_steps(small_cache, tmp_path):
+    """train/configs/paper_kitti.yaml is the paper's setting (the Options defaults) and runs: two steps of
+    ResNet-50 on the CPU (at the small cache's 64 x 208)."""
+    paper = REPO / "train" / "configs" / "paper_kitti.yaml"
+    opts = parse_options(["--config", str(paper), "--train-caches", str(small_cache)])
+    defaults = Options().apply_variant()
+    for key in (
+        "num_layers",
+        "batch_size",
+        "learning_rate",
+        "lr_schedule",
+        "beta1",
+        "beta2",
+        "max_steps",
+        "alpha",
+        "mask_percentile",
+        "w_smooth",
+        "w_geo",
+        "w_pose",
+        "num_matches",
+    ):
+        assert getattr(opts, key) == getattr(defaults, key), key
+    assert (opts.num_layers, opts.max_steps, opts.batch_size, opts.learning_rate) == (50, 200000, 4, 1e-4)
+    opts = parse_options(
+        [
+            "--config",
+            str(paper),
+            "--train-caches",
+            str(small_cache),
+            "--max-steps",
+            "2",
+            "--batch-size",
+            "2",
+            "--num-workers",
+            "0",
+            "--threads",
+            "2",
+            "--out-dir",
+            str(tmp_path),
+        ]
+    )
+    res = train(opts, log=lambda m: None)
+    w = torch.load(tmp_path / "weights.pt", weights_only=False)
+    assert res["step"] == 2 and w["options"]["num_layers"] == 50 and np.isfinite(res["last"]["total"])

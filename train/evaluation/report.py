@@ -122,6 +122,12 @@ def first_run_per_dataset(runs) -> dict:
     return out
 
 
+def datasets_without(runs, evals, has) -> list[str]:
+    """Datasets none of whose test evaluations satisfies ``has`` (e.g. no ground-truth depth), sorted."""
+    with_it = {r["dataset"] for r in runs if any(has(e) for e in evals[r["path"]].values())}
+    return sorted({r["dataset"] for r in runs} - with_it)
+
+
 def depth_table(runs, evals, key="depth") -> list[str]:
     """Rows at the protocol ``key`` (a name or a path of names in the evaluation JSON), image-weighted means over
     the test sequences: each run, each run's initial networks, and the constant depth of each dataset."""
@@ -563,28 +569,39 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         f'{INITIAL}" are the freshly initialised networks of the run (its options and seed), before any step.',
         "",
     ]
-    lines += [
-        "## Table I: ablation (depth, test split)",
-        "",
-        "Depth at the ground truth's full resolution, the "
-        "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.",
-        "",
-    ]
-    lines += depth_table(runs, evals, TABLE1_KEY) + [""]
-    default = [r for r in runs if r["run"] == (default_run or runs[0]["run"])]
-    table2 = depth_table(default, evals, TABLE2_KEYS[0])
-    for key in TABLE2_KEYS[1:]:
-        table2 += depth_table(default, evals, key)[2:]
-    lines += ["## Table II: depth", ""] + table2 + [""]
-    lines += (
-        [
-            "Border and interior (Abs Rel of the outer pixels and of the rest, training resolution, the same "
-            "median scaling):",
+    no_depth = datasets_without(runs, evals, lambda e: "depth" in e.get("trained", {}))
+    if runs and len(no_depth) == len({r["dataset"] for r in runs}):
+        lines += [
+            "## Tables I-II: depth",
+            "",
+            f"No ground-truth depth in the test split of {', '.join(no_depth)}: depth is not evaluated.",
             "",
         ]
-        + border_table(runs, evals)
-        + [""]
-    )
+    else:
+        if no_depth:
+            lines += [f"No ground-truth depth in the test split of {', '.join(no_depth)}: not in the depth tables.", ""]
+        lines += [
+            "## Table I: ablation (depth, test split)",
+            "",
+            "Depth at the ground truth's full resolution, the "
+            "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.",
+            "",
+        ]
+        lines += depth_table(runs, evals, TABLE1_KEY) + [""]
+        default = [r for r in runs if r["run"] == (default_run or runs[0]["run"])]
+        table2 = depth_table(default, evals, TABLE2_KEYS[0])
+        for key in TABLE2_KEYS[1:]:
+            table2 += depth_table(default, evals, key)[2:]
+        lines += ["## Table II: depth", ""] + table2 + [""]
+        lines += (
+            [
+                "Border and interior (Abs Rel of the outer pixels and of the rest, training resolution, the same "
+                "median scaling):",
+                "",
+            ]
+            + border_table(runs, evals)
+            + [""]
+        )
     lines += [
         "## Table III: pose",
         "",
@@ -599,7 +616,13 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         "its full trajectory is a straight line too).",
         "",
     ]
-    lines += pose_rows(runs, evals, weak, ext, gt_by_seq) + [""]
+    no_pose = datasets_without(runs, evals, lambda e: "snippet_ate" in e.get("trained", {}))
+    if no_pose and len(no_pose) == len({r["dataset"] for r in runs}):
+        lines += [f"No ground-truth poses in the test split of {', '.join(no_pose)}: poses are not evaluated.", ""]
+    else:
+        if no_pose:
+            lines += [f"No ground-truth poses in the test split of {', '.join(no_pose)}: not in the pose table.", ""]
+        lines += pose_rows(runs, evals, weak, ext, gt_by_seq) + [""]
     if ablation:
         lines += [
             "## Ablation over seeds",

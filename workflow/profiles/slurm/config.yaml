@@ -24,5 +24,4 @@ set-resources:
 set-threads:
   train: 8
   extract_features: 4
-  extract_stereo_features: 4
   match_pairs: 4
