@@ -228,3 +228,34 @@ def test_every_stage_names_an_unknown_dataset_or_sequence(tmp_path, dataset, seq
             cwd=REPO,
         )
         assert r.returncode == 2 and f"{man}: {message}" in r.stderr, (stage, r.stderr[-500:])
+
+
+def test_workflow_config_repeats_the_module_defaults_exactly():
+    """workflow/config.yaml shows every preprocessing setting to the user; the modules' DEFAULT_CONF (for RANSAC:
+    ransac_fundamental's keyword defaults) are the source. A copy that drifts fails here."""
+    import yaml
+
+    from preprocess.geometry import ransac, stereo
+    from preprocess.stages import build_cache, features, match_pairs, weak_poses
+
+    cfg = yaml.safe_load((REPO / "workflow" / "config.yaml").read_text())
+    assert cfg["features"] == features.DEFAULT_CONF
+    matching_cfg = dict(cfg["matching"])
+    assert matching_cfg.pop("snippet_length") == match_pairs.DEFAULT_CONF["snippet_length"]
+    assert matching_cfg == match_pairs.DEFAULT_CONF["matching"]
+    assert all(ransac.DEFAULT_CONF[k] == v for k, v in cfg["ransac"].items()), cfg["ransac"]
+    wp = dict(cfg["weak_poses"])
+    assert all(stereo.DEFAULT_CONF[k] == v for k, v in wp.pop("stereo").items())
+    assert all(weak_poses.DEFAULT_CONF[k] == v for k, v in wp.items()), wp
+    assert {k: build_cache.DEFAULT_CONF[k] for k in cfg["cache"]} == cfg["cache"]
+
+
+def test_variant_names_have_one_source():
+    import yaml
+
+    from train.options import VARIANTS
+
+    schema = yaml.safe_load((REPO / "preprocess" / "schemas" / "config.schema.yaml").read_text())
+    train = schema["properties"]["train"]["properties"]
+    assert train["default_variant"]["enum"] == list(VARIANTS)
+    assert train["variants"]["items"]["enum"] == list(VARIANTS)

@@ -61,9 +61,12 @@ def match_descriptors(
     return matches, ratios[ia].numpy().astype(np.float32)
 
 
+PAIR_CONF = dict(snippet_length=3, matching=DEFAULT_CONF, ransac=ransac.DEFAULT_CONF)  # the match stage's defaults
+
+
 def resolve_pair_conf(conf: dict) -> dict:
     """Matching and RANSAC settings of a match stage (its defaults merged in) and its snippet length."""
-    out = merge_conf(dict(snippet_length=3, matching=DEFAULT_CONF, ransac=ransac.DEFAULT_CONF), conf, "match_pairs")
+    out = merge_conf(PAIR_CONF, conf, "match_pairs")
     out["snippet_length"] = int(out["snippet_length"])
     return out
 

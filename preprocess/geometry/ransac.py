@@ -13,24 +13,11 @@ Convention: x_j^T F x_i = 0, x in pixels.
 from __future__ import annotations
 
 import hashlib
+import inspect
 
 import numpy as np
 
 from preprocess.geometry.two_view import sampson_distance
-
-DEFAULT_CONF = dict(
-    threshold=1.0,
-    confidence=0.999,
-    max_iterations=20000,
-    batch_size=64,
-    refit_iterations=3,
-    irls_steps=3,
-    lm_iterations=10,
-    min_inliers=30,
-    min_inlier_ratio=0.15,
-    min_parallax_px=0.5,
-    seed=0,
-)
 
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
@@ -234,6 +221,14 @@ def ransac_fundamental(
         iterations=iterations,
         num_inliers=count,
     )
+
+
+# the keyword defaults of ransac_fundamental are the one source of the RANSAC settings
+DEFAULT_CONF = {
+    name: p.default
+    for name, p in inspect.signature(ransac_fundamental).parameters.items()
+    if p.default is not inspect.Parameter.empty
+}
 
 
 def _rodrigues(w):

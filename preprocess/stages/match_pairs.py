@@ -21,12 +21,12 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from preprocess.geometry import matching, ransac  # noqa: E402
+from preprocess.geometry import matching  # noqa: E402
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.errors import cli_entry, get_logger  # noqa: E402
 
-DEFAULT_CONF = dict(snippet_length=3, matching=dict(matching.DEFAULT_CONF), ransac=dict(ransac.DEFAULT_CONF))
+DEFAULT_CONF = matching.PAIR_CONF
 
 
 def main(conf: dict, features_h5, out_h5, threads: int = 1) -> list[dict]:
