@@ -360,6 +360,7 @@ class Trainer:
             steps=self.step,
             device=str(device),
             processes=self.ctx.world,
+            image_size=(self.ds.meta[0]["size"][1], self.ds.meta[0]["size"][0]),  # (width, height) of the caches
             device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
         )
         if self.ctx.main:  # the loop checkpointed the last step (or the run resumed at max_steps from that checkpoint)

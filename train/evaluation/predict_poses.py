@@ -1,0 +1,135 @@
+"""The camera trajectory of a folder of images with a trained pose network, without the workflow.
+
+    python -m train.evaluation.predict_poses WEIGHTS FOLDER --out traj.txt [--format kitti|tum] [--fps 10]
+        [--intrinsics fx,fy,cx,cy --distortion=k1,k2,p1,p2[,k3...]] [--device auto]
+
+The frames (``.png`` / ``.jpg`` in file-name order) go through the pose network in snippets of the training
+length (every window of L consecutive frames); the snippet motions are averaged per frame pair and chained
+(``train.evaluation.evaluate.chain_snippets``, the evaluation's full-trajectory protocol) into camera-to-world
+poses, the first frame at the origin, written as KITTI (12 numbers per line) or TUM (``t tx ty tz qx qy qz qw``,
+t = index / fps). The translation is in the network's units (one unknown scale for a monocular network).
+With ``--distortion`` (and ``--intrinsics``, pixels of the images as stored) the frames are undistorted first,
+as the ``image_folder`` data stage does for training.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from preprocess.data.image_folder import undistorted_camera
+from preprocess.data.kitti import write_poses_file
+from preprocess.data.tum import write_tum
+from preprocess.utils.errors import DataError, cli_entry
+
+from ..trainer import load_model, pick_device
+from .evaluate import chain_snippets
+from .predict_depth import list_images, training_size
+
+
+def _numbers(text: str, name: str, counts) -> np.ndarray:
+    try:
+        vals = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise SystemExit(f"error: --{name}: not a comma-separated list of numbers: {text!r}") from None
+    if len(vals) not in counts:
+        raise SystemExit(f"error: --{name}: expected {' or '.join(map(str, counts))} numbers, got {len(vals)}")
+    return vals
+
+
+def frames_tensor(files, size, undistort=None) -> torch.Tensor:
+    """(N, 3, H, W) float32 RGB in [0, 1] at the training size, undistorted first when asked."""
+    from preprocess.data.datasets import read_image
+
+    out, first = [], None
+    for p in files:
+        img = read_image(p)
+        if first is None:
+            first = img.shape[:2]
+        elif img.shape[:2] != first:
+            raise DataError(p, f"image is {img.shape[1]}x{img.shape[0]}, the first frame is {first[1]}x{first[0]}")
+        if undistort is not None:
+            img = cv2.remap(
+                img, *undistort(img.shape[1], img.shape[0]), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            )
+        small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        rgb = np.repeat(small[..., None], 3, -1) if small.ndim == 2 else small[..., ::-1]
+        out.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div(255.0))
+    return torch.stack(out)
+
+
+@torch.no_grad()
+def predict_trajectory(model, frames: torch.Tensor, device, batch: int = 8) -> np.ndarray:
+    """Camera-to-world poses (N, 4, 4) of N frames, chained from every snippet of the training length."""
+    from tqdm import tqdm
+
+    L = model.pose.num_sources + 1
+    n = len(frames)
+    if n < L:
+        raise SystemExit(f"error: {n} frames, fewer than one snippet of {L}")
+    mid = L // 2
+    snippets = np.array([list(range(t, t + L)) for t in range(n - L + 1)])
+    poses = []
+    for k in tqdm(range(0, len(snippets), batch), desc="poses", disable=None, mininterval=2.0):
+        sn = snippets[k : k + batch]
+        tgt = frames[sn[:, mid]].to(device)
+        src = torch.stack([frames[sn[:, j]] for j in range(L) if j != mid], 1).to(device)
+        poses.append(model.poses(tgt, src).cpu().numpy())
+    return chain_snippets(np.concatenate(poses), snippets, n)
+
+
+@cli_entry
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("weights", type=Path, help="weights.pt of a training run with a pose network")
+    p.add_argument("folder", type=Path, help="folder of .png/.jpg frames, in file-name order")
+    p.add_argument("--out", type=Path, required=True, help="trajectory file to write")
+    p.add_argument("--format", choices=["kitti", "tum"], default="kitti", help="KITTI (3x4 per line) or TUM")
+    p.add_argument("--fps", type=float, default=10.0, help="frame rate for the TUM time stamps")
+    p.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels of the frames as stored (with --distortion)")
+    p.add_argument("--distortion", help="OpenCV coefficients k1,k2,p1,p2[,k3...]: undistort the frames first")
+    p.add_argument("--size", help="WIDTHxHEIGHT the networks run at (default: the training size in weights.pt)")
+    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu or cuda")
+    a = p.parse_args(argv)
+    if not a.weights.is_file():
+        raise DataError(a.weights, "weights file not found")
+    if not a.folder.is_dir():
+        raise DataError(a.folder, "frame folder not found")
+    undistort = None
+    if a.distortion:
+        if not a.intrinsics:
+            raise SystemExit("error: --distortion needs --intrinsics fx,fy,cx,cy")
+        fx, fy, cx, cy = _numbers(a.intrinsics, "intrinsics", (4,))
+        dist = _numbers(a.distortion, "distortion", (4, 5, 8, 12, 14))
+        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+
+        def undistort(w, h):
+            newK = undistorted_camera(K, dist, (w, h))
+            return cv2.initUndistortRectifyMap(K, dist, None, newK, (w, h), cv2.CV_32FC1)
+
+    elif a.intrinsics:
+        _numbers(a.intrinsics, "intrinsics", (4,))  # validated; the pose network itself does not take K
+    device = pick_device(a.device)
+    weights = torch.load(a.weights, map_location="cpu", weights_only=False)
+    model = load_model(a.weights, device)
+    if model.pose is None:
+        raise DataError(a.weights, f"variant {model.opts.variant} has no pose network (it trains with weak poses)")
+    frames = frames_tensor(list_images(a.folder), training_size(weights, a.size), undistort)
+    traj = predict_trajectory(model, frames, device)
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = a.out.with_name(a.out.name + ".tmp")
+    if a.format == "kitti":
+        write_poses_file(tmp, traj)
+    else:
+        write_tum(tmp, np.arange(len(traj)) / a.fps, traj)
+    tmp.replace(a.out)
+    print(f"{len(traj)} poses written to {a.out} ({a.format})", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
