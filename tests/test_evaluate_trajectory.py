@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import cv2
 import numpy as np
 import pytest
 from helpers import KITTI_SAMPLE, REPO, needs_kitti_sample
@@ -221,3 +222,48 @@ def test_full_resolution_protocols_on_a_known_scene():
     out = full_resolution_depth(small[None], seq, garg_crop=False)
     assert out["disparity_resized_cap80"]["abs_rel"] < 0.01 and out["depth_resized_cap80"]["abs_rel"] < 0.01
     assert resize_prediction(small, (W, H), "depth").shape == (H, W)
+
+
+def _drive(n=400, step=1.0, yaw_per_m_deg=0.0):
+    """Camera-to-world poses of a car driving ``step`` m per frame along z, turning by yaw_per_m_deg per metre."""
+    out, T = [], np.eye(4)
+    for _ in range(n):
+        out.append(T.copy())
+        d = np.eye(4)
+        d[:3, :3] = cv2.Rodrigues(np.array([0.0, np.radians(yaw_per_m_deg * step), 0.0]))[0]
+        d[2, 3] = step
+        T = T @ d
+    return np.array(out)
+
+
+def test_kitti_metric_measures_an_injected_rotation_drift_and_ignores_the_scale():
+    from train.evaluation.evaluate import kitti_metric
+
+    gt = _drive(400)
+    exact = kitti_metric(gt.copy(), gt)
+    assert exact["t_rel_percent"] < 1e-9 and exact["r_rel_deg_per_100m"] < 1e-9
+    scaled = gt.copy()
+    scaled[:, :3, 3] *= 0.37  # a monocular trajectory's unknown scale
+    assert kitti_metric(scaled, gt)["t_rel_percent"] < 1e-6 and abs(kitti_metric(scaled, gt)["scale"] - 1 / 0.37) < 1e-9
+    drift = _drive(400, yaw_per_m_deg=0.01)  # 1 deg per 100 m of extra yaw
+    r = kitti_metric(drift, gt)
+    assert abs(r["r_rel_deg_per_100m"] - 1.0) < 1e-6, r
+    assert kitti_metric(gt[:50], gt[:50]) is None  # under 100 m
+
+
+def test_five_frame_windows_of_a_chained_trajectory():
+    from train.evaluation.evaluate import evaluate_predictions
+
+    gt = _drive(30, yaw_per_m_deg=2.0)
+    # exact 3-frame predictions (target-to-source motions of every snippet, target in the middle), scale 0.5
+    snippets = np.array([[t, t + 1, t + 2] for t in range(28)])
+    poses = []
+    for s in snippets:
+        rel = [np.linalg.inv(gt[j]) @ gt[s[1]] for j in (s[0], s[2])]
+        for r in rel:
+            r[:3, 3] *= 0.5
+        poses.append(np.stack(rel))
+    out = evaluate_predictions(dict(poses=np.array(poses), snippets=snippets), dict(gt_poses=gt))
+    assert out["snippet_ate5"]["protocol"] == "snippet5" and out["snippet_ate5"]["snippets"] == 26
+    assert out["snippet_ate5"]["mean"] < 1e-9 and out["snippet_ate"]["mean"] < 1e-9
+    assert "kitti_odometry" not in out  # 30 m: under the devkit's shortest segment

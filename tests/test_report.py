@@ -256,16 +256,44 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
     assert border[2:] == ["4", "0.560", "0.360"]
 
     pose = text.split("## Table III")[1]
-    assert row_of(pose, "ground-truth poses")[1:] == ["synthetic", "03", "-", "-", "0.0000 ± 0.0000", "0.000", "0.000"]
-    assert row_of(pose, "weak poses (stereo)")[4:] == ["CPU (geometry)", "0.0000 ± 0.0000", "0.000", "0.000"]
+    assert row_of(pose, "ground-truth poses")[1:] == [
+        "synthetic",
+        "03",
+        "-",
+        "-",
+        "0.0000 ± 0.0000",
+        "0.000",
+        "0.000",
+        "0.0000 ± 0.0000",
+        "-",
+    ]
+    assert row_of(pose, "weak poses (stereo)")[4:] == [
+        "CPU (geometry)",
+        "0.0000 ± 0.0000",
+        "0.000",
+        "0.000",
+        "0.0000 ± 0.0000",
+        "-",
+    ]
     sn, full = evaluate_traj(gt, report.straight_line(gt), protocol="snippet3"), report.straight_line_full(gt)
     assert full["median"] > 0.01 and sn["mean"] > 1e-4  # the ground truth turns, the line does not
+    sn5 = evaluate_traj(gt, report.straight_line(gt), protocol="snippet5")
     assert row_of(pose, "straight line at constant speed")[5:] == [
         f"{sn['mean']:.4f} ± {sn['std']:.4f}",
         f"{full['median']:.3f}",
         f"{full['rmse']:.3f}",
+        f"{sn5['mean']:.4f} ± {sn5['std']:.4f}",
+        "-",
     ]
-    assert row_of(pose, f"baseline_mask {report.INITIAL}")[3:] == ["0", "-", "0.5000 ± 0.0010", "3.000", "3.600"]
+    assert row_of(pose, f"baseline_mask {report.INITIAL}")[3:] == [
+        "0",
+        "-",
+        "0.5000 ± 0.0010",
+        "3.000",
+        "3.600",
+        "-",
+        "-",
+    ]
     assert (tmp_path / "results" / "ablation" / "report_trajectories.png").stat().st_size > 1000
     assert not list((tmp_path / "results").rglob("*.tmp*"))
 

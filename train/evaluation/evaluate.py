@@ -20,6 +20,11 @@ a depth network must beat.
   the snippets that contain it ("simple motion averaging": translations averaged, rotations averaged as
   matrices and projected back onto SO(3)), chained into a trajectory, aligned to ground truth by Sim(3)
   (Umeyama) and scored by the translation error (median and RMSE, metres), as in the paper's Table III.
+- ``snippet_ate5`` (protocol ``snippet5``): the snippet ATE over every 5-frame window of that chained trajectory,
+  so that a network trained on 3-frame snippets is scored on the 5-frame windows of SfMLearner's Table III too.
+- ``kitti_odometry``: the devkit's t_rel (%) and r_rel (deg / 100 m) over 100-800 m segments of the chained
+  trajectory after the least-squares scale (a monocular trajectory has no metric scale; rotation and start are
+  not changed); only where the sequence is longer than 100 m.
 """
 
 from __future__ import annotations
@@ -213,6 +218,35 @@ def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray)
     ), traj
 
 
+def trajectory_windows(traj: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every window of ``length`` consecutive frames of a camera-to-world trajectory: the poses relative to each
+    window's first frame (S, length, 4, 4) and the frame indices (S, length)."""
+    windows = np.array([np.arange(t, t + length) for t in range(len(traj) - length + 1)])
+    return np.stack([np.linalg.inv(traj[w[0]]) @ traj[w] for w in windows]), windows
+
+
+def window_ate(traj: np.ndarray, gt_abs: np.ndarray, length: int) -> dict | None:
+    """Snippet ATE of a camera-to-world trajectory over every window of ``length`` consecutive frames."""
+    if len(traj) < length:
+        return None
+    rel, windows = trajectory_windows(traj, length)
+    return snippet_ate(rel, gt_abs, windows)
+
+
+def kitti_metric(traj: np.ndarray, gt: np.ndarray) -> dict | None:
+    """KITTI t_rel / r_rel of a camera-to-world trajectory (both relative to their first frame) after one
+    least-squares scale of its positions, s = sum(gt . est) / sum(est . est) (rotations untouched); None where
+    the ground truth is shorter than 100 m."""
+    if len(gt) < 2 or trajectory.path_lengths(gt)[-1] < 100.0:
+        return None
+    p, g = traj[:, :3, 3], gt[:, :3, 3]
+    scale = float((g * p).sum() / max((p * p).sum(), 1e-12))
+    scaled = traj.copy()
+    scaled[:, :3, 3] *= scale
+    k = trajectory.kitti_odometry_errors(scaled, gt)
+    return None if k is None else dict(k, alignment="least-squares scale", scale=scale)
+
+
 def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> dict:
     """Depth metrics (where GT depth exists) and the pose protocols (where GT poses and predicted poses exist)."""
     out = {}
@@ -225,7 +259,14 @@ def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> d
     if "poses" in pred and "gt_poses" in cache_arrays:
         sn = pred["snippets"]
         out["snippet_ate"] = snippet_ate(snippet_poses_from_predictions(pred["poses"]), cache_arrays["gt_poses"], sn)
-        out["full_trajectory"], _ = full_trajectory(pred["poses"], sn, cache_arrays["gt_poses"])
+        out["full_trajectory"], traj = full_trajectory(pred["poses"], sn, cache_arrays["gt_poses"])
+        five = window_ate(traj, cache_arrays["gt_poses"], 5)
+        if five is not None:
+            out["snippet_ate5"] = dict(five, source="windows of the chained trajectory")
+        gt = np.linalg.inv(cache_arrays["gt_poses"][0]) @ cache_arrays["gt_poses"]
+        kitti = kitti_metric(traj, gt)
+        if kitti is not None:
+            out["kitti_odometry"] = kitti
     return out
 
 

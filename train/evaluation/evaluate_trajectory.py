@@ -27,7 +27,7 @@ from preprocess.data.tum import matrix_to_quat, quat_to_matrix, read_tum, write_
 from preprocess.geometry import trajectory
 from preprocess.utils.errors import DataError
 
-from .evaluate import snippet_ate, snippet_errors
+from .evaluate import snippet_ate, snippet_errors, trajectory_windows
 
 
 def associate(stamps_gt, stamps_est, max_diff=0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -76,8 +76,7 @@ def evaluate(gt: np.ndarray, est: np.ndarray, align: str = "sim3", protocol: str
         )
     if protocol in ("snippet3", "snippet5"):
         L = int(protocol[-1])
-        windows = np.array([np.arange(k, k + L) for k in range(len(gt) - L + 1)])
-        pred = np.stack([np.linalg.inv(est[w[0]]) @ est[w] for w in windows])
+        pred, windows = trajectory_windows(est, L)
         per = snippet_errors(pred, gt, windows)
         out = snippet_ate(pred, gt, windows)
         return dict(

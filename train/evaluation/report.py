@@ -30,7 +30,7 @@ import torch
 from preprocess.data.kitti import read_poses_file
 from preprocess.utils.h5io import open_cache
 
-from .evaluate import chain_snippets
+from .evaluate import chain_snippets, kitti_metric
 from .evaluate_trajectory import evaluate as evaluate_traj
 
 DEPTH_COLS = [
@@ -227,16 +227,23 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
     trajectories: the weak poses, the ground truth itself, the straight line; external files on the first."""
     lines = [
         "| trajectory | dataset | sequence | steps | device | snippet ATE (m), protocol snippet3 | "
-        "full: median (m) | full: RMSE (m) |",
-        "|---|---|---|---|---|---|---|---|",
+        "full: median (m) | full: RMSE (m) | snippet ATE (m), 5-frame windows | KITTI t_rel (%) / r_rel (deg/100 m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
 
-    def row(name, seq, steps, device, sn, full):
+    def row(name, seq, steps, device, sn, full, sn5=None, kitti=None):
         ds, s = seq.split("/")
+        five = f"{sn5['mean']:.4f} ± {sn5['std']:.4f}" if sn5 else "-"
+        kt = f"{kitti['t_rel_percent']:.2f} / {kitti['r_rel_deg_per_100m']:.2f}" if kitti else "-"
         lines.append(
             f"| {name} | {ds} | {s} | {steps} | {device} | {sn['mean']:.4f} ± {sn['std']:.4f} | "
-            f"{full['median']:.3f} | {full['rmse']:.3f} |"
+            f"{full['median']:.3f} | {full['rmse']:.3f} | {five} | {kt} |"
         )
+
+    def extra_protocols(gt, est):
+        """The 5-frame windows and the KITTI devkit metric of a trajectory (None where too short)."""
+        sn5 = evaluate_traj(gt, est, protocol="snippet5") if len(gt) >= 5 else None
+        return sn5, kitti_metric(np.linalg.inv(est[0]) @ est, np.linalg.inv(gt[0]) @ gt)
 
     for r in runs:
         if not r["has_pose"]:
@@ -246,10 +253,11 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
                 t = e.get(which, {})
                 if "snippet_ate" not in t:
                     continue
+                extra = (t.get("snippet_ate5"), t.get("kitti_odometry"))
                 if which == "trained":
-                    row(r["run"], seq, r["steps"], r["device"], t["snippet_ate"], t["full_trajectory"])
+                    row(r["run"], seq, r["steps"], r["device"], t["snippet_ate"], t["full_trajectory"], *extra)
                 else:
-                    row(f"{r['run']} {INITIAL}", seq, 0, "-", t["snippet_ate"], t["full_trajectory"])
+                    row(f"{r['run']} {INITIAL}", seq, 0, "-", t["snippet_ate"], t["full_trajectory"], *extra)
 
     def reference(label, seq, est, device):
         gt = gt_by_seq.get(seq)
@@ -261,6 +269,7 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
                 device,
                 evaluate_traj(gt, est, protocol="snippet3"),
                 evaluate_traj(gt, est, align="sim3", protocol="full"),
+                *extra_protocols(gt, est),
             )
 
     for seq, gt in gt_by_seq.items():
@@ -268,10 +277,29 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
             if seq_key(path) == seq:
                 reference(label, seq, read_poses_file(path), "CPU (geometry)")
         reference("ground-truth poses", seq, gt, "-")
-        line = evaluate_traj(gt, straight_line(gt), protocol="snippet3")
-        row("straight line at constant speed", seq, "-", "-", line, straight_line_full(gt))
-        forward = evaluate_traj(gt, constant_forward_motion(len(gt)), protocol="snippet3")
-        row("constant forward motion, no rotation", seq, "-", "-", forward, straight_line_full(gt))
+        line_est = straight_line(gt)
+        line = evaluate_traj(gt, line_est, protocol="snippet3")
+        row(
+            "straight line at constant speed",
+            seq,
+            "-",
+            "-",
+            line,
+            straight_line_full(gt),
+            *extra_protocols(gt, line_est),
+        )
+        fwd_est = constant_forward_motion(len(gt))
+        forward = evaluate_traj(gt, fwd_est, protocol="snippet3")
+        row(
+            "constant forward motion, no rotation",
+            seq,
+            "-",
+            "-",
+            forward,
+            straight_line_full(gt),
+            extra_protocols(gt, fwd_est)[0],
+            None,
+        )
     for label, path in external.items():
         reference(label, next(iter(gt_by_seq), None), read_poses_file(path), "-")
     return lines
@@ -607,7 +635,9 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         "",
         "Snippet ATE: the field's protocol (3-frame windows, positions relative to the "
         "first frame, one least-squares scale per window; mean ± std). Full: snippet motions averaged and "
-        "chained, Sim(3)-aligned to ground truth, translation error. The reference trajectories are scored "
+        "chained, Sim(3)-aligned to ground truth, translation error. 5-frame windows: the snippet ATE over every "
+        "5-frame window of that chained trajectory (SfMLearner's Table III length). KITTI: the devkit's t_rel / "
+        "r_rel over 100-800 m segments after the least-squares scale ('-' under 100 m). The reference trajectories are scored "
         "over every 3-frame window: the ground truth itself (zero error: the protocols' sanity check) and "
         "a straight line at the ground truth's mean speed along its mean direction, never turning (the full "
         "trajectory of a pose network that learned no turns; its Sim(3) alignment is the least-squares line "
