@@ -147,7 +147,7 @@ def test_code_versions_follow_the_imports(workdir, edited, expected):
     assert code == 0, out[-2000:]
     assert all(jobs.get(k) == v for k, v in expected.items()), jobs
     if edited.startswith("train/evaluation/report"):
-        assert jobs == expected, jobs  # nothing but the report
+        assert {k for k, v in jobs.items() if v and k != "total"} == set(expected), jobs  # nothing but the report
     if "ransac" in edited:
         assert "extract_features" not in jobs, jobs
 
@@ -157,7 +157,8 @@ def test_feature_setting_change_reruns_features_and_matching(workdir, tmp_path):
     over.write_text("features:\n  contrast_threshold: 0.02\n")
     code, out = snakemake(workdir, "-n", "all", *TINY, str(over))
     jobs = planned(out)
-    assert jobs.get("extract_features") == 2 and jobs.get("match_pairs") == 2 and "generate_synthetic" not in jobs
+    # both cameras of both sequences (one rule extracts the monocular and the stereo partner's features)
+    assert jobs.get("extract_features") == 4 and jobs.get("match_pairs") == 2 and "generate_synthetic" not in jobs
 
 
 def test_missing_image_fails_with_the_frame_named(workdir, tmp_path):
@@ -309,7 +310,8 @@ def test_interrupted_run_completes_to_identical_results(workdir, tmp_path_factor
         wait_for(wd / stage_file, proc)
         if sig == "SIGINT":
             code, out = snakemake(wd, "--cores", "1", "all", *TINY)  # concurrent run, same folder
-            assert code != 0 and "cannot be locked" in out, out[-1500:]
+            # refused: by the lock, or (when it first sees the running job's outputs) as incomplete files
+            assert code != 0 and ("cannot be locked" in out or "IncompleteFilesException" in out), out[-1500:]
         os.killpg(proc.pid, getattr(signal, sig))
         proc.wait(timeout=120)
     finally:
