@@ -113,18 +113,6 @@ def test_matching_setting_change_reruns_matching_only(workdir, tmp_path):
     assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
 
 
-def test_matching_code_change_reruns_matching_only(workdir):
-    src = workdir / "preprocess" / "geometry" / "ransac.py"
-    original = src.read_text()
-    try:
-        src.write_text(original + "\n# a change to the verification code\n")
-        code, out = snakemake(workdir, "-n", "all", *TINY)
-    finally:
-        src.write_text(original)
-    jobs = planned(out)
-    assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
-
-
 @pytest.mark.parametrize(
     "edited, expected",
     [
