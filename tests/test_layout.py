@@ -110,6 +110,7 @@ LAYERS = {
     "preprocess.data": 1,
     "preprocess.geometry": 1,
     "preprocess.stages": 2,
+    "preprocess.defaults": 3,
     "train": 2,
     "train.evaluation": 3,
 }
@@ -230,24 +231,19 @@ def test_every_stage_names_an_unknown_dataset_or_sequence(tmp_path, dataset, seq
         assert r.returncode == 2 and f"{man}: {message}" in r.stderr, (stage, r.stderr[-500:])
 
 
-def test_workflow_config_repeats_the_module_defaults_exactly():
-    """workflow/config.yaml shows every preprocessing setting to the user; the modules' DEFAULT_CONF (for RANSAC:
-    ransac_fundamental's keyword defaults) are the source. A copy that drifts fails here."""
+def test_workflow_config_holds_no_copy_of_a_default_and_the_schema_accepts_every_default():
+    """The stages' defaults live in their modules only: workflow/config.yaml's preprocessing sections are empty
+    (overrides only), and every default (``python -m preprocess.defaults``) is a key the config schema accepts."""
+    import jsonschema
     import yaml
 
-    from preprocess.geometry import ransac, stereo
-    from preprocess.stages import build_cache, features, match_pairs, weak_poses
+    from preprocess.defaults import all_defaults
 
     cfg = yaml.safe_load((REPO / "workflow" / "config.yaml").read_text())
-    assert cfg["features"] == features.DEFAULT_CONF
-    matching_cfg = dict(cfg["matching"])
-    assert matching_cfg.pop("snippet_length") == match_pairs.DEFAULT_CONF["snippet_length"]
-    assert matching_cfg == match_pairs.DEFAULT_CONF["matching"]
-    assert all(ransac.DEFAULT_CONF[k] == v for k, v in cfg["ransac"].items()), cfg["ransac"]
-    wp = dict(cfg["weak_poses"])
-    assert all(stereo.DEFAULT_CONF[k] == v for k, v in wp.pop("stereo").items())
-    assert all(weak_poses.DEFAULT_CONF[k] == v for k, v in wp.items()), wp
-    assert {k: build_cache.DEFAULT_CONF[k] for k in cfg["cache"]} == cfg["cache"]
+    defaults = all_defaults()
+    assert all(cfg[section] == {} for section in defaults), {k: cfg[k] for k in defaults}
+    schema = yaml.safe_load((REPO / "preprocess" / "schemas" / "config.schema.yaml").read_text())
+    jsonschema.validate(dict(cfg, **defaults), schema)  # additionalProperties false: an unknown key would fail
 
 
 def test_variant_names_have_one_source():

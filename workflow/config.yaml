@@ -3,49 +3,17 @@
 manifest: data_manifest.yaml
 # names of manifest datasets to process; empty = all of them
 datasets: []
-features:
-  nfeatures: 8000
-  contrast_threshold: 0.01
-  edge_threshold: 10.0
-  n_octave_layers: 3
-  sigma: 1.6
-matching:
-  snippet_length: 3
-  ratio: 0.8
-  mutual: true
-  block_rows: 512
-ransac:
-  threshold: 1.0
-  confidence: 0.999
-  max_iterations: 20000
-  batch_size: 64
-  refit_iterations: 3
-  irls_steps: 3
-  min_inliers: 30
-  min_inlier_ratio: 0.15
-  min_parallax_px: 0.5
-  seed: 0
-summary:
-  pairs_to_draw: 3
-weak_poses:
-  pnp_threshold: 2.0
-  pnp_iterations: 1000
-  pnp_confidence: 0.999
-  refine_lm: true
-  min_points: 30
-  min_inliers: 20
-  guard_rotation_deg: 2.0
-  guard_translation_deg: 15.0
-  max_depth: 80.0
-  triangulation_max_error: 2.0
-  min_parallax_deg: 0.2
-  stereo:
-    row_tolerance: 1.0
-    min_disparity: 1.0
-    ratio: 0.8
-cache:
-  height: 128
-  width: 416
+# Preprocessing settings: only what differs from each stage's defaults, which live in one place, the stage's
+# module (print them with: python -m preprocess.defaults). For example:
+#   features: {nfeatures: 4000}          matching: {ratio: 0.75, snippet_length: 5}
+#   ransac: {threshold: 1.5}             weak_poses: {pnp_threshold: 3.0, stereo: {ratio: 0.7}}
+#   cache: {height: 192, width: 640}     summary: {pairs_to_draw: 5}
+features: {}    # preprocess.stages.features.DEFAULT_CONF (SIFT)
+matching: {}    # preprocess.geometry.matching.DEFAULT_CONF (ratio test, mutual check), + snippet_length
+ransac: {}      # preprocess.geometry.ransac.ransac_fundamental's keyword defaults
+summary: {}     # preprocess.stages.summary.DEFAULT_CONF
+weak_poses: {}  # preprocess.stages.weak_poses.DEFAULT_CONF (stereo: preprocess.geometry.stereo.DEFAULT_CONF)
+cache: {}       # preprocess.stages.build_cache.DEFAULT_CONF (training size)
 train:
   # options file of the training setting (the small CPU one here; the paper's setting is the Options defaults)
   setting: train/configs/cpu_small.yaml

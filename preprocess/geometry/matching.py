@@ -14,6 +14,7 @@ import torch
 
 from preprocess.geometry import ransac
 from preprocess.utils.conf import merge_conf
+from preprocess.utils.h5io import SNIPPET_LENGTH
 
 DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512)
 
@@ -61,7 +62,9 @@ def match_descriptors(
     return matches, ratios[ia].numpy().astype(np.float32)
 
 
-PAIR_CONF = dict(snippet_length=3, matching=DEFAULT_CONF, ransac=ransac.DEFAULT_CONF)  # the match stage's defaults
+PAIR_CONF = dict(
+    snippet_length=SNIPPET_LENGTH, matching=DEFAULT_CONF, ransac=ransac.DEFAULT_CONF
+)  # the match stage's defaults
 
 
 def resolve_pair_conf(conf: dict) -> dict:

@@ -33,6 +33,7 @@ properties:
       batch_size: {type: integer, minimum: 1, description: hypotheses scored at once}
       refit_iterations: {type: integer, minimum: 0}
       irls_steps: {type: integer, minimum: 0, description: Sampson-weighted reweightings per refit}
+      lm_iterations: {type: integer, minimum: 0, description: Levenberg-Marquardt steps on the Sampson error of the inliers}
       min_inliers: {type: integer, minimum: 8}
       min_inlier_ratio: {type: number, minimum: 0, maximum: 1, description: fewer inliers than this fraction of the matches - unverified}
       min_parallax_px: {type: number, minimum: 0, description: below this median displacement the pair is static}
@@ -64,6 +65,8 @@ properties:
           row_tolerance: {type: number, minimum: 0, description: max row difference of a rectified stereo match, px}
           min_disparity: {type: number, exclusiveMinimum: 0, description: px}
           ratio: {type: number, exclusiveMinimum: 0, maximum: 1}
+          max_depth: {type: number, exclusiveMinimum: 0, description: stereo points farther than this (metres) are dropped}
+          band_rows: {type: integer, minimum: 1, description: image rows matched per band (memory)}
   cache:
     type: object
     additionalProperties: false

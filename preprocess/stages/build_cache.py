@@ -33,7 +33,7 @@ from preprocess.utils.code_version import code_version
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
 
-DEFAULT_CONF = dict(height=128, width=416, snippet_length=3)
+DEFAULT_CONF = dict(height=128, width=416, snippet_length=h5io.SNIPPET_LENGTH)
 
 
 def resize_matrix(orig_size, size) -> np.ndarray:

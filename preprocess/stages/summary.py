@@ -3,6 +3,7 @@ matches of a few pairs and the inlier count along the sequence."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -121,10 +122,10 @@ def cli(argv=None):
     p.add_argument("--matches", type=Path, required=True, help="matches.h5")
     p.add_argument("--tsv", type=Path, required=True, help="summary table to write")
     p.add_argument("--png", type=Path, required=True, help="summary figure to write")
-    p.add_argument("--pairs", type=int, default=3, help="pairs to draw")
+    p.add_argument("--conf", default="{}", help="settings as JSON (keys of DEFAULT_CONF: pairs_to_draw)")
     a = p.parse_args(argv)
     main(
-        dict(pairs_to_draw=a.pairs),
+        json.loads(a.conf),
         manifest_path=a.manifest,
         dataset=a.dataset,
         sequence=a.sequence,

@@ -42,6 +42,9 @@ def pair_key(i: str, j: str) -> str:
     return f"{lo}/{hi}"
 
 
+SNIPPET_LENGTH = 3  # frames per training snippet by default: the target and one frame either side
+
+
 def snippet_pairs(frame_ids, snippet_length: int) -> list[tuple[str, str]]:
     """The unordered frame pairs a training snippet needs: each frame with the frames up to
     (snippet_length - 1) / 2 ahead (3 -> t+1, 5 -> t+1 and t+2), each pair once, in sequence order."""

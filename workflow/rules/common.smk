@@ -81,8 +81,21 @@ def sequence_sources(wildcards):
 # ---- geometry (geometry.smk)
 
 def matching_conf():
+    """The match stage's settings: config overrides only (preprocess.geometry.matching.PAIR_CONF holds the
+    defaults)."""
     m = dict(config["matching"])
-    return as_json(dict(snippet_length=m.pop("snippet_length"), matching=m, ransac=config["ransac"]))
+    conf = dict(matching=m, ransac=config["ransac"])
+    if "snippet_length" in m:
+        conf["snippet_length"] = m.pop("snippet_length")
+    return as_json(conf)
+
+
+def cache_conf():
+    """The cache stage's settings: config overrides, and the snippet length the matching was given."""
+    conf = dict(config["cache"])
+    if "snippet_length" in config["matching"]:
+        conf["snippet_length"] = config["matching"]["snippet_length"]
+    return as_json(conf)
 
 
 # ---- weak poses and caches (poses.smk)

@@ -69,7 +69,7 @@ rule matches_summary:
     params:
         py=PY,
         manifest=MANIFEST_PATH,
-        pairs=config["summary"]["pairs_to_draw"],
+        conf=as_json(config["summary"]),
         code=code_version("preprocess.stages.summary"),
     log:
         "logs/{dataset}/{sequence}/matches_summary.log",
@@ -83,5 +83,5 @@ rule matches_summary:
         logged(
             "{params.py} -m preprocess.stages.summary --manifest {params.manifest} --dataset {wildcards.dataset}"
             " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches}"
-            " --tsv {output.tsv} --png {output.png} --pairs {params.pairs}"
+            " --tsv {output.tsv} --png {output.png} --conf '{params.conf}'"
         )

@@ -45,7 +45,7 @@ rule build_cache:
     params:
         py=PY,
         manifest=MANIFEST_PATH,
-        conf=as_json(dict(config["cache"], snippet_length=config["matching"]["snippet_length"])),
+        conf=cache_conf(),
         code=code_version("preprocess.stages.build_cache"),
     log:
         "logs/{dataset}/{sequence}/build_cache.log",
