@@ -461,6 +461,7 @@ def load_model(weights_path, device="cpu") -> DepthPoseModel:
     model.decoder.load_state_dict(w["decoder"])
     if w["pose"] is not None:
         model.pose.load_state_dict(w["pose"])
+    model.image_size = w.get("image_size")  # (width, height) of the training caches; absent in older weights
     return model.to(device).eval()
 
 

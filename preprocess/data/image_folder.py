@@ -38,6 +38,16 @@ def undistorted_camera(K: np.ndarray, dist, size: tuple[int, int]) -> np.ndarray
     return newK
 
 
+def undistortion_maps(K: np.ndarray, dist, newK: np.ndarray, size: tuple[int, int]):
+    """OpenCV's pixel maps from the undistorted image (camera ``newK``, ``size`` (w, h)) into the distorted one."""
+    return cv2.initUndistortRectifyMap(K, np.asarray(dist, np.float64), None, newK, size, cv2.CV_32FC1)
+
+
+def undistort_image(img: np.ndarray, maps) -> np.ndarray:
+    """One image undistorted with ``undistortion_maps`` (bilinear; edge pixels replicated)."""
+    return cv2.remap(img, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def _list_frames(folder: Path) -> list[Path]:
     if not folder.is_dir():
         raise DataError(folder, "sequence folder not found")
@@ -110,7 +120,7 @@ def undistort_sequence(seq: Sequence, log=None) -> int:
     if not missing:
         return 0
     w, h = seq.image_size
-    map1, map2 = cv2.initUndistortRectifyMap(und["K"], und["dist"], None, seq.K, (w, h), cv2.CV_32FC1)
+    maps = undistortion_maps(und["K"], und["dist"], seq.K, (w, h))
     tmp = folder.with_name(folder.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -122,8 +132,7 @@ def undistort_sequence(seq: Sequence, log=None) -> int:
         img = read_image(src)
         if (img.shape[1], img.shape[0]) != (w, h):
             raise DataError(src, f"image is {img.shape[1]}x{img.shape[0]}, the sequence's first frame is {w}x{h}")
-        und_img = cv2.remap(img, map1, map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        if not cv2.imwrite(str(tmp / dst.name), und_img):
+        if not cv2.imwrite(str(tmp / dst.name), undistort_image(img, maps)):
             raise DataError(tmp / dst.name, "could not write the undistorted image")
     if folder.is_dir():
         shutil.rmtree(folder)

@@ -42,20 +42,21 @@ def list_images(path: Path) -> list[Path]:
     return files
 
 
-def network_input(path: Path, size: tuple[int, int]) -> torch.Tensor:
-    """(3, H, W) float32 RGB in [0, 1] at the training size (as the training cache stores frames)."""
-    img = read_image(path)
+def network_input(img: np.ndarray, size: tuple[int, int]) -> torch.Tensor:
+    """(3, H, W) float32 RGB in [0, 1] at the training size of an image as read (BGR or gray), resized as the
+    training cache stores frames."""
     small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
     rgb = np.repeat(small[..., None], 3, -1) if small.ndim == 2 else small[..., ::-1]
     return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div(255.0)
 
 
-def training_size(weights: dict, override: str | None) -> tuple[int, int]:
+def training_size(model, override: str | None) -> tuple[int, int]:
+    """(width, height) the networks run at: ``--size``, else the training size ``load_model`` read."""
     if override:
         w, h = (int(v) for v in override.lower().split("x"))
         return w, h
-    if "image_size" in weights:
-        return tuple(int(v) for v in weights["image_size"])
+    if getattr(model, "image_size", None) is not None:
+        return tuple(int(v) for v in model.image_size)
     raise SystemExit("error: these weights do not record their training size: give --size WIDTHxHEIGHT")
 
 
@@ -73,10 +74,11 @@ def predict_depth(model, files: list[Path], size, out: Path, device, batch: int 
     written = []
     for k in tqdm(range(0, len(files), batch), desc="depth", disable=None, mininterval=2.0):
         chunk = files[k : k + batch]
-        x = torch.stack([network_input(p, size) for p in chunk]).to(device)
+        images = [read_image(p) for p in chunk]
+        x = torch.stack([network_input(img, size) for img in images]).to(device)
         disp, _ = model.depth(x)
-        for p, d in zip(chunk, disp[:, 0].cpu().numpy()):
-            h, w = read_image(p).shape[:2]
+        for p, img, d in zip(chunk, images, disp[:, 0].cpu().numpy()):
+            h, w = img.shape[:2]
             full = cv2.resize(d, (w, h), interpolation=cv2.INTER_LINEAR)  # disparity resized, then inverted
             depth = disp_to_depth(torch.from_numpy(full), model.opts.min_depth, model.opts.max_depth).numpy()
             np.save(out / f"{p.stem}.npy", depth.astype(np.float32))
@@ -99,10 +101,9 @@ def main(argv=None):
     if not a.weights.is_file():
         raise DataError(a.weights, "weights file not found")
     device = pick_device(a.device)
-    weights = torch.load(a.weights, map_location="cpu", weights_only=False)
     model = load_model(a.weights, device)
     files = list_images(a.images)
-    written = predict_depth(model, files, training_size(weights, a.size), a.out, device, a.batch)
+    written = predict_depth(model, files, training_size(model, a.size), a.out, device, a.batch)
     print(f"{len(written)} depth maps written to {a.out}", file=sys.stderr)
 
 

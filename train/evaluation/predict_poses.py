@@ -18,18 +18,18 @@ import argparse
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
-from preprocess.data.image_folder import undistorted_camera
+from preprocess.data.datasets import read_image
+from preprocess.data.image_folder import intrinsics_matrix, undistort_image, undistorted_camera, undistortion_maps
 from preprocess.data.kitti import write_poses_file
 from preprocess.data.tum import write_tum
 from preprocess.utils.errors import DataError, cli_entry
 
 from ..trainer import load_model, pick_device
 from .evaluate import chain_snippets
-from .predict_depth import list_images, training_size
+from .predict_depth import list_images, network_input, training_size
 
 
 def _numbers(text: str, name: str, counts) -> np.ndarray:
@@ -42,24 +42,21 @@ def _numbers(text: str, name: str, counts) -> np.ndarray:
     return vals
 
 
-def frames_tensor(files, size, undistort=None) -> torch.Tensor:
-    """(N, 3, H, W) float32 RGB in [0, 1] at the training size, undistorted first when asked."""
-    from preprocess.data.datasets import read_image
-
-    out, first = [], None
+def frames_tensor(files, size, lens=None) -> torch.Tensor:
+    """(N, 3, H, W) float32 RGB in [0, 1] at the training size; with ``lens`` = (K, distortion) the frames are
+    undistorted first (the maps computed once, for the first frame's size, which every frame must have)."""
+    out, first, maps = [], None, None
     for p in files:
         img = read_image(p)
         if first is None:
             first = img.shape[:2]
+            if lens is not None:
+                K, dist = lens
+                size_wh = (img.shape[1], img.shape[0])
+                maps = undistortion_maps(K, dist, undistorted_camera(K, dist, size_wh), size_wh)
         elif img.shape[:2] != first:
             raise DataError(p, f"image is {img.shape[1]}x{img.shape[0]}, the first frame is {first[1]}x{first[0]}")
-        if undistort is not None:
-            img = cv2.remap(
-                img, *undistort(img.shape[1], img.shape[0]), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-            )
-        small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
-        rgb = np.repeat(small[..., None], 3, -1) if small.ndim == 2 else small[..., ::-1]
-        out.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div(255.0))
+        out.append(network_input(img if maps is None else undistort_image(img, maps), size))
     return torch.stack(out)
 
 
@@ -100,26 +97,20 @@ def main(argv=None):
         raise DataError(a.weights, "weights file not found")
     if not a.folder.is_dir():
         raise DataError(a.folder, "frame folder not found")
-    undistort = None
+    lens = None
     if a.distortion:
         if not a.intrinsics:
             raise SystemExit("error: --distortion needs --intrinsics fx,fy,cx,cy")
         fx, fy, cx, cy = _numbers(a.intrinsics, "intrinsics", (4,))
-        dist = _numbers(a.distortion, "distortion", (4, 5, 8, 12, 14))
-        K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-
-        def undistort(w, h):
-            newK = undistorted_camera(K, dist, (w, h))
-            return cv2.initUndistortRectifyMap(K, dist, None, newK, (w, h), cv2.CV_32FC1)
-
+        K = intrinsics_matrix(dict(fx=fx, fy=fy, cx=cx, cy=cy))
+        lens = (K, _numbers(a.distortion, "distortion", (4, 5, 8, 12, 14)))
     elif a.intrinsics:
         _numbers(a.intrinsics, "intrinsics", (4,))  # validated; the pose network itself does not take K
     device = pick_device(a.device)
-    weights = torch.load(a.weights, map_location="cpu", weights_only=False)
     model = load_model(a.weights, device)
     if model.pose is None:
         raise DataError(a.weights, f"variant {model.opts.variant} has no pose network (it trains with weak poses)")
-    frames = frames_tensor(list_images(a.folder), training_size(weights, a.size), undistort)
+    frames = frames_tensor(list_images(a.folder), training_size(model, a.size), lens)
     traj = predict_trajectory(model, frames, device)
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = a.out.with_name(a.out.name + ".tmp")
