@@ -120,3 +120,24 @@ def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf:
             root / "train_cache.h5",
         )
     return root, man
+
+
+def small_opts(cache, out, **kw):
+    """Options of a short CPU training on ``cache`` (ResNet-18, batch 2, 6 steps, lr 1e-3), ``kw`` overriding them."""
+    from train.options import Options
+
+    base = Options(variant=kw.pop("variant", "pairwise_matching")).apply_variant().to_dict()
+    base.update(
+        train_caches=[str(cache)],
+        num_layers=18,
+        batch_size=2,
+        max_steps=6,
+        log_every=1,
+        val_every=0,
+        checkpoint_every=3,
+        threads=2,
+        out_dir=str(out),
+        learning_rate=1e-3,
+    )
+    base.update(kw)
+    return Options.from_dict(base)

@@ -9,13 +9,12 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from helpers import REPO, synthetic_pipeline
+from helpers import REPO, small_opts, synthetic_pipeline
 
 from preprocess.data.kitti import read_poses_file
 from train.evaluation.evaluate import chain_snippets
 from train.evaluation.evaluate_trajectory import read_tum
 from train.evaluation.infer import predict
-from train.options import Options
 from train.trainer import load_model, train
 
 
@@ -29,18 +28,8 @@ def trained(tmp_path_factory):
         dict(seed=4, width=416, height=128, num_frames=6, moving_objects=False),
         cache_conf=dict(height=64, width=208),
     )
-    opts = Options(variant="pairwise_matching").apply_variant().to_dict()
-    opts.update(
-        train_caches=[str(root / "train_cache.h5")],
-        num_layers=18,
-        batch_size=2,
-        max_steps=2,
-        val_every=0,
-        checkpoint_every=2,
-        threads=2,
-        out_dir=str(root / "run"),
-    )
-    train(Options.from_dict(opts), log=lambda m: None)
+    opts = small_opts(root / "train_cache.h5", root / "run", max_steps=2, checkpoint_every=2, learning_rate=1e-4)
+    train(opts, log=lambda m: None)
     return root / "run" / "weights.pt", root / "data" / "sequences" / "00" / "image_2", root / "train_cache.h5"
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from helpers import REPO, synthetic_pipeline
+from helpers import REPO, small_opts, synthetic_pipeline
 
 from train import losses
 from train.data import SnippetDataset
@@ -31,24 +31,6 @@ def small_cache(tmp_path_factory):
         cache_conf=dict(height=64, width=208),
     )
     return root / "train_cache.h5"
-
-
-def small_opts(cache, out, **kw):
-    base = Options(variant=kw.pop("variant", "pairwise_matching")).apply_variant().to_dict()
-    base.update(
-        train_caches=[str(cache)],
-        num_layers=18,
-        batch_size=2,
-        max_steps=6,
-        log_every=1,
-        val_every=0,
-        checkpoint_every=3,
-        threads=2,
-        out_dir=str(out),
-        learning_rate=1e-3,
-    )
-    base.update(kw)
-    return Options.from_dict(base)
 
 
 def test_euler_round_trip_and_convention():
