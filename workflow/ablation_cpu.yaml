@@ -2,3 +2,7 @@
 # 300-step CPU setting: about 70 minutes on 2 free cores (15 trainings of about 4.3 min, and the data), estimated.
 train:
   setting: train/configs/cpu_ablation.yaml
+# seeds 1-3, not 0: the run of seed 0 would be named plain `pairwise_matching`, the folder of `all`'s 500-step run,
+# which this 300-step setting would then retrain and overwrite
+ablation:
+  seeds: [1, 2, 3]
