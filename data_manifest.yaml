@@ -35,13 +35,13 @@ datasets:
 #    splits:
 #      train: ["00", "01", "02", "03", "04", "05", "06", "07", "08"]
 #      test: ["09", "10"]
-#  kitti_raw:
+#  kitti_raw:                                # the Eigen depth split (README, "KITTI Eigen split")
 #    format: kitti_raw
 #    root: /data/kitti/raw                   # holds 2011_09_26/ ...
-#    sequences: ["2011_09_26_drive_0001_sync"]
+#    sequences: ["2011_09_26_drive_0001_sync", "2011_09_26_drive_0002_sync"]   # the drives to preprocess
 #    camera: image_02
 #    stereo_camera: image_03
-#    splits:
-#      train: ["2011_09_26_drive_0001_sync"]
-#    split_files:
-#      test: /data/kitti/splits/test_files_eigen.txt
+#    splits: {}                              # train: the sequences outside the test drives (2011_09_26_drive_0001_sync)
+#    split_files:                            # shipped lists (preprocess/data/splits/kitti/) or your own paths
+#      test: test_files_eigen.txt            # the 697 images `all` predicts and evaluates
+#      static: static_frames.txt             # frames where the car stands still: in no training snippet

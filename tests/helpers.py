@@ -141,3 +141,53 @@ def small_opts(cache, out, **kw):
     )
     base.update(kw)
     return Options.from_dict(base)
+
+
+# velodyne -> camera rotation of the KITTI rigs (x forward, y left, z up -> x right, y down, z forward)
+R_CAM_VELO = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+T_CAM_VELO = np.array([0.02, -0.08, -0.27])
+
+
+def make_raw_from_synthetic(root: Path, drives: dict[str, int], conf: dict, step: int = 3) -> Path:
+    """A KITTI raw folder (date 2011_09_26) whose drives are embedded sequences rendered with ``conf`` and the
+    seed given per drive: image_02 / image_03 (baseline 0.54 m), calib_cam_to_cam.txt (R_rect_00 = I),
+    calib_velo_to_cam.txt (``R_CAM_VELO``, ``T_CAM_VELO``) and a velodyne scan per frame made of the rendered
+    depth of every ``step``-th pixel, back-projected from that pixel's centre."""
+    from preprocess.data import synthetic
+    from preprocess.data.datasets import read_depth_png
+
+    date = root / "2011_09_26"
+    date.mkdir(parents=True, exist_ok=True)
+    K = None
+    for k, (drive, seed) in enumerate(drives.items()):
+        render = root / "_render" / str(k)
+        synthetic.generate_sequence(render, "00", dict(conf, seed=seed))
+        sd = render / "sequences" / "00"
+        K = synthetic.intrinsics(conf["width"], conf["height"])
+        vd = date / drive / "velodyne_points" / "data"
+        vd.mkdir(parents=True)
+        for src, cam in (("image_2", "image_02"), ("image_3", "image_03")):
+            (date / drive / cam / "data").mkdir(parents=True)
+            for p in sorted((sd / src).glob("*.png")):
+                (date / drive / cam / "data" / f"{int(p.stem):010d}.png").write_bytes(p.read_bytes())
+        for p in sorted((sd / "depth_2").glob("*.png")):
+            depth = read_depth_png(p)
+            v, u = np.mgrid[0 : depth.shape[0] : step, 0 : depth.shape[1] : step]
+            z = depth[v, u]
+            keep = z > 0
+            u, v, z = u[keep], v[keep], z[keep].astype(np.float64)
+            cam = np.linalg.solve(K, np.stack([u * z, v * z, z]))  # (3, N) in the camera (= rectified cam0)
+            velo = R_CAM_VELO.T @ (cam - T_CAM_VELO[:, None])
+            pts = np.c_[velo.T, np.full(len(z), 0.5)].astype(np.float32)
+            pts.tofile(vd / f"{int(p.stem):010d}.bin")
+    c2c = [
+        p_line("P_rect_00", K),
+        p_line("P_rect_02", K),
+        p_line("P_rect_03", K, -0.54),
+        "R_rect_00: 1 0 0 0 1 0 0 0 1",
+    ]
+    (date / "calib_cam_to_cam.txt").write_text("\n".join(c2c) + "\n")
+    (date / "calib_velo_to_cam.txt").write_text(
+        "R: " + " ".join(map(str, R_CAM_VELO.reshape(-1))) + "\nT: " + " ".join(map(str, T_CAM_VELO)) + "\n"
+    )
+    return root

@@ -157,7 +157,8 @@ def test_raw_reader_with_velodyne_and_oxts(tmp_path):
     d = s.depth(0)
     # velodyne (20, -1, 0.5) -> cam0 (1, -0.5, 20) -> cam2 adds t = (0.06, 0, 0): u = 700 * 1.06 / 20 + 320
     u, v = 700 * 1.06 / 20 + 320, 700 * -0.5 / 20 + 100
-    assert d[int(round(v)), int(round(u))] == pytest.approx(20.0)
+    # the published protocol's pixel: round(projection) - 1 (SfMLearner / monodepth2 generate_depth_map)
+    assert d[int(round(v)) - 1, int(round(u)) - 1] == pytest.approx(20.0)
     assert np.count_nonzero(d) == 1
     # OXTS: the IMU moves north (Mercator +y); with yaw 0 the IMU x axis points east, so the step is along
     # IMU +y = velodyne +y (left) = camera -x; 1e-5 deg of latitude is 1.113 m

@@ -319,3 +319,41 @@ def h5_complete(path):
             return True
     except Exception:
         return False
+
+
+def test_eigen_split_target_on_a_raw_fixture(workdir, tmp_path_factory):
+    """A KITTI raw manifest with split_files: the test drive is held out of training, the static frame's snippets
+    are not cached, and `all` predicts and evaluates the split's images (the report's Eigen-split table)."""
+    from helpers import make_raw_from_synthetic
+
+    wd = tmp_path_factory.mktemp("eigen")
+    copy_workdir(workdir, wd)
+    train_drive, test_drive = "2011_09_26_drive_0001_sync", "2011_09_26_drive_0002_sync"
+    make_raw_from_synthetic(wd / "raw", {train_drive: 3, test_drive: 4}, dict(width=416, height=128, num_frames=6))
+    (wd / "eigen.txt").write_text("".join(f"2011_09_26/{test_drive}/image_02/data/{k:010d}.png\n" for k in (1, 3, 4)))
+    (wd / "static.txt").write_text(f"2011_09_26 {train_drive} 0000000005\n")
+    entry = dict(
+        format="kitti_raw",
+        root="raw",
+        sequences=[train_drive, test_drive],
+        camera="image_02",
+        stereo_camera="image_03",
+        splits={},
+        split_files={"test": "eigen.txt", "static": "static.txt"},
+    )
+    (wd / "raw.yaml").write_text(yaml.safe_dump({"datasets": {"raw": entry}}))
+    args = ("--config", "manifest=raw.yaml", "--configfile", "tiny.yaml")
+    code, out = snakemake(wd, "--cores", "2", "all", *args)
+    assert code == 0, out[-3000:]
+    opts = yaml.safe_load((wd / "results/train/raw/pairwise_matching/options.yaml").read_text())
+    assert opts["train_caches"] == [f"results/raw/{train_drive}/train_cache.h5"]
+    with h5io.open_cache(wd / f"results/raw/{train_drive}/train_cache.h5", "train_cache") as f:
+        assert f["snippets"].shape[0] == 3  # of 4: the window around frame 5 holds the static frame
+    ev = json.loads((wd / "results/train/raw/pairwise_matching/split_eval/eigen.json").read_text())
+    assert ev["images"] == 3 and ev["trained"]["disparity_resized_cap80"]["images"] == 3
+    report = (wd / "results/report.md").read_text()
+    assert "## Depth on the test split files (KITTI Eigen split)" in report and "| eigen (3) |" in report
+    # editing the static list rebuilds that cache (the list is an input of the cache stage)
+    (wd / "static.txt").write_text(f"2011_09_26 {train_drive} 0000000004\n")
+    code, out = snakemake(wd, "-n", "all", *args)
+    assert code == 0 and planned(out).get("build_cache") == 2, out[-2000:]

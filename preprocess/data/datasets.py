@@ -216,6 +216,8 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
     files = [files_all[i] for i in keep]
     out = Sequence(dataset, drive, "kitti_raw", [p.stem for p in files], files, K, _image_size(files[0]))
     out.extra["P"] = P
+    if "static" in ds.get("split_files", {}):
+        out.extra["static_frames"] = parse_static_frames(ds["split_files"]["static"]).get(drive, set())
     if stereo:
         sdir = drive_dir / stereo / "data"
         spaths = [sdir / p.name for p in files]
@@ -242,9 +244,7 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
         if velo_dir.is_dir():
 
             def velo_depth(i, files=files):
-                pts = kitti.read_velodyne(velo_dir / (files[i].stem + ".bin"))
-                pts = pts[pts[:, 0] > 0]  # in front of the scanner, as the KITTI devkit does
-                return kitti.project_points_to_depth(kitti.velodyne_to_rect_cam0(pts, T_cam0_velo, R_rect), P, w, h)
+                return raw_velodyne_depth(velo_dir / (files[i].stem + ".bin"), T_cam0_velo, R_rect, P, (w, h))
 
             out.depth_loader = velo_depth
         i2v_path = date_dir / "calib_imu_to_velo.txt"
@@ -269,6 +269,32 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
             poses = T_w_imu @ np.linalg.inv(T_cam_imu)
             poses = np.linalg.inv(poses[0]) @ poses  # world = first camera
             out.poses = poses[list(keep)]
+    return out
+
+
+def raw_velodyne_depth(velo_path, T_cam0_velo, R_rect, P, size) -> np.ndarray:
+    """Ground-truth depth (H, W) of a KITTI raw image from its velodyne scan, as the published tables compute it:
+    points in front of the scanner (x >= 0), through R_rect @ T_cam0_velo into the rectified frame, projected
+    by the camera's P_rect onto pixel round(projection) - 1, the nearest point kept per pixel."""
+    pts = kitti.read_velodyne(velo_path)
+    pts = pts[pts[:, 0] >= 0]
+    cam = kitti.velodyne_to_rect_cam0(pts, T_cam0_velo, R_rect)
+    return kitti.project_points_to_depth(cam, P, size[0], size[1], pixel_offset=kitti.KITTI_PIXEL_OFFSET)
+
+
+def parse_static_frames(path) -> dict[str, set[str]]:
+    """SfMLearner's static-frame list (``DATE DRIVE FRAME`` lines) -> {drive: {frame id}}."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "static-frame list not found")
+    out: dict[str, set[str]] = {}
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != 3 or not _RAW_DRIVE.match(parts[1]) or not parts[2].isdigit():
+            raise DataError(path, f"line {lineno}: expected 'DATE DRIVE FRAME', got {line[:60]!r}")
+        out.setdefault(parts[1], set()).add(f"{int(parts[2]):010d}")
     return out
 
 
@@ -315,9 +341,8 @@ def load_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     raise DataError(dataset, f"unknown format {fmt!r}")
 
 
-def resolve_sequence(manifest_path, dataset: str, sequence: str) -> tuple[dict, Sequence]:
-    """The manifest entry of ``dataset`` and its loaded ``sequence``: the one way a stage goes from the manifest
-    to a sequence. An unknown dataset or sequence is a DataError naming the manifest."""
+def resolve_dataset(manifest_path, dataset: str) -> dict:
+    """The (validated, resolved) manifest entry of ``dataset``; an unknown one is a DataError naming the manifest."""
     from preprocess.data.manifest import load_manifest
 
     manifest = load_manifest(manifest_path)
@@ -325,7 +350,13 @@ def resolve_sequence(manifest_path, dataset: str, sequence: str) -> tuple[dict, 
         raise DataError(
             manifest_path, f"no dataset {dataset!r} in the manifest (it has: {', '.join(sorted(manifest['datasets']))})"
         )
-    ds = manifest["datasets"][dataset]
+    return manifest["datasets"][dataset]
+
+
+def resolve_sequence(manifest_path, dataset: str, sequence: str) -> tuple[dict, Sequence]:
+    """The manifest entry of ``dataset`` and its loaded ``sequence``: the one way a stage goes from the manifest
+    to a sequence. An unknown dataset or sequence is a DataError naming the manifest."""
+    ds = resolve_dataset(manifest_path, dataset)
     if sequence not in ds["sequences"]:
         raise DataError(
             manifest_path, f"datasets.{dataset}: no sequence {sequence!r} (it has: {', '.join(ds['sequences'])})"

@@ -131,19 +131,28 @@ def read_velodyne(path) -> np.ndarray:
     return data.reshape(-1, 4)
 
 
-def project_points_to_depth(points_cam: np.ndarray, P: np.ndarray, width: int, height: int) -> np.ndarray:
+# The pixel a velodyne point lands on in the published KITTI depth protocol: round(projection) - 1, as
+# SfMLearner's and monodepth2's generate_depth_map write it (the Eigen-split ground truth of every published table)
+KITTI_PIXEL_OFFSET = -1
+
+
+def project_points_to_depth(
+    points_cam: np.ndarray, P: np.ndarray, width: int, height: int, pixel_offset: int = 0
+) -> np.ndarray:
     """Sparse depth map (H, W) float32 in metres from 3D points in the rectified reference frame.
 
-    ``P`` is the 3x4 rectified projection of the target camera. A point lands on the pixel nearest to its
-    projection; where several land on one pixel the nearest is kept; 0 means no depth.
+    ``P`` is the 3x4 rectified projection of the target camera; the depth is the third coordinate of P X. A
+    point lands on the pixel round(projection) + ``pixel_offset`` (0: the nearest pixel centre;
+    ``KITTI_PIXEL_OFFSET``: the published protocol); points behind the camera or outside the image are dropped;
+    where several land on one pixel the nearest is kept; 0 means no depth.
     """
     pts = np.asarray(points_cam, dtype=np.float64)
     hom = np.hstack([pts[:, :3], np.ones((len(pts), 1))]) @ np.asarray(P).reshape(3, 4).T
     z = hom[:, 2]
     front = z > 1e-3
     hom, z = hom[front], z[front]
-    u = np.round(hom[:, 0] / z).astype(np.int64)
-    v = np.round(hom[:, 1] / z).astype(np.int64)
+    u = np.round(hom[:, 0] / z).astype(np.int64) + pixel_offset
+    v = np.round(hom[:, 1] / z).astype(np.int64) + pixel_offset
     inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
     u, v, z = u[inside], v[inside], z[inside]
     depth = np.full(height * width, np.inf)

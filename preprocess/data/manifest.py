@@ -1,7 +1,8 @@
 """Load and validate ``data_manifest.yaml`` (schema: ``preprocess/schemas/manifest.schema.yaml``, package data).
 
 Errors name the manifest file, the key path (``datasets.kitti.format``) and the problem.
-Relative ``root`` and ``split_files`` paths are resolved against the manifest's directory.
+Relative ``root`` and ``split_files`` paths are resolved against the manifest's directory; a split file that is
+not there may name one of the lists shipped in ``preprocess/data/splits/kitti/``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import yaml
 from preprocess.utils.errors import DataError
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "manifest.schema.yaml"
+# split lists shipped with the project (KITTI Eigen split, from SfmLearner-Pytorch, MIT: README.md there)
+SHIPPED_SPLITS = Path(__file__).resolve().parent / "splits" / "kitti"
 
 
 def _key_path(error: jsonschema.ValidationError) -> str:
@@ -58,6 +61,8 @@ def validate_manifest(data, path="manifest") -> dict:
         seqs = ds["sequences"]
         if len(set(seqs)) != len(seqs):
             raise DataError(path, f"invalid manifest: {where}.sequences: a sequence is listed twice")
+        if not ds["splits"] and "test" not in ds.get("split_files", {}):
+            raise DataError(path, f"invalid manifest: {where}.splits: name at least one of train, val, test")
         for split, members in ds["splits"].items():
             unknown = [s for s in members if s not in seqs]
             if unknown:
@@ -91,10 +96,46 @@ def validate_manifest(data, path="manifest") -> dict:
             raise DataError(path, f"invalid manifest: {where}.stereo_camera: must differ from camera")
         ds["root"] = str((base / ds["root"]).resolve()) if not Path(ds["root"]).is_absolute() else ds["root"]
         for split, f in ds.get("split_files", {}).items():
-            ds["split_files"][split] = str((base / f).resolve())
+            ds["split_files"][split] = str(resolve_split_file(f, base, path, f"{where}.split_files.{split}"))
+        if "test" in ds.get("split_files", {}):
+            _hold_out_test_drives(ds, where, path)
         if ds["format"] != "synthetic" and not Path(ds["root"]).is_dir():
             raise DataError(path, f"{where}.root: dataset root {ds['root']} does not exist or is not a folder")
     return out
+
+
+def resolve_split_file(name, base: Path, manifest_path, where: str) -> Path:
+    """A split file named in a manifest: a path (relative ones against the manifest's folder ``base``), else a
+    list the project ships (``preprocess/data/splits/kitti/``, e.g. ``test_files_eigen.txt``)."""
+    p = Path(name) if Path(name).is_absolute() else base / name
+    if p.is_file():
+        return p.resolve()
+    shipped = SHIPPED_SPLITS / name
+    if not Path(name).is_absolute() and shipped.is_file():
+        return shipped
+    raise DataError(
+        manifest_path,
+        f"invalid manifest: {where}: {p} not found, and {name!r} is not one of the shipped lists "
+        f"({', '.join(sorted(q.name for q in SHIPPED_SPLITS.glob('*.txt')))})",
+    )
+
+
+def _hold_out_test_drives(ds: dict, where: str, manifest_path) -> None:
+    """With ``split_files.test``, no drive holding a test image trains: ``splits.train`` defaults to the
+    sequences outside those drives, and a given one that names such a drive is an error."""
+    from preprocess.data.datasets import parse_split_file
+
+    test_drives = {drive for drive, _, _ in parse_split_file(ds["split_files"]["test"])}
+    if "train" not in ds["splits"]:
+        ds["splits"]["train"] = [s for s in ds["sequences"] if s not in test_drives]
+        return
+    held = sorted(set(ds["splits"]["train"]) & test_drives)
+    if held:
+        raise DataError(
+            manifest_path,
+            f"invalid manifest: {where}.splits.train: {held} hold test images of split_files.test "
+            f"({ds['split_files']['test']}): a test drive must not train",
+        )
 
 
 def load_manifest(path) -> dict:

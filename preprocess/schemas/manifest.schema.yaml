@@ -60,7 +60,7 @@ $defs:
       splits:
         type: object
         additionalProperties: false
-        minProperties: 1
+        description: sequences of each split; with split_files.test, train defaults to the sequences outside the test drives
         properties:
           train: {$ref: "#/$defs/seqlist"}
           val: {$ref: "#/$defs/seqlist"}
@@ -68,11 +68,20 @@ $defs:
       split_files:
         type: object
         additionalProperties: false
-        description: kitti_raw only - Eigen-style file lists (SfMLearner or monodepth2 line format)
+        description: >
+          kitti_raw only - split lists, each a path (relative to the manifest's folder) or the name of a list the
+          project ships in preprocess/data/splits/kitti/ (test_files_eigen.txt, static_frames.txt)
         properties:
-          train: {type: string}
-          val: {type: string}
-          test: {type: string}
+          test:
+            type: string
+            minLength: 1
+            description: >
+              images the workflow predicts and evaluates depth on (SfMLearner lines DATE/DRIVE/image_0N/data/F.png
+              or monodepth2 lines DATE/DRIVE F l|r); their drives are held out of training
+          static:
+            type: string
+            minLength: 1
+            description: "frames where the car stands still ('DATE DRIVE FRAME' lines): no training snippet contains one"
       weak_pose_source:
         enum: [stereo, depth, mono]
         description: where the weak-pose stage takes 3D points from (default stereo if a stereo camera is given, else depth for synthetic, else mono)

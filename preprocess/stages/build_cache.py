@@ -70,6 +70,12 @@ def snippet_windows(n: int, length: int) -> list[list[int]]:
     return [list(range(t - half, t + half + 1)) for t in range(half, n - half)]
 
 
+def without_static_frames(windows: list[list[int]], frame_ids: list[str], static: set[str]) -> list[list[int]]:
+    """The snippets (lists of frame indices) none of whose frames is in ``static`` (frame ids where the car stands
+    still, e.g. SfMLearner's static_frames.txt for KITTI raw): a standing car gives no parallax to learn from."""
+    return [w for w in windows if not any(frame_ids[k] in static for k in w)]
+
+
 def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h5, out_h5) -> dict:
     from tqdm import tqdm
 
@@ -131,6 +137,9 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
                 for w in snippet_windows(n, L)
                 if all(verified.get(tuple(sorted((w[len(w) // 2], s))), False) for s in w if s != w[len(w) // 2])
             ]
+            unverified = len(snippet_windows(n, L)) - len(windows)
+            windows = without_static_frames(windows, seq.frame_ids, seq.extra.get("static_frames", set()))
+            static = len(snippet_windows(n, L)) - unverified - len(windows)
             f.create_dataset("snippets", data=np.array(windows, np.int32).reshape(-1, L))
             f.create_dataset("weak_absolute", data=fw["absolute"][()])
             f.create_dataset("weak_valid", data=fw["valid"][()])
@@ -142,9 +151,9 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
                     depth[k] = resize_depth(seq.depth(k), size).astype(np.float16)
             f.attrs["num_snippets"] = len(windows)
             f.attrs["snippet_length"] = L
-    dropped = len(snippet_windows(n, L)) - len(windows)
     log.info(
-        "%s/%s: cache of %d frames at %dx%d, %d snippets of %d (%d dropped: unverified pairs), %d matches -> %s",
+        "%s/%s: cache of %d frames at %dx%d, %d snippets of %d (dropped: %d with unverified pairs, %d with a "
+        "static frame), %d matches -> %s",
         dataset,
         sequence,
         n,
@@ -152,11 +161,14 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
         size[1],
         len(windows),
         L,
-        dropped,
+        unverified,
+        static,
         offsets[-1],
         out_h5,
     )
-    return dict(frames=n, snippets=len(windows), dropped=dropped, matches=offsets[-1])
+    return dict(
+        frames=n, snippets=len(windows), dropped=unverified + static, dropped_static=static, matches=offsets[-1]
+    )
 
 
 @cli_entry

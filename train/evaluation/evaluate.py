@@ -43,9 +43,11 @@ from preprocess.utils.h5io import open_cache
 def depth_metrics(
     pred: np.ndarray, gt: np.ndarray, cap: float = 80.0, min_depth: float = 1e-3, garg_crop: bool = False
 ) -> dict:
-    """pred, gt (N, H, W) metres (pred in any scale). Returns the mean of each metric and the image count."""
+    """pred, gt (N, H, W) metres (pred in any scale), or lists of (H_i, W_i) pairs where sizes differ between
+    images. Returns the mean over images of each metric and the image count."""
     rows = []
-    for p, g in zip(pred.astype(np.float64), gt.astype(np.float64)):
+    for p, g in zip(pred, gt):
+        p, g = np.asarray(p, np.float64), np.asarray(g, np.float64)
         mask = (g > min_depth) & (g < cap)
         if garg_crop:
             h, w = g.shape
@@ -101,7 +103,7 @@ def border_interior_abs_rel(
 
 def constant_depth_metrics(gt: np.ndarray, cap: float = 80.0, garg_crop: bool = False) -> dict:
     """The reference a depth network must beat: one constant depth per image, median-scaled."""
-    return depth_metrics(np.ones_like(gt, dtype=np.float32), gt, cap=cap, garg_crop=garg_crop)
+    return depth_metrics([np.ones_like(g, dtype=np.float32) for g in gt], gt, cap=cap, garg_crop=garg_crop)
 
 
 def resize_prediction(depth: np.ndarray, size, protocol: str) -> np.ndarray:

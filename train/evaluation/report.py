@@ -105,7 +105,9 @@ def mean_depth(ev: dict, which: str, key) -> dict | None:
 
 
 def depth_protocol(m: dict) -> str:
-    if "resize" in m:
+    if m.get("resolution") == "native":
+        where = "each image's own size" + ("" if m.get("resize") == "constant" else f", {m['resize']} resized")
+    elif "resize" in m:
         where = f"full resolution {m['resolution']}, {m['resize']} resized"
     elif "resolution" in m:
         where = f"full resolution {m['resolution']}"
@@ -180,6 +182,33 @@ def border_table(runs, evals) -> list[str]:
         border = sum(b["border_abs_rel"] * w for b, w in parts) / n
         interior = sum(b["interior_abs_rel"] * w for b, w in parts) / n
         lines.append(f"| {r['run']} | {r['dataset']} | {parts[0][0]['border_px']} | {border:.3f} | {interior:.3f} |")
+    return lines
+
+
+def split_depth_table(runs, split_evals) -> list[str]:
+    """Depth on the test split files (``split_eval/*.json``: the KITTI Eigen split), every protocol: each run,
+    its initial networks and the constant depth."""
+    lines = [
+        "| run | dataset | split (images) | protocol | steps | device | " + " | ".join(c for _, c in DEPTH_COLS) + " |",
+        "|" + "---|" * (6 + len(DEPTH_COLS)),
+    ]
+
+    def row(name, r, ev, m, steps, device):
+        lines.append(
+            f"| {name} | {r['dataset']} | {ev['split_name']} ({ev['images']}) | {depth_protocol(m)} | {steps} | "
+            f"{device} | " + " | ".join(f"{m[c]:.3f}" for c, _ in DEPTH_COLS) + " |"
+        )
+
+    for r in runs:
+        for ev in split_evals[r["path"]].values():
+            for key, m in ev["trained"].items():
+                row(r["run"], r, ev, m, r["steps"], r["device"])
+            for key, m in ev["untrained"].items():
+                row(f"{r['run']} {INITIAL}", r, ev, m, 0, "-")
+    for dataset, r in first_run_per_dataset(runs).items():
+        for ev in split_evals[r["path"]].values():
+            for m in ev["constant_depth"].values():
+                row(CONSTANT_DEPTH, r, ev, m, "-", "-")
     return lines
 
 
@@ -494,6 +523,19 @@ def save_figure(fig, path: Path) -> str:
     return path.name
 
 
+def placeholder_figure(path: Path, text: str) -> None:
+    """A figure that says why there is nothing to draw (the workflow expects every figure file)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 1.5))
+    ax.text(0.5, 0.5, text, ha="center", va="center", wrap=True)
+    ax.axis("off")
+    save_figure(fig, path)
+
+
 def align_sim3(est, gt):
     from preprocess.geometry.trajectory import align
 
@@ -537,6 +579,8 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if not caches:
+        return None
     seq, cache = next(iter(caches.items()))
     p = preds.get((run["path"], seq))
     if p is None:
@@ -565,13 +609,14 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
 
 def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None, ablation=False) -> str:
     runs = []
-    evals, preds = {}, {}
+    evals, preds, split_evals = {}, {}, {}
     for d in map(Path, run_dirs):
         info = run_info(d)
         info["path"] = str(d)
         runs.append(info)
         ds = info["dataset"]
         evals[str(d)] = {f"{ds}/{p.stem}": json.loads(p.read_text()) for p in sorted((d / "eval").glob("*.json"))}
+        split_evals[str(d)] = {p.stem: json.loads(p.read_text()) for p in sorted((d / "split_eval").glob("*.json"))}
         for p in sorted((d / "predictions").glob("*.npz")):
             preds[(str(d), f"{ds}/{p.stem}")] = dict(np.load(p))
     cache_by_seq = {seq_key(c): Path(c) for c in caches}
@@ -583,9 +628,14 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
     weak = [(weak_label(Path(w)), Path(w)) for w in weak_files]
     ext = {k: Path(v) for k, v in external.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
-    traj_png = trajectory_figure(runs, preds, weak, gt_by_seq, out.with_name(out.stem + "_trajectories.png"))
+    traj_path, depth_path = out.with_name(out.stem + "_trajectories.png"), out.with_name(out.stem + "_depth.png")
+    traj_png = trajectory_figure(runs, preds, weak, gt_by_seq, traj_path)
+    if traj_png is None:
+        placeholder_figure(traj_path, "No trajectory figure: no test sequence with ground-truth poses.")
     main_run = next((r for r in runs if r["run"] == default_run), runs[0] if runs else None)
-    depth_png = depth_figure(main_run, preds, cache_by_seq, out.with_name(out.stem + "_depth.png")) if runs else None
+    depth_png = depth_figure(main_run, preds, cache_by_seq, depth_path) if runs else None
+    if depth_png is None:
+        placeholder_figure(depth_path, "No depth figure: no predictions on a cached test sequence.")
     machine = f"{platform.machine()}, {os.cpu_count()} CPU cores, torch {torch.__version__}"
     lines = [
         f"# {title}",
@@ -597,8 +647,23 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         f'{INITIAL}" are the freshly initialised networks of the run (its options and seed), before any step.',
         "",
     ]
-    no_depth = datasets_without(runs, evals, lambda e: "depth" in e.get("trained", {}))
-    if runs and len(no_depth) == len({r["dataset"] for r in runs}):
+    split_sets = {r["dataset"] for r in runs if split_evals[r["path"]]}
+    if split_sets:
+        lines += [
+            "## Depth on the test split files (KITTI Eigen split)",
+            "",
+            "The published tables' protocol (`train/evaluation/evaluate_depth_split.py`): "
+            + next(ev for r in runs for ev in split_evals[r["path"]].values())["protocol"]
+            + ".",
+            "",
+        ]
+        lines += split_depth_table(runs, split_evals) + [""]
+    no_depth = [
+        d for d in datasets_without(runs, evals, lambda e: "depth" in e.get("trained", {})) if d not in split_sets
+    ]
+    if runs and not any(evals[r["path"]] for r in runs):
+        pass  # every dataset is evaluated on split files only (above): no test sequences
+    elif runs and len(no_depth) == len({r["dataset"] for r in runs}):
         lines += [
             "## Tables I-II: depth",
             "",
@@ -647,7 +712,9 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         "",
     ]
     no_pose = datasets_without(runs, evals, lambda e: "snippet_ate" in e.get("trained", {}))
-    if no_pose and len(no_pose) == len({r["dataset"] for r in runs}):
+    if runs and not any(evals[r["path"]] for r in runs):
+        lines += ["No test sequences (the test split files are depth-only): poses are not evaluated.", ""]
+    elif no_pose and len(no_pose) == len({r["dataset"] for r in runs}):
         lines += [f"No ground-truth poses in the test split of {', '.join(no_pose)}: poses are not evaluated.", ""]
     else:
         if no_pose:
@@ -680,7 +747,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="report .md to write (figures beside it)")
     p.add_argument("--runs", nargs="+", required=True, help="training run folders (results/train/DATASET/RUN)")
-    p.add_argument("--caches", nargs="+", required=True, help="train_cache.h5 of the test sequences")
+    p.add_argument("--caches", nargs="*", default=[], help="train_cache.h5 of the test sequences")
     p.add_argument(
         "--weak",
         nargs="*",

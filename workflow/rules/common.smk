@@ -123,6 +123,12 @@ def stereo_features_arg(wildcards, input):
     return f"--stereo-features {input.stereo}" if "stereo" in input.keys() else ""
 
 
+def static_frames_file(wildcards):
+    """The static-frame list the cache stage reads (a change to it rebuilds the caches), or nothing."""
+    f = MANIFEST["datasets"][wildcards.dataset].get("split_files", {}).get("static")
+    return [f] if f else []
+
+
 # ---- training, evaluation and reports (train.smk)
 
 def split_caches(dataset, split):
@@ -143,12 +149,29 @@ def val_arg(wildcards, input):
 
 
 def test_sequences(dataset):
+    """The sequences whose poses (and cached depth) are evaluated: the test split, else val, else train; none
+    where a test split file is given without a test split of sequences (the file is then the test set)."""
     ds = MANIFEST["datasets"][dataset]
+    if ds.get("split_files", {}).get("test") and not ds["splits"].get("test"):
+        return []
     return ds["splits"].get("test") or ds["splits"].get("val") or ds["splits"]["train"]
 
 
+def split_name(dataset):
+    """The name of a dataset's test split file (test_files_eigen), or None where it has none."""
+    f = MANIFEST["datasets"][dataset].get("split_files", {}).get("test")
+    return Path(f).stem if f else None
+
+
+def split_evaluations(run):
+    """The depth evaluations on the datasets' test split files (the Eigen split of KITTI raw)."""
+    return [f"results/train/{d}/{run}/split_eval/{split_name(d)}.json" for d in DATASETS if trainable(d) and split_name(d)]
+
+
 def trained_evaluations(run):
-    return [f"results/train/{d}/{run}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)]
+    return [
+        f"results/train/{d}/{run}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)
+    ] + split_evaluations(run)
 
 
 VARIANT_NAMES = "|".join(VARIANTS)
@@ -197,6 +220,7 @@ ABLATION_DIR = f"results/ablation/{ABLATION_NAME}"
 TRAIN_CODE = code_version("train.trainer")
 PREDICT_CODE = code_version("train.evaluation.infer")
 EVAL_CODE = code_version("train.evaluation.evaluate")
+SPLIT_EVAL_CODE = code_version("train.evaluation.evaluate_depth_split")
 REPORT_CODE = code_version("train.evaluation.report")
 
 
@@ -209,6 +233,8 @@ def report_inputs(runs):
                 continue
             for run in runs:
                 out["evals"] += [f"results/train/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
+                if split_name(d):
+                    out["evals"].append(f"results/train/{d}/{run}/split_eval/{split_name(d)}.json")
                 out["weights"].append(f"results/train/{d}/{run}/weights.pt")  # the report reads steps and options
             out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
             out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]

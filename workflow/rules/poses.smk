@@ -40,6 +40,7 @@ rule build_cache:
         features="results/{dataset}/{sequence}/features.h5",
         matches="results/{dataset}/{sequence}/matches.h5",
         weak="results/{dataset}/{sequence}/weak_poses.h5",
+        static=static_frames_file,
     output:
         "results/{dataset}/{sequence}/train_cache.h5",
     params:

@@ -86,6 +86,32 @@ rule evaluate:
         )
 
 
+rule evaluate_split:
+    input:
+        weights="results/train/{dataset}/{run}/weights.pt",
+        split=lambda wildcards: MANIFEST["datasets"][wildcards.dataset]["split_files"]["test"],
+    output:
+        "results/train/{dataset}/{run}/split_eval/{split}.json",
+    params:
+        py=PY,
+        manifest=MANIFEST_PATH,
+        code=SPLIT_EVAL_CODE,
+        entry=dataset_entry,
+    log:
+        "logs/train/{dataset}/{run}/evaluate_split_{split}.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=30,
+    shell:
+        logged(
+            "{params.py} -m train.evaluation.evaluate_depth_split --weights {input.weights} --manifest {params.manifest}"
+            " --dataset {wildcards.dataset} --out {output} --threads {threads}"
+        )
+
+
 rule report:
     input:
         unpack(lambda wildcards: report_inputs(REPORTS[wildcards.report_dir]["runs"])(wildcards)),
