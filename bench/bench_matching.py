@@ -78,9 +78,9 @@ def plain_way(fa, fb):
     return xi, xj, F, mask.ravel().astype(bool), t1 - t0, t2 - t1
 
 
-def ours(fa, fb, key):
+def ours(fa, fb, key, precision="fp32"):
     t0 = time.perf_counter()
-    m, _ = match_descriptors(fa["descriptors"], fb["descriptors"])
+    m, _ = match_descriptors(fa["descriptors"], fb["descriptors"], precision=precision)
     t1 = time.perf_counter()
     xi, xj = fa["keypoints"][m[:, 0]].astype(np.float64), fb["keypoints"][m[:, 1]].astype(np.float64)
     r = ransac_fundamental(xi, xj, seed=pair_seed(0, key))
@@ -100,11 +100,16 @@ def run_dataset(name, seq, sift, pairs):
         t = time.perf_counter()
         feats.append(extract(sift, img))
         t_sift.append(time.perf_counter() - t)
-    rows = {"ours": [], "plain": []}
+    rows = {"ours": [], "ours bf16": [], "plain": []}
+    identical = True
     for k in range(pairs):
         T = relative_pose(seq.poses[k], seq.poses[k + 1])
+        m32 = match_descriptors(feats[k]["descriptors"], feats[k + 1]["descriptors"], precision="fp32")[0]
+        m16 = match_descriptors(feats[k]["descriptors"], feats[k + 1]["descriptors"], precision="bf16")[0]
+        identical &= np.array_equal(m32, m16)
         for label, fn in (
             ("ours", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}")),
+            ("ours bf16", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}", "bf16")),
             ("plain", lambda: plain_way(feats[k], feats[k + 1])),
         ):
             xi, xj, F, inl, tm, tv = fn()
@@ -117,6 +122,7 @@ def run_dataset(name, seq, sift, pairs):
         keypoints=kp,
         sift_ms=1e3 * np.median(t_sift),
         rows=rows,
+        identical=identical,
     )
 
 
@@ -211,7 +217,7 @@ def main():
     for r in results:
         med = {k: np.median(np.array(v), axis=0) for k, v in r["rows"].items()}
         base = med["plain"][0] + med["plain"][1]
-        for label in ("plain", "ours"):
+        for label in ("plain", "ours", "ours bf16"):
             tm, tv, rot, tdir, put, inl = med[label]
             flops = 2.0 * r["keypoints"] ** 2 * 130
             share = flops / tm / 1e9 / max(rate.values())
@@ -228,7 +234,11 @@ def main():
                 **{f"{k}_median": v.tolist() for k, v in med.items()},
             }
         )
-    print("\nGEMM share = descriptor-product FLOPs (2 x N x N x 130) / match time / best GEMM rate above.")
+    print("\nGEMM share = descriptor-product FLOPs (2 x N x N x 130) / match time / best float32 GEMM rate above.")
+    print(
+        "ours bf16: the product on bfloat16 units, candidates re-scored exactly; matches identical to ours: "
+        + ", ".join(f"{r['name']} {'yes' if r['identical'] else 'NO'}" for r in results)
+    )
     print("Peak RSS of the match stage: " + ", ".join(f"{n} frames {v:.0f} MB" for n, v in rss.items()))
     if a.json:
         a.json.write_text(json.dumps(figures, indent=1, default=float))

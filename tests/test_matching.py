@@ -58,3 +58,74 @@ def test_sift_on_real_frame():
     assert f["keypoints"][:, 0].max() < img.shape[1] and f["keypoints"][:, 1].max() < img.shape[0]
     g = extract(make_sift({}), img)
     np.testing.assert_array_equal(f["keypoints"], g["keypoints"])  # deterministic
+
+
+def assert_same_matching(da, db, **kw):
+    ref_m, ref_r = match_descriptors(da, db, precision="fp32", **kw)
+    got_m, got_r = match_descriptors(da, db, precision="bf16", **kw)
+    np.testing.assert_array_equal(got_m, ref_m)
+    np.testing.assert_array_equal(got_r, ref_r)
+    return len(ref_m)
+
+
+@pytest.mark.parametrize("mutual", [True, False])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bf16_matching_is_identical_to_fp32(seed, mutual):
+    """bfloat16 candidates, exact re-scoring: the same index pairs and ratios, bit for bit, on SIFT-like
+    descriptors, on near-duplicates (many candidates within the bfloat16 rounding of each other), and on
+    descriptors at the uint8 range's extremes."""
+    da, db = sift_descriptors(seed)
+    assert assert_same_matching(da, db, mutual=mutual, block_rows=256) > 500
+    rng = np.random.default_rng(seed)
+    near = np.clip(da[:300, None, :].astype(int) + rng.integers(-1, 2, (300, 8, 128)), 0, 255).reshape(-1, 128)
+    assert_same_matching(da[:400], near.astype(np.uint8), mutual=mutual, block_rows=64)
+    wide = rng.integers(0, 256, (700, 128)).astype(np.uint8)
+    assert_same_matching(wide, np.r_[wide[:300], rng.integers(0, 256, (400, 128)).astype(np.uint8)], mutual=mutual)
+
+
+@pytest.mark.parametrize("mutual", [True, False])
+def test_bf16_matching_exact_where_rounding_reorders_the_candidates(mutual):
+    """Bright descriptors (|a . b| ~ 5e6: one bfloat16 step is 32768) with 20 copies each at squared distances
+    1..20 apart: the bfloat16 order of the copies is noise, so the exact fallback must find the true nearest."""
+    rng = np.random.default_rng(5)
+    a = rng.integers(150, 256, (60, 128))
+    copies = []
+    for row in a:
+        for d in rng.permutation(20) + 1:
+            c = row.copy()
+            idx = rng.choice(128, d, replace=False)
+            c[idx] += np.where(c[idx] < 255, 1, -1)  # d coordinates off by one: squared distance d
+            copies.append(c)
+    b = np.array(copies)[rng.permutation(len(copies))].astype(np.uint8)
+    assert assert_same_matching(a.astype(np.uint8), b, mutual=mutual, ratio=0.99) > 10
+    assert assert_same_matching(b, a.astype(np.uint8), mutual=mutual, ratio=0.99) > 10  # the columns' turn
+
+
+def test_bf16_matching_refuses_non_integer_descriptors():
+    with pytest.raises(ValueError, match="integer descriptors"):
+        match_descriptors(np.full((10, 128), 0.5, np.float32), np.ones((10, 128), np.float32), precision="bf16")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        match_descriptors(np.ones((10, 128), np.uint8), np.ones((10, 128), np.uint8), precision="fp16")
+
+
+@needs_kitti_sample
+def test_bf16_matching_identical_on_real_frames():
+    sift = make_sift({})
+    frames = [
+        cv2.imread(str(KITTI_SAMPLE / "sequences" / "07" / "image_0" / f"{t:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        for t in (10, 11, 13)
+    ]
+    feats = [extract(sift, im)["descriptors"] for im in frames]
+    assert min(assert_same_matching(feats[0], f) for f in feats[1:]) > 500
+
+
+def test_bf16_matching_identical_on_embedded_frames(tmp_path):
+    from preprocess.data import synthetic
+
+    synthetic.generate_sequence(tmp_path, "00", dict(seed=2, width=832, height=256, num_frames=3))
+    sift = make_sift({})
+    feats = [
+        extract(sift, cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))["descriptors"]
+        for p in sorted((tmp_path / "sequences" / "00" / "image_2").glob("*.png"))
+    ]
+    assert min(assert_same_matching(feats[0], f) for f in feats[1:]) > 200

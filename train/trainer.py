@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from preprocess.utils.code_version import code_version
+from preprocess.utils.hardware import cpu_has_bf16
 
 from . import distributed
 from .data import Augment, SnippetDataset
@@ -52,11 +53,7 @@ def resolve_precision(name: str, device: torch.device) -> str:
         return name
     if device.type == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return "fp32"
-    return "bf16" if ("amx_bf16" in flags or "avx512_bf16" in flags) else "fp32"
+    return "bf16" if cpu_has_bf16() else "fp32"
 
 
 def parameter_groups(model: DepthPoseModel, opts: Options) -> list[dict]:
