@@ -34,21 +34,35 @@ from train.trainer import load_model, resolve_precision, train  # noqa: E402
 
 def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     """Median rotation angle (deg) of the predicted and ground-truth target-to-source motions, and of their
-    difference: whether the pose network has learned the turns."""
+    difference, and the correlation of predicted and true yaw over the pairs: whether the pose network has
+    learned the turns (a network that learned only a turn direction per source slot, because its training
+    sequences all turn one way, scores a negative correlation on a sequence turning the other way)."""
     from preprocess.geometry.two_view import rotation_angle_deg
 
     if "poses" not in pred:
         return {}
     sn = pred["snippets"]
     mid = sn.shape[1] // 2
-    pa, ga, err = [], [], []
+    pa, ga, err, py, gy = [], [], [], [], []
     for P, idx in zip(pred["poses"], sn):
         for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
             G = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
             pa.append(rotation_angle_deg(P[k][:3, :3]))
             ga.append(rotation_angle_deg(G[:3, :3]))
             err.append(rotation_angle_deg(P[k][:3, :3] @ G[:3, :3].T))
-    return dict(rot_pred=float(np.median(pa)), rot_gt=float(np.median(ga)), rot_err=float(np.median(err)))
+            py.append(yaw_deg(P[k][:3, :3]))
+            gy.append(yaw_deg(G[:3, :3]))
+    return dict(
+        rot_pred=float(np.median(pa)),
+        rot_gt=float(np.median(ga)),
+        rot_err=float(np.median(err)),
+        yaw_corr=float(np.corrcoef(py, gy)[0, 1]) if np.std(py) > 0 else 0.0,
+    )
+
+
+def yaw_deg(R: np.ndarray) -> float:
+    """Rotation about the camera's y axis (down), degrees: the turn of a driving camera."""
+    return float(np.degrees(np.arctan2(R[0, 2], R[2, 2])))
 
 
 def constant_forward_snippets(snippets: np.ndarray) -> np.ndarray:
@@ -79,7 +93,7 @@ def row(name, steps, seconds, m, rot=None):
 
 def fmt(r):
     cells = [f"{r['name']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
-    for k in ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median", "rot_pred", "rot_err"):
+    for k in ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median", "rot_pred", "rot_err", "yaw_corr"):
         v = r.get(k)
         cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
     return " ".join(cells)
@@ -111,6 +125,7 @@ def main(argv=None):
             ("full_med_m", 10),
             ("rot_deg", 10),
             ("rot_err_deg", 10),
+            ("yaw_corr", 10),
         )
     )
     print(header, flush=True)
