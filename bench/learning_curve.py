@@ -34,29 +34,31 @@ from train.trainer import load_model, resolve_precision, train  # noqa: E402
 
 def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     """Median rotation angle (deg) of the predicted and ground-truth target-to-source motions, and of their
-    difference, and the correlation of predicted and true yaw over the pairs: whether the pose network has
-    learned the turns (a network that learned only a turn direction per source slot, because its training
-    sequences all turn one way, scores a negative correlation on a sequence turning the other way)."""
+    difference, and the correlation of predicted and true yaw over the snippets, within each source slot and
+    averaged over the slots: whether the pose network follows the turns. (Pooled over the slots, the
+    correlation only measures a per-slot offset: the freshly initialised networks score -0.67 on 03 that way,
+    because the true yaw of the t-1 and t+1 sources have opposite signs on a sequence that turns one way.)"""
     from preprocess.geometry.two_view import rotation_angle_deg
 
     if "poses" not in pred:
         return {}
     sn = pred["snippets"]
     mid = sn.shape[1] // 2
-    pa, ga, err, py, gy = [], [], [], [], []
+    pa, ga, err, py, gy = [], [], [], {}, {}
     for P, idx in zip(pred["poses"], sn):
         for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
             G = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
             pa.append(rotation_angle_deg(P[k][:3, :3]))
             ga.append(rotation_angle_deg(G[:3, :3]))
             err.append(rotation_angle_deg(P[k][:3, :3] @ G[:3, :3].T))
-            py.append(yaw_deg(P[k][:3, :3]))
-            gy.append(yaw_deg(G[:3, :3]))
+            py.setdefault(k, []).append(yaw_deg(P[k][:3, :3]))
+            gy.setdefault(k, []).append(yaw_deg(G[:3, :3]))
+    corr = [np.corrcoef(py[k], gy[k])[0, 1] if np.std(py[k]) > 0 else 0.0 for k in py]
     return dict(
         rot_pred=float(np.median(pa)),
         rot_gt=float(np.median(ga)),
         rot_err=float(np.median(err)),
-        yaw_corr=float(np.corrcoef(py, gy)[0, 1]) if np.std(py) > 0 else 0.0,
+        yaw_corr=float(np.mean(corr)),
     )
 
 

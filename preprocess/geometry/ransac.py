@@ -265,12 +265,17 @@ def _signed_sampson(F, xi, xj, with_jacobian=False):
     return r, J
 
 
+# Levenberg-Marquardt stops once a step lowers the summed squared Sampson distance by less than this fraction
+LM_RELATIVE_GAIN = 1e-6
+
+
 def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
     """Minimise the summed squared Sampson distance (pixels) of the correspondences over rank-2 matrices.
 
     Parameterisation: F = Tj^T U diag(1, s, 0) V^T Ti with U, V rotations and Ti, Tj the Hartley
     normalizations (7 degrees of freedom, rank 2 by construction; the normalization only conditions the
-    parameters, the residuals are pixel Sampson distances). Levenberg-Marquardt, numerical Jacobian.
+    parameters, the residuals are pixel Sampson distances). Levenberg-Marquardt (analytic dr/dF, central
+    differences for dF/dp), stopped after ``iterations`` or once a step gains less than ``LM_RELATIVE_GAIN``.
     Returns the refined F (unit norm); the input if no step lowered the cost.
     """
     Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
@@ -310,12 +315,13 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
             step = np.linalg.solve(Hm + lam * np.diag(np.diag(Hm) + 1e-12), -g)
             r_new = residuals(p + step)
             if r_new @ r_new < cost:
+                gain = cost - r_new @ r_new
                 p, r, cost = p + step, r_new, r_new @ r_new
                 lam = max(lam / 10, 1e-12)
                 break
             lam *= 10
         else:
             break  # no step lowered the cost: converged
-        if np.linalg.norm(step) < 1e-10:
-            break
+        if np.linalg.norm(step) < 1e-10 or gain <= LM_RELATIVE_GAIN * cost:
+            break  # converged: the last step lowered the cost by a negligible fraction
     return _unit(build(p))
