@@ -9,7 +9,9 @@ equals b's column minimum (exact ties would pass both ways; they do not occur wi
 SIFT descriptors are integers 0..255, so every squared distance is an integer below 2^24 and the float32
 GEMM is exact. ``precision="bf16"`` (``auto`` on CPUs with bfloat16 matrix units) runs the product on those
 units instead: uint8 values are exact in bfloat16 and the products are summed in float32, but each dot product
-comes out rounded to bfloat16 (8 significant bits). Those approximate distances only choose candidates: the
+comes out rounded to bfloat16 (8 significant bits); measured slower than float32 here so far (the per-column
+candidates and the gathers cost more than the product saves), so fp32 is the default. Those approximate
+distances only choose candidates: the
 ``CANDIDATES`` nearest per row and per column are re-scored exactly in float32, and a row or column is accepted
 only if its first non-candidate, lowered by a bound on the rounding error, cannot beat the exact second-best
 (row) or minimum (column); the few that fail are computed exactly. The matches, ratios and mutual checks are
@@ -25,7 +27,8 @@ from preprocess.geometry import ransac
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.h5io import SNIPPET_LENGTH
 
-DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512, precision="auto")
+# precision fp32 by default: the bf16 path is exact but measured slower (README, "Matching speed and accuracy")
+DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512, precision="fp32")
 PRECISIONS = ("auto", "fp32", "bf16")
 CANDIDATES = 4  # approximate nearest neighbours re-scored exactly, per row and per column (bf16 path)
 # bound on the relative error of a bfloat16-rounded dot product (round to nearest: 2^-8; twice that, for margin)

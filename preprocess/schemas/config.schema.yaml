@@ -23,7 +23,7 @@ properties:
       ratio: {type: number, exclusiveMinimum: 0, maximum: 1, description: Lowe's ratio of best to second-best distance}
       mutual: {type: boolean, description: keep only mutual nearest neighbours}
       block_rows: {type: integer, minimum: 64, description: descriptor rows per distance block (memory)}
-      precision: {enum: [auto, fp32, bf16], description: "descriptor product: bf16 on bfloat16 matrix units (auto where the CPU has them), re-scored exactly: the same matches as fp32"}
+      precision: {enum: [auto, fp32, bf16], description: "descriptor product: fp32 (default), or bf16 on bfloat16 matrix units (auto: where the CPU has them), re-scored exactly: the same matches as fp32, slower so far"}
   ransac:
     type: object
     additionalProperties: false
