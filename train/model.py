@@ -33,6 +33,7 @@ class DepthPoseModel(nn.Module):
     def __init__(self, opts: Options, num_sources: int = 2):
         super().__init__()
         self.opts = opts
+        self.num_sources = num_sources
         self.encoder = ResnetEncoder(opts.num_layers)
         self.decoder = DepthDecoder(self.encoder.num_ch_enc)
         self.decoder.init_depth(opts.init_depth, opts.min_depth, opts.max_depth)

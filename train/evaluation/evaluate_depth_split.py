@@ -28,7 +28,6 @@ from preprocess.data.datasets import parse_split_file, raw_velodyne_depth, read_
 from preprocess.utils.errors import DataError, cli_entry
 
 from ..model import DepthPoseModel
-from ..options import Options
 from ..trainer import load_model
 from .evaluate import constant_depth_metrics, depth_metrics, resize_prediction
 from .predict_depth import network_input, training_size
@@ -82,19 +81,23 @@ def ground_truth(item: dict, calib_cache: dict, size) -> np.ndarray:
 
 
 @torch.no_grad()
-def predict_split(model, items, size, device, batch: int = 8) -> list[np.ndarray]:
-    """Depth (training resolution, the network's units) of every split image."""
+def predict_split(models: dict, items, size, device, batch: int = 8) -> tuple[dict, list]:
+    """Depth (training resolution, the network's units) of every split image under each of ``models`` (name ->
+    networks), each image read once; also the images' (width, height)."""
     from tqdm import tqdm
 
     from ..networks import disp_to_depth
 
-    out = []
+    out, sizes = {name: [] for name in models}, []
     for k in tqdm(range(0, len(items), batch), desc="split depth", disable=None, mininterval=2.0):
-        x = torch.stack([network_input(read_image(it["image"]), size) for it in items[k : k + batch]]).to(device)
-        disp, _ = model.depth(x)
-        depth = disp_to_depth(disp[:, 0].float(), model.opts.min_depth, model.opts.max_depth)
-        out += list(depth.cpu().numpy())
-    return out
+        images = [read_image(it["image"]) for it in items[k : k + batch]]
+        sizes += [(img.shape[1], img.shape[0]) for img in images]
+        x = torch.stack([network_input(img, size) for img in images]).to(device)
+        for name, model in models.items():
+            disp, _ = model.depth(x)
+            depth = disp_to_depth(disp[:, 0].float(), model.opts.min_depth, model.opts.max_depth)
+            out[name] += list(depth.cpu().numpy())
+    return out, sizes
 
 
 def split_metrics(preds: list[np.ndarray], gts: list[np.ndarray]) -> dict:
@@ -115,15 +118,11 @@ def main(weights, manifest_path, dataset, out, device="cpu") -> dict:
     items = split_items(ds, split)
     model = load_model(weights, device)
     size = training_size(model, None)
-    w = torch.load(weights, map_location="cpu", weights_only=False)
-    opts = Options.from_dict(w["options"])
-    torch.manual_seed(opts.seed)
-    initial = DepthPoseModel(opts, w["num_sources"]).to(device).eval()
+    torch.manual_seed(model.opts.seed)  # the initial networks: the run's options and seed, as infer --untrained
+    initial = DepthPoseModel(model.opts, model.num_sources).to(device).eval()
+    preds, sizes = predict_split(dict(trained=model, untrained=initial), items, size, device)
     calib: dict = {}
-    gts = []
-    for it in items:
-        h, wd = read_image(it["image"], gray=True).shape
-        gts.append(ground_truth(it, calib, (wd, h)))
+    gts = [ground_truth(it, calib, wh) for it, wh in zip(items, sizes)]
     result = dict(
         split=str(split),
         split_name=Path(split).stem,
@@ -131,8 +130,8 @@ def main(weights, manifest_path, dataset, out, device="cpu") -> dict:
         images=len(items),
         drives=len({it["drive"] for it in items}),
         protocol=PROTOCOL_TEXT,
-        trained=split_metrics(predict_split(model, items, size, device), gts),
-        untrained=split_metrics(predict_split(initial, items, size, device), gts),
+        trained=split_metrics(preds["trained"], gts),
+        untrained=split_metrics(preds["untrained"], gts),
         constant_depth={
             f"cap{cap:.0f}": dict(
                 constant_depth_metrics(gts, cap, garg_crop=True), resolution="native", resize="constant"
