@@ -148,6 +148,25 @@ R_CAM_VELO = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
 T_CAM_VELO = np.array([0.02, -0.08, -0.27])
 
 
+RAW_TRAIN_DRIVE, RAW_TEST_DRIVE = "2011_09_26_drive_0001_sync", "2011_09_26_drive_0002_sync"
+
+
+def raw_entry(**kw):
+    """A kitti_raw manifest entry for a ``make_raw_from_synthetic`` folder ``raw`` with the two drives, the test
+    drive's images listed in ``test.txt``; ``kw`` overriding keys."""
+    d = dict(
+        format="kitti_raw",
+        root="raw",
+        sequences=[RAW_TRAIN_DRIVE, RAW_TEST_DRIVE],
+        camera="image_02",
+        stereo_camera="image_03",
+        splits={},
+        split_files={"test": "test.txt"},
+    )
+    d.update(kw)
+    return d
+
+
 def make_raw_from_synthetic(root: Path, drives: dict[str, int], conf: dict, step: int = 3) -> Path:
     """A KITTI raw folder (date 2011_09_26) whose drives are embedded sequences rendered with ``conf`` and the
     seed given per drive: image_02 / image_03 (baseline 0.54 m), calib_cam_to_cam.txt (R_rect_00 = I),

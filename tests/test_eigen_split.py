@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from helpers import make_raw_from_synthetic, small_opts, synthetic_pipeline
+from helpers import RAW_TEST_DRIVE, RAW_TRAIN_DRIVE, make_raw_from_synthetic, raw_entry, small_opts, synthetic_pipeline
 
 from preprocess.data import kitti
 from preprocess.data.datasets import load_sequence, parse_split_file, parse_static_frames, raw_velodyne_depth
@@ -15,7 +15,7 @@ from preprocess.data.manifest import SHIPPED_SPLITS, load_manifest
 from preprocess.stages.build_cache import without_static_frames
 from preprocess.utils.errors import DataError
 
-TRAIN_DRIVE, TEST_DRIVE = "2011_09_26_drive_0001_sync", "2011_09_26_drive_0002_sync"
+TRAIN_DRIVE, TEST_DRIVE = RAW_TRAIN_DRIVE, RAW_TEST_DRIVE
 
 
 def reference_depth_map(velo, P_rect, R_rect, T_velo_to_cam, width, height):
@@ -89,16 +89,7 @@ def test_shipped_split_files_and_licence():
 
 def raw_manifest(tmp_path, **entry):
     (tmp_path / "raw").mkdir(exist_ok=True)
-    ds = dict(
-        format="kitti_raw",
-        root="raw",
-        sequences=[TRAIN_DRIVE, TEST_DRIVE],
-        camera="image_02",
-        stereo_camera="image_03",
-        splits={},
-        split_files={"test": "test.txt"},
-    )
-    ds.update(entry)
+    ds = raw_entry(**entry)
     p = tmp_path / "m.yaml"
     p.write_text(yaml.safe_dump({"datasets": {"raw": ds}}))
     return p

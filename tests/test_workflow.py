@@ -324,23 +324,15 @@ def h5_complete(path):
 def test_eigen_split_target_on_a_raw_fixture(workdir, tmp_path_factory):
     """A KITTI raw manifest with split_files: the test drive is held out of training, the static frame's snippets
     are not cached, and `all` predicts and evaluates the split's images (the report's Eigen-split table)."""
-    from helpers import make_raw_from_synthetic
+    from helpers import RAW_TEST_DRIVE, RAW_TRAIN_DRIVE, make_raw_from_synthetic, raw_entry
 
     wd = tmp_path_factory.mktemp("eigen")
     copy_workdir(workdir, wd)
-    train_drive, test_drive = "2011_09_26_drive_0001_sync", "2011_09_26_drive_0002_sync"
+    train_drive, test_drive = RAW_TRAIN_DRIVE, RAW_TEST_DRIVE
     make_raw_from_synthetic(wd / "raw", {train_drive: 3, test_drive: 4}, dict(width=416, height=128, num_frames=6))
     (wd / "eigen.txt").write_text("".join(f"2011_09_26/{test_drive}/image_02/data/{k:010d}.png\n" for k in (1, 3, 4)))
     (wd / "static.txt").write_text(f"2011_09_26 {train_drive} 0000000005\n")
-    entry = dict(
-        format="kitti_raw",
-        root="raw",
-        sequences=[train_drive, test_drive],
-        camera="image_02",
-        stereo_camera="image_03",
-        splits={},
-        split_files={"test": "eigen.txt", "static": "static.txt"},
-    )
+    entry = raw_entry(split_files={"test": "eigen.txt", "static": "static.txt"})
     (wd / "raw.yaml").write_text(yaml.safe_dump({"datasets": {"raw": entry}}))
     args = ("--config", "manifest=raw.yaml", "--configfile", "tiny.yaml")
     code, out = snakemake(wd, "--cores", "2", "all", *args)
