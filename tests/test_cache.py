@@ -138,3 +138,59 @@ def test_flip_augmentation_keeps_geometry(cache):
             T = it["gt_pose"][s].double().numpy()
             m = it["matches"][s].double().numpy()
             assert np.median(sampson_distance(fundamental_from_pose(T[:3, :3], T[:3, 3], K), m[:, :2], m[:, 2:])) < 0.4
+
+
+def _photometric_error(item, s, pose):
+    """Mean |target - source warped with the ground-truth depth and ``pose``| over the pixels whose sample
+    reads source content (``source_valid``) and which have ground-truth depth."""
+    from train.geometry import inverse_warp
+
+    src = torch.cat([item["sources"][s], item["source_valid"][s]], 0)[None]
+    depth = item["depth"][None]
+    warped, valid = inverse_warp(src, depth.clamp(min=1e-3), pose[None], item["K"][None])
+    ok = (valid[0, 0] > 0) & (warped[0, 3] >= 1 - 1e-4) & (depth[0, 0] > 0)
+    return (warped[0, :3] - item["target"]).abs().mean(0)[ok].mean().item(), ok.float().mean().item()
+
+
+def test_yaw_augmentation_is_a_consistent_turn_of_the_source_camera(cache):
+    root, _ = cache
+    plain = SnippetDataset([root / "train_cache.h5"], seed=5)
+    turned = SnippetDataset([root / "train_cache.h5"], augment=Augment(yaw_deg=4.0), seed=5)
+    yaws = []
+    for k in range(4):
+        a, b = plain[k], turned[k]
+        assert torch.equal(a["target"], b["target"]) and torch.equal(
+            a["source_valid"], torch.ones_like(a["source_valid"])
+        )
+        K = b["K"].double().numpy()
+        for s in range(2):
+            dR = (b["gt_pose"][s] @ torch.linalg.inv(a["gt_pose"][s])).double().numpy()
+            yaw = np.degrees(np.arctan2(dR[0, 2], dR[2, 2]))
+            yaws.append(yaw)
+            # a pure turn about the camera's y axis, of at most 4 degrees, applied to the weak pose too
+            np.testing.assert_allclose(dR[:3, 3], 0, atol=1e-6)
+            np.testing.assert_allclose(dR[1, :3], [0, 1, 0], atol=1e-6)
+            Dw = (b["weak_pose"][s] @ torch.linalg.inv(a["weak_pose"][s])).double().numpy()
+            np.testing.assert_allclose(Dw, dR, atol=1e-5)
+            assert abs(yaw) <= 4.0
+            # the matches follow the turned camera: epipolar-consistent with the new pose
+            T = b["gt_pose"][s].double().numpy()
+            m = b["matches"][s].double().numpy()
+            assert np.median(sampson_distance(fundamental_from_pose(T[:3, :3], T[:3, 3], K), m[:, :2], m[:, 2:])) < 0.4
+            # the turned source explains the target with the turned pose as well as the recorded one does with
+            # the recorded pose, and far worse with the recorded pose (a wrong turn of the image or the pose)
+            e_plain, _ = _photometric_error(a, s, a["gt_pose"][s])
+            e_turned, kept = _photometric_error(b, s, b["gt_pose"][s])
+            e_wrong, _ = _photometric_error(b, s, a["gt_pose"][s])
+            assert e_turned < 1.25 * e_plain + 0.005, (e_plain, e_turned)
+            if abs(yaw) > 1.0:
+                assert e_wrong > 2 * e_turned, (e_turned, e_wrong)
+            # the band without content, on the row through the principal point: pixel x' of the turned camera
+            # shows the recorded pixel x = cx + f tan(atan((x' - cx) / f) - yaw), which must lie in [0, W - 1]
+            cover = b["source_valid"][s, 0].numpy() > 0
+            W, f, cx = cover.shape[1], K[0, 0], K[0, 2]
+            x_rec = cx + f * np.tan(np.arctan((np.arange(W) - cx) / f) - np.radians(yaw))
+            expected = np.count_nonzero((x_rec < 0) | (x_rec > W - 1))
+            assert abs(np.count_nonzero(~cover[int(round(K[1, 2]))]) - expected) <= 1, (expected, yaw)
+            assert kept > 0.5
+    assert len({round(y, 3) for y in yaws}) == len(yaws) and max(yaws) > 0 > min(yaws)

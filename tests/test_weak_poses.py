@@ -132,6 +132,52 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
     assert ev["fallbacks"]["skip_pair"] == 2
 
 
+def test_mono_vo_survives_a_black_frame_and_a_static_stretch(synth, tmp_path):
+    """mono (keyframe VO): frame 5 black, frames 8-10 one image (the car stands still for two pairs)."""
+    root, man = synth
+    data = tmp_path / "data"
+    import shutil
+
+    shutil.copytree(root / "data", data)
+    img_dir = data / "sequences/00/image_2"
+    cv2.imwrite(str(img_dir / "000005.png"), np.zeros_like(cv2.imread(str(img_dir / "000005.png"))))
+    for k in (9, 10):
+        shutil.copy(img_dir / "000008.png", img_dir / f"{k:06d}.png")
+    m2 = tmp_path / "m.yaml"
+    m2.write_text(man.read_text().replace(str(root / "data"), str(data)))
+    features.main({}, m2, "s", "00", tmp_path / "features.h5")
+    match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5")
+    out = weak_poses.main(
+        dict(source="mono"),
+        m2,
+        "s",
+        "00",
+        tmp_path / "features.h5",
+        tmp_path / "matches.h5",
+        tmp_path / "w.h5",
+        tmp_path / "w.txt",
+        tmp_path / "w.json",
+        None,
+    )
+    res = out["result"]
+    assert res["vo"]["used"] and res["vo"]["keyframes"] >= 2
+    assert np.all(np.isfinite(res["absolute"])) and len((tmp_path / "w.txt").read_text().splitlines()) == 12
+    assert res["method"][4] == res["method"][5] == "skip_pair"  # frame 5 placed half-way between 4 and 6
+    assert res["method"][8] == res["method"][9] == "static"
+    np.testing.assert_allclose(res["relative"][8], np.eye(4), atol=1e-9)
+    assert not res["valid"][4] and not res["valid"][8] and res["valid"][3] and res["valid"][6]
+    # the frames around the gaps are on the ground truth's path: 4 -> 6 and 7 -> 10 -> 11 chain correctly
+    seq = load_sequence(yaml.safe_load(m2.read_text())["datasets"]["s"], "s", "00")
+    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
+    keep = [0, 1, 2, 3, 4, 6, 7, 8, 11]  # frames whose images are the recorded ones (9, 10 show frame 8)
+    from preprocess.geometry import trajectory
+
+    assert trajectory.ate(res["absolute"][keep], gt[keep], "sim3")["rmse"] < 0.1
+    ev = json.loads((tmp_path / "w.json").read_text())
+    assert ev["fallbacks"]["skip_pair"] == 2 and ev["fallbacks"]["constant_velocity"] == 0
+    assert ev["vo"]["keyframes"] == res["vo"]["keyframes"]
+
+
 @pytest.mark.slow
 @needs_kitti_sample
 def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
@@ -167,6 +213,6 @@ def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
     )
     ev = out["evaluation"]
     print("KITTI 07 mono weak poses:", ev["ate_sim3"]["rmse"], ev["ate_sim3"]["median"], ev["fallbacks"])
-    assert out["result"]["counts"]["constant_velocity"] == 0
-    # 90 m of driving; recorded in the README: RMSE 0.82 m, median 0.58 m
-    assert ev["ate_sim3"]["rmse"] < 1.2 and ev["relative_rotation_error_deg"]["median"] < 0.1
+    assert out["result"]["counts"]["constant_velocity"] == 0 and out["result"]["vo"]["used"]
+    # 90 m of driving; recorded in the README: RMSE 0.51 m (the pairwise chaining before the VO: 0.57 m)
+    assert ev["ate_sim3"]["rmse"] < 0.6 and ev["relative_rotation_error_deg"]["median"] < 0.05

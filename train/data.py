@@ -13,6 +13,8 @@ Each item is one snippet (target in the middle, sources around it) at the traini
 - ``weak_pose`` (L - 1, 4, 4) target-to-source weak motion T_s_t (X_s = R X_t + t, metres or the weak
   trajectory's scale) and ``weak_valid`` (L - 1,) bool (every adjacent pair between them valid);
 - ``gt_pose`` (L - 1, 4, 4) target-to-source ground truth, ``depth`` (1, H, W) ground truth, where cached;
+- ``source_valid`` (L - 1, 1, H, W) float32 in {0, 1}: the source pixels that hold image content (all ones
+  unless the yaw augmentation rotated a source, which leaves a band it has no content for);
 - ``index``: the item index.
 
 HDF5 files are opened lazily, read-only, once per worker process (never in ``__init__``, so the dataset
@@ -21,7 +23,13 @@ pickles into DataLoader workers).
 Augmentations (``Augment``; all off by default, and the geometric ones should stay off for the geometric
 variants unless their matches and poses are transformed too, which these are): photometric jitter applied
 identically to all frames of a snippet, a random scale-and-crop (SfMLearner's 1.0-1.15) that updates K and
-the matches, and a horizontal flip that updates K, the matches and mirrors the poses (S T S, S = diag(-1, 1, 1)).
+the matches, a horizontal flip that updates K, the matches and mirrors the poses (S T S, S = diag(-1, 1, 1)),
+and a yaw augmentation: each source image is re-rendered as if its camera had turned by a further random yaw
+dR about its centre, which for a pinhole camera is the homography K dR K^-1 whatever the depth, so the image
+stays exact; the source's matches move by the same homography, its target-to-source poses become dR T, and
+the band the turned camera sees but the recorded one did not is marked in ``source_valid`` (the losses drop
+the pixels that sample it). It decouples the rotation from the scene: on a few sequences whose turns all go one
+way, a pose network otherwise learns which scene turns which way instead of reading the turn from the images.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ class Augment:
     scale_crop: bool = False  # random zoom in [1, max_scale] then crop back to the training size
     flip: bool = False  # horizontal flip with probability 0.5
     max_scale: float = 1.15
+    yaw_deg: float = 0.0  # each source turned by a further yaw drawn uniformly from [-yaw_deg, yaw_deg]
 
 
 class SnippetDataset(torch.utils.data.Dataset):
@@ -137,12 +146,16 @@ class SnippetDataset(torch.utils.data.Dataset):
             out["gt_pose"] = np.stack([np.linalg.inv(gt[s - frames[0]]) @ gt[t - frames[0]] for s in srcs])
         depth = f["gt_depth"][t].astype(np.float32)[None] if meta["has_depth"] else None
         imgs, K, matches, out, depth = self._augment(imgs, K, matches, out, depth, rng)
+        src_valid = np.ones((len(srcs), 1) + imgs.shape[1:3], np.float32)
+        if self.augment.yaw_deg > 0:
+            imgs, matches, out, src_valid = self._turn_sources(imgs, K, matches, out, mid, rng)
         item = dict(
             target=torch.from_numpy(np.ascontiguousarray(imgs[mid].transpose(2, 0, 1))),
             sources=torch.from_numpy(np.ascontiguousarray(np.delete(imgs, mid, 0).transpose(0, 3, 1, 2))),
             K=torch.from_numpy(K.astype(np.float32)),
             matches=torch.from_numpy(matches),
             match_valid=torch.from_numpy(valid),
+            source_valid=torch.from_numpy(src_valid),
             index=k,
             **{key: torch.from_numpy(np.asarray(v, np.float32 if v.dtype != bool else bool)) for key, v in out.items()},
         )
@@ -189,6 +202,35 @@ class SnippetDataset(torch.utils.data.Dataset):
             if depth is not None:
                 depth = depth[:, :, ::-1].copy()
         return imgs, K, matches, poses, depth
+
+    def _turn_sources(self, imgs, K, matches, poses, mid, rng):
+        """The yaw augmentation (see the module docstring): source j is resampled through H_j = K dR_j K^-1
+        (pixels, centres at integers, as ``cv2.warpPerspective`` maps them), dR_j a turn about the camera's y
+        axis (down) by an angle uniform in +-``yaw_deg``; matches (x_s, y_s) -> H_j (x_s, y_s); every
+        target-to-source pose T -> dR_j T. Returns (images, matches, poses, source_valid)."""
+        import cv2
+
+        H_img, W_img = imgs.shape[1:3]
+        imgs, matches = imgs.copy(), matches.copy()
+        poses = {k: v.copy() for k, v in poses.items()}
+        valid = np.empty((len(imgs) - 1, 1, H_img, W_img), np.float32)
+        ones = np.ones((H_img, W_img), np.float32)
+        for j, i in enumerate(i for i in range(len(imgs)) if i != mid):
+            a = np.deg2rad(rng.uniform(-self.augment.yaw_deg, self.augment.yaw_deg))
+            dR = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+            Hj = K @ dR @ np.linalg.inv(K)
+            size = (W_img, H_img)
+            imgs[i] = cv2.warpPerspective(imgs[i], Hj, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            cover = cv2.warpPerspective(ones, Hj, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
+            valid[j, 0] = cover >= 1.0 - 1e-4  # all four bilinear neighbours inside the recorded image
+            q = np.c_[matches[j, :, 2:], np.ones(len(matches[j]))] @ Hj.T
+            matches[j, :, 2:] = (q[:, :2] / q[:, 2:]).astype(np.float32)
+            D = np.eye(4)
+            D[:3, :3] = dR
+            for k, v in poses.items():
+                if v.ndim == 3:
+                    poses[k][j] = D @ v[j]
+        return imgs, matches, poses, valid
 
     def __getstate__(self):
         state = self.__dict__.copy()

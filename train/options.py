@@ -47,6 +47,13 @@ class Options:
         "horizontal flip of the whole snippet with probability 0.5 (K, matches, weak and "
         "ground-truth poses mirrored): a sequence's left turns become right turns",
     )
+    yaw_augment_deg: float = opt(
+        0.0,
+        "turn each source by a further random yaw, uniform in +- this many degrees (the image "
+        "re-rendered by the homography K dR K^-1, its matches and poses moved with it, the band "
+        "without content masked): decouples the rotation from the scene, so a pose network "
+        "trained on few sequences learns to read turns from the images; 0 = off (the paper)",
+    )
     # model
     variant: str = opt("pairwise_matching", "one of " + ", ".join(VARIANTS), choices=list(VARIANTS))
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])
@@ -131,6 +138,8 @@ class Options:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         if not 0 < self.mask_percentile <= 1:
             raise ValueError("mask_percentile must be in (0, 1]")
+        if not 0 <= self.yaw_augment_deg < 45:
+            raise ValueError(f"yaw_augment_deg must be in [0, 45) degrees, got {self.yaw_augment_deg}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

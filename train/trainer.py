@@ -216,7 +216,12 @@ class Trainer:
             torch.set_num_threads(opts.threads)
         torch.manual_seed(opts.seed)
         np.random.seed(opts.seed)
-        aug = Augment(photometric=opts.augment, scale_crop=opts.augment, flip=opts.augment or opts.flip)
+        aug = Augment(
+            photometric=opts.augment,
+            scale_crop=opts.augment,
+            flip=opts.augment or opts.flip,
+            yaw_deg=opts.yaw_augment_deg,
+        )
         self.ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
         if len(self.ds) < opts.batch_size * ctx.world:
             raise TrainingError(

@@ -126,3 +126,54 @@ def rpe(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int = 1, all_pairs: 
         t_err.append(np.linalg.norm(E[:3, 3]))
         r_err.append(rotation_angle_deg(E[:3, :3]))
     return dict(delta=delta, translation_m=stats(np.array(t_err)), rotation_deg=stats(np.array(r_err)))
+
+
+def relative_errors_per_distance(poses_est: np.ndarray, poses_gt: np.ndarray, delta: int) -> dict | None:
+    """Over every pair (k, k + delta): the relative translation error in % of the ground-truth distance and
+    the rotation error in deg / m, the estimate first brought to the ground truth's scale by the Sim(3)
+    alignment (so a monocular trajectory is judged on its shape and drift, not its arbitrary unit)."""
+    if len(poses_gt) <= delta:
+        return None
+    try:
+        _, tr = align(poses_est, poses_gt, "sim3")
+        s = tr["scale"]
+    except ValueError:
+        s = 1.0
+    t_pct, r_per_m = [], []
+    for k in range(len(poses_gt) - delta):
+        q = np.linalg.inv(poses_gt[k]) @ poses_gt[k + delta]
+        p = np.linalg.inv(poses_est[k]) @ poses_est[k + delta]
+        p[:3, 3] *= s
+        E = np.linalg.inv(q) @ p
+        d = np.linalg.norm(q[:3, 3])
+        if d < 1e-3:  # the ground truth stands still: no distance to relate the error to
+            continue
+        t_pct.append(100 * np.linalg.norm(E[:3, 3]) / d)
+        r_per_m.append(rotation_angle_deg(E[:3, :3]) / d)
+    if not t_pct:
+        return None
+    return dict(delta=delta, translation_percent=stats(np.array(t_pct)), rotation_deg_per_m=stats(np.array(r_per_m)))
+
+
+def scale_drift(poses_est: np.ndarray, poses_gt: np.ndarray, window: int = 10) -> dict | None:
+    """The local scale (ground-truth path length / estimated path length) over consecutive windows of
+    ``window`` frames, relative to its median: the first and last windows' values, their ratio (last / first)
+    and the range (max / min). 1.0 everywhere is a trajectory without scale drift."""
+    steps_gt = np.linalg.norm(np.diff(poses_gt[:, :3, 3], axis=0), axis=1)
+    steps_est = np.linalg.norm(np.diff(poses_est[:, :3, 3], axis=0), axis=1)
+    local = []
+    for a in range(0, len(steps_gt) - window + 1, window):
+        g, e = steps_gt[a : a + window].sum(), steps_est[a : a + window].sum()
+        if g > 1e-3 and e > 1e-12:
+            local.append(g / e)
+    if len(local) < 2:
+        return None
+    local = np.array(local) / np.median(local)
+    return dict(
+        window_frames=window,
+        first=float(local[0]),
+        last=float(local[-1]),
+        last_over_first=float(local[-1] / local[0]),
+        max_over_min=float(local.max() / local.min()),
+        per_window=np.round(local, 4).tolist(),
+    )

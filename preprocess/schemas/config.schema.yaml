@@ -55,10 +55,26 @@ properties:
       min_points: {type: integer, minimum: 4, description: fewer 2D-3D matches - the pair fails}
       min_inliers: {type: integer, minimum: 4}
       guard_rotation_deg: {type: number, exclusiveMinimum: 0, description: max PnP rotation deviation from the F rotation}
-      guard_translation_deg: {type: number, exclusiveMinimum: 0, description: "mono: max PnP translation-direction deviation from F"}
+      guard_translation_deg: {type: number, exclusiveMinimum: 0, description: "max PnP translation-direction deviation from F"}
+      guard_step_ratio: {type: number, exclusiveMinimum: 1, description: "mono: a PnP step longer or shorter than this factor of the recent steps fails the guard"}
+      guard_min_parallax_deg: {type: number, minimum: 0, description: "the translation guard acts on pairs with at least this median rotation-free parallax"}
       max_depth: {type: number, exclusiveMinimum: 0, description: 3D points farther than this (metres) are not used}
       triangulation_max_error: {type: number, exclusiveMinimum: 0, description: "mono: reprojection limit of triangulated points, px"}
-      min_parallax_deg: {type: number, minimum: 0, description: "mono: minimum triangulation angle"}
+      min_parallax_deg: {type: number, minimum: 0, description: "mono: minimum triangulation angle of the initial points"}
+      new_point_parallax_deg: {type: number, minimum: 0, description: "mono: minimum triangulation angle of points added at a keyframe"}
+      static_match_px: {type: number, minimum: 0, description: "mono: a static pair's matches that moved at most this join tracks"}
+      init_parallax_deg: {type: number, minimum: 0, description: "mono: median triangulation angle the initial pair needs"}
+      init_max_frames: {type: integer, minimum: 1, description: "mono: farthest frame tried as the initial pair's second"}
+      init_min_points: {type: integer, minimum: 8, description: "mono: fewest shared tracks / points of the initial pair"}
+      window: {type: integer, minimum: 2, description: "mono: keyframes in the sliding bundle-adjustment window"}
+      window_free: {type: integer, minimum: 1, description: "mono: newest keyframes of the window whose poses move (the rest, at least two, are fixed)"}
+      keyframe_parallax_deg: {type: number, minimum: 0, description: "mono: a new keyframe at this median parallax to the last"}
+      keyframe_track_ratio: {type: number, minimum: 0, maximum: 1, description: "mono: a new keyframe when fewer of the last keyframe's points are tracked"}
+      keyframe_max_gap: {type: integer, minimum: 1, description: "mono: a new keyframe after at most this many frames"}
+      ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations per window"}
+      huber_px: {type: number, exclusiveMinimum: 0, description: "mono: Huber threshold of the reprojection error"}
+      outlier_px: {type: number, exclusiveMinimum: 0, description: "mono: a point with an observation this far off after BA is dropped"}
+      max_points_per_window: {type: integer, minimum: 1, description: "mono: the longest-observed points kept in one BA"}
       stereo:
         type: object
         additionalProperties: false

@@ -40,6 +40,7 @@ from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
+from preprocess.vo import monocular, tracks  # noqa: E402
 
 DEFAULT_CONF = dict(
     source=None,
@@ -54,6 +55,8 @@ DEFAULT_CONF = dict(
     max_depth=80.0,
     triangulation_max_error=2.0,
     min_parallax_deg=0.2,
+    static_match_px=2.0,
+    **monocular.DEFAULT_CONF,
     stereo=dict(stereo.DEFAULT_CONF),
 )
 
@@ -207,15 +210,23 @@ class WeakPoseEstimator:
                 inliers=0,
             )
         X, idx = self.points3d(i)
-        R_f, _, fa, fb, m = self._f_rotation(p, i, j)
+        R_f, t_f, fa, fb, m = self._f_rotation(p, i, j)
+        parallax = np.median(
+            monocular.rotation_free_parallax_deg(
+                fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), R_f, self.K
+            )
+        )
         lookup = np.full(len(fa), -1)
         lookup[idx] = np.arange(len(idx))
         sel = lookup[m[:, 0]] >= 0
         res = solve_pnp(X[lookup[m[sel, 0]]], fb[m[sel, 1]], self.K, self.conf)
         if res["ok"]:
             dev = two_view.rotation_angle_deg(res["T"][:3, :3] @ R_f.T)
+            dev_t = two_view.angle_between_deg(res["T"][:3, 3], t_f)
             if dev > self.conf["guard_rotation_deg"]:
                 res.update(ok=False, reason=f"PnP rotation {dev:.2f} deg from the F rotation (guard)")
+            elif dev_t > self.conf["guard_translation_deg"] and parallax >= self.conf["guard_min_parallax_deg"]:
+                res.update(ok=False, reason=f"PnP translation {dev_t:.1f} deg from the F direction (guard)")
         return res
 
     def mono_pair(self, i: int, j: int) -> dict:
@@ -328,6 +339,130 @@ def estimate_sequence(est: WeakPoseEstimator, log=None) -> dict:
     )
 
 
+def pair_motion(est: WeakPoseEstimator, p: dict, i: int, j: int) -> dict:
+    """R, unit t (X_j = R X_i + t) of a verified pair's F and the median rotation-free parallax of its inliers."""
+    R, t, fa, fb, m = est._f_rotation(p, i, j)
+    par = monocular.rotation_free_parallax_deg(fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), R, est.K)
+    return dict(verified=True, static=False, R=R, t=t / np.linalg.norm(t), parallax_deg=float(np.median(par)))
+
+
+def track_edges(est: WeakPoseEstimator, log=None):
+    """Edges of the track graph and the motion of every adjacent pair, from ``matches.h5``.
+
+    Edges: the verified inliers of every cached pair; for a pair whose F says "no camera motion", its matches
+    that moved at most ``static_match_px`` (the same points, the camera standing still); around an adjacent
+    pair that failed otherwise (a black or blurred frame), the pairs (i - 1, i + 1) and (i, i + 2), matched
+    and verified now, bridge the gap. Motions: R and the unit t from each verified adjacent pair's F."""
+    seq, conf = est.seq, est.conf
+    index = {fid: k for k, fid in enumerate(seq.frame_ids)}
+    edges, motion = [], [dict(verified=False, static=False, R=None, t=None) for _ in range(len(seq) - 1)]
+    done = set()
+
+    def add(i, j):
+        if (i, j) in done or not (0 <= i < j < len(seq)):
+            return None
+        done.add((i, j))
+        p = est.pair(i, j)
+        if p["verified"]:
+            edges.append((i, j, p["matches"][p["inliers"]]))
+        elif "no camera motion" in p["reason"]:
+            fa = est.features(seq.frame_ids[i])["keypoints"]
+            fb = est.features(seq.frame_ids[j])["keypoints"]
+            m = p["matches"]
+            still = np.linalg.norm(fa[m[:, 0]] - fb[m[:, 1]], axis=1) <= conf["static_match_px"]
+            edges.append((i, j, m[still]))
+        return p
+
+    for a, b in h5io.pair_keys(est.matches):
+        i, j = sorted((index[a], index[b]))
+        p = add(i, j)
+        if p is not None and j == i + 1:
+            if p["verified"]:
+                motion[i] = pair_motion(est, p, i, j)
+            else:
+                motion[i]["static"] = "no camera motion" in p["reason"]
+    for i in range(len(seq) - 1):
+        if (i, i + 1) not in done:  # an adjacent pair no snippet needed: matched now
+            p = add(i, i + 1)
+            if p["verified"]:
+                motion[i] = pair_motion(est, p, i, i + 1)
+            else:
+                motion[i]["static"] = "no camera motion" in p["reason"]
+    for i in range(len(seq) - 1):
+        if not motion[i]["verified"] and not motion[i]["static"]:
+            for a, b in ((i - 1, i + 1), (i, i + 2)):
+                add(a, b)
+            if log:
+                log.warning(
+                    "pair %d-%d unverified: bridged by the pairs (%d, %d) and (%d, %d)",
+                    i,
+                    i + 1,
+                    i - 1,
+                    i + 1,
+                    i,
+                    i + 2,
+                )
+    return edges, motion
+
+
+def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
+    """The ``mono`` source: keyframe VO with a sliding-window bundle adjustment (``preprocess.vo``) on the
+    tracks of the verified matches; the pairwise chaining (``estimate_sequence``) if no initial pair is found."""
+    log = log or get_logger()
+    seq = est.seq
+    kps = [est.features(fid)["keypoints"] for fid in seq.frame_ids]
+    edges, motion = track_edges(est, log)
+    trk = tracks.build_tracks([len(k) for k in kps], edges)
+    vo_conf = {k: est.conf[k] for k in monocular.DEFAULT_CONF}
+    vo_conf.update(
+        {k: est.conf[k] for k in ("pnp_threshold", "pnp_iterations", "pnp_confidence", "min_points", "min_inliers")}
+    )
+    vo_conf.update(
+        {
+            k: est.conf[k]
+            for k in ("guard_rotation_deg", "guard_translation_deg", "triangulation_max_error", "min_parallax_deg")
+        }
+    )
+    r = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log).run()
+    if r is None:
+        log.warning("%s: no initial pair with enough parallax: pairwise mono chaining used", seq.name)
+        out = estimate_sequence(est, log)
+        out["vo"] = dict(used=False, tracks=trk.count)
+        return out
+    n = len(seq)
+    fm = r["frame_method"]
+    method, reason = [], []
+    for i in range(n - 1):
+        m = fm[i + 1]
+        if m == "pnp" and not r["tracked"][i]:
+            m = fm[i] if fm[i] in ("skip_pair", "constant_velocity") else m
+        method.append(m)
+        reason.append(r["frame_reason"][i + 1] or r["frame_reason"][i])
+    valid = np.array(
+        [r["tracked"][i] and r["tracked"][i + 1] and method[i] in ("pnp", "f_direction") for i in range(n - 1)]
+    )
+    counts = {m: method.count(m) for m in ("pnp", "f_direction", "static", "skip_pair", "constant_velocity")}
+    return dict(
+        relative=r["relative"],
+        absolute=r["absolute"],
+        method=method,
+        reason=reason,
+        points=r["points"][1:],
+        inliers=r["inliers"][1:],
+        valid=valid,
+        counts=counts,
+        vo=dict(
+            used=True,
+            tracks=trk.count,
+            mean_track_length=float(trk.lengths().mean()) if trk.count else 0.0,
+            keyframes=len(r["keyframes"]),
+            initial_pair=list(r["initial_pair"]),
+            ba_runs=r["ba_runs"],
+            ba_iterations=r["ba_iterations"],
+        ),
+    )
+
+
 def evaluate(result: dict, seq: Sequence) -> dict | None:
     """ATE after Sim(3) alignment, relative rotation errors, KITTI t_rel / r_rel where long enough."""
     if seq.poses is None:
@@ -340,8 +475,13 @@ def evaluate(result: dict, seq: Sequence) -> dict | None:
         path_length_m=float(trajectory.path_lengths(gt)[-1]),
         relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
         kitti=trajectory.kitti_odometry_errors(est, gt),
+        relative_1=trajectory.relative_errors_per_distance(est, gt, 1),
+        relative_10=trajectory.relative_errors_per_distance(est, gt, 10),
+        scale_drift=trajectory.scale_drift(est, gt),
         fallbacks=result["counts"],
     )
+    if result.get("vo"):
+        out["vo"] = result["vo"]
     for mode in ("sim3",) if result.get("source") == "mono" else ("sim3", "se3"):
         try:
             out[f"ate_{mode}"] = trajectory.ate(est, gt, mode)
@@ -437,7 +577,7 @@ def main(
                 raise DataError(features_h5, "frames differ from the sequence's (stale cache? rerun extract_features)")
             mconf = matching.resolve_pair_conf(match_conf or h5io.settings_of(matches))
             est = WeakPoseEstimator(seq, feats, matches, sf, source, conf, mconf)
-            result = estimate_sequence(est, log)
+            result = estimate_sequence_mono(est, log) if source == "mono" else estimate_sequence(est, log)
     finally:
         if sf is not None:
             sf.close()

@@ -1,0 +1,149 @@
+"""Sliding-window bundle adjustment: a robust (Huber) reprojection error over keyframe poses and points,
+solved by Levenberg-Marquardt on the Schur complement of the points (numpy, float64).
+
+Poses are world-to-camera ``T_cw`` (X_c = R X_w + t), points are world coordinates, observations are pixels of
+a pinhole camera K (no distortion: the images are rectified or undistorted upstream). The observations are a
+dense (points, cameras) table with a mask: in a window of N keyframes a point is seen at most once by each,
+which turns every block sum of the normal equations into one ``einsum``. Pose update: left perturbation,
+R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
+keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+DEFAULT_CONF = dict(huber_px=1.0, max_iterations=10, min_relative_decrease=1e-6, initial_lambda=1e-4)
+
+
+def project(T_cw: np.ndarray, X: np.ndarray, K: np.ndarray):
+    """Pixels (m, N, 2) of points X (m, 3) in cameras T_cw (N, 4, 4), and their depths (m, N)."""
+    Xc = np.einsum("nij,mj->mni", T_cw[:, :3, :3], X) + T_cw[None, :, :3, 3]
+    z = Xc[..., 2]
+    zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
+    uv = np.stack([K[0, 0] * Xc[..., 0] / zs + K[0, 2], K[1, 1] * Xc[..., 1] / zs + K[1, 2]], -1)
+    return uv, z, Xc
+
+
+def _huber_cost(r2: np.ndarray, ok: np.ndarray, delta: float) -> float:
+    rho = np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
+    return float(np.sum(rho[ok]))
+
+
+def reprojection_errors(T_cw, X, obs, mask, K) -> np.ndarray:
+    """Pixel distance (m, N) of every observation to the projection (inf where behind the camera or masked)."""
+    uv, z, _ = project(T_cw, X, K)
+    e = np.linalg.norm(uv - obs, axis=-1)
+    return np.where(mask & (z > 1e-6), e, np.inf)
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    z = np.zeros(v.shape[:-1])
+    return np.stack([z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z], -1).reshape(
+        *v.shape[:-1], 3, 3
+    )
+
+
+def _exp_so3(w: np.ndarray) -> np.ndarray:
+    return np.stack([cv2.Rodrigues(x.reshape(3, 1))[0] for x in w]) if len(w) else np.zeros((0, 3, 3))
+
+
+def jacobians(T_cw, Xc, ok, K):
+    """Jacobians of the pixel residuals, (m, N, 2, 6) with respect to the pose step (w, v) of the left
+    perturbation and (m, N, 2, 3) with respect to the world point, at camera-frame points Xc (m, N, 3)."""
+    zs = np.where(ok, Xc[..., 2], 1.0)
+    Jpi = np.zeros(Xc.shape[:2] + (2, 3))
+    Jpi[..., 0, 0] = K[0, 0] / zs
+    Jpi[..., 0, 2] = -K[0, 0] * Xc[..., 0] / zs**2
+    Jpi[..., 1, 1] = K[1, 1] / zs
+    Jpi[..., 1, 2] = -K[1, 1] * Xc[..., 1] / zs**2
+    Jc = np.concatenate([Jpi @ -_skew(Xc), Jpi], -1)  # d Xc = w x Xc + v
+    Jp = Jpi @ T_cw[None, :, :3, :3]
+    return Jc, Jp
+
+
+def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Poses (N, 4, 4) after the left-perturbation steps (N, 6) = (w, v): R <- Exp(w) R, t <- Exp(w) t + v."""
+    out = T_cw.copy()
+    Rw = _exp_so3(step[:, :3])
+    out[:, :3, :3] = Rw @ T_cw[:, :3, :3]
+    out[:, :3, 3] = np.einsum("nij,nj->ni", Rw, T_cw[:, :3, 3]) + step[:, 3:]
+    return out
+
+
+def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
+    """Refine poses T_cw (N, 4, 4) and points X (m, 3) to minimise the Huber cost of the reprojection errors
+    of ``obs`` (m, N, 2) pixels where ``mask`` (m, N); ``fixed`` (N,) bool cameras are held. Returns
+    (T_cw, X, info) with info = iterations, initial and final cost (sum of Huber-robustified squared pixel
+    errors), the number of observations."""
+    c = dict(DEFAULT_CONF, **(conf or {}))
+    T = np.array(T_cw, np.float64)
+    X = np.array(X, np.float64)
+    K = np.asarray(K, np.float64)
+    fixed = np.asarray(fixed, bool)
+    free = np.nonzero(~fixed)[0]
+    delta = float(c["huber_px"])
+    m, N = mask.shape
+
+    def evaluate(T, X):
+        uv, z, Xc = project(T, X, K)
+        ok = mask & (z > 1e-6)
+        r = np.where(ok[..., None], uv - obs, 0.0)
+        return r, ok, Xc, _huber_cost((r**2).sum(-1), ok, delta)
+
+    r, ok, Xc, cost = evaluate(T, X)
+    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=int(mask.sum()))
+    if m == 0:
+        return T, X, info
+    lam = float(c["initial_lambda"])
+    for it in range(int(c["max_iterations"])):
+        e = np.sqrt((r**2).sum(-1))
+        w = np.where(ok, np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)), 0.0)  # IRLS weights of Huber
+        Jc, Jp = jacobians(T, Xc, ok, K)
+        wJc, wJp = Jc * w[..., None, None], Jp * w[..., None, None]
+        wJcT = wJc.swapaxes(-1, -2)  # (m, N, 6, 2)
+        Hcc = (wJcT @ Jc).sum(0)  # (N, 6, 6)
+        gc = (wJcT @ r[..., None])[..., 0].sum(0)  # (N, 6)
+        wJp2 = wJp.reshape(m, 2 * N, 3)
+        Hpp = wJp2.swapaxes(1, 2) @ Jp.reshape(m, 2 * N, 3)  # (m, 3, 3)
+        gp = (wJp2.swapaxes(1, 2) @ r.reshape(m, 2 * N, 1))[..., 0]  # (m, 3)
+        B = wJcT @ Jp  # (m, N, 6, 3)
+        Bf = B[:, free].transpose(1, 2, 0, 3).reshape(6 * len(free), m, 3)  # rows: (camera, dof)
+        while True:
+            Hpp_d = Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3)
+            Hpp_inv = np.linalg.inv(Hpp_d)
+            if len(free):
+                Wf = np.einsum("rmk,mkl->rml", Bf, Hpp_inv, optimize=True)  # B Hpp^-1, (6F, m, 3)
+                S = -(Wf.reshape(6 * len(free), 3 * m) @ Bf.reshape(6 * len(free), 3 * m).T)
+                Hf = Hcc[free] + (lam * np.einsum("nii->ni", Hcc[free]) + 1e-9)[..., None] * np.eye(6)
+                for a in range(len(free)):
+                    S[6 * a : 6 * a + 6, 6 * a : 6 * a + 6] += Hf[a]
+                rhs = -gc[free].reshape(-1) + Wf.reshape(6 * len(free), 3 * m) @ gp.reshape(-1)
+                try:
+                    dc_free = np.linalg.solve(S, rhs).reshape(-1, 6)
+                except np.linalg.LinAlgError:
+                    dc_free = np.zeros((len(free), 6))
+            else:
+                dc_free = np.zeros((0, 6))
+            dc = np.zeros((N, 6))
+            dc[free] = dc_free
+            BTdc = (B.swapaxes(-1, -2) @ dc[None, :, :, None])[..., 0].sum(1)  # (m, 3)
+            dp = -(Hpp_inv @ (gp + BTdc)[..., None])[..., 0]
+            T_new = perturb(T, dc)
+            X_new = X + dp
+            r_new, ok_new, Xc_new, cost_new = evaluate(T_new, X_new)
+            if cost_new < cost:
+                gain = (cost - cost_new) / max(cost, 1e-300)
+                T, X, r, ok, Xc, cost = T_new, X_new, r_new, ok_new, Xc_new, cost_new
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+            if lam > 1e8:
+                gain = 0.0
+                break
+        info["iterations"] = it + 1
+        if gain < c["min_relative_decrease"]:
+            break
+    info["cost"] = cost
+    return T, X, info

@@ -1,0 +1,436 @@
+"""Monocular keyframe visual odometry on feature tracks, with a sliding-window bundle adjustment.
+
+The ``mono`` weak poses (no stereo partner, no depth). Steps:
+
+1. **Initialisation** from the first frame and the first later frame k whose shared tracks reconstruct with
+   enough parallax: R and t-direction from the fundamental matrix of those tracks (the project's 8-point
+   RANSAC), |t| = k frames, points triangulated, and a median triangulation angle of at least
+   ``init_parallax_deg``; the frames between are placed by PnP on those points. Slow starts (a car pulling
+   away) thus begin from a baseline that triangulates.
+2. **Tracking**: every later frame by EPnP + RANSAC + Levenberg-Marquardt on the tracks that already have a
+   3D point, checked against the rotation of its pair's F and, where that pair's median rotation-free
+   parallax reaches ``guard_min_parallax_deg`` (below it F's translation direction is noise), against F's
+   translation direction (the guards).
+3. **Keyframes**: a tracked frame becomes one when the parallax to the last keyframe reaches
+   ``keyframe_parallax_deg``, when fewer than ``keyframe_track_ratio`` of the last keyframe's points are still
+   tracked, or after ``keyframe_max_gap`` frames. A new keyframe triangulates the tracks it shares with the
+   window's keyframes, then the last ``window`` keyframes and their points are bundle-adjusted (Huber
+   reprojection error; the two oldest keyframes of the window fixed, which holds the gauge and the scale),
+   points that stay far off (``outlier_px``) are dropped, and the frames of the window that are not keyframes
+   are re-placed on the refined points (motion-only LM).
+4. **Fallbacks**, each counted: a frame whose PnP translation direction fails the guard, or whose step length
+   is more than ``guard_step_ratio`` off the recent steps', takes F's rotation and direction with PnP's length
+   (or the recent steps' length) (``f_direction``); a pair whose F says "no camera motion" takes the identity
+   (``static``); a frame
+   that cannot be tracked (too few points or inliers, a guard) takes the previous motion
+   (``constant_velocity``), and once the next frame is tracked again it is re-placed half-way
+   (``skip_pair``: a black or duplicated frame). No pose is ever NaN.
+
+Poses: ``T_cw`` world-to-camera internally, world = the first frame's camera; the results are relative
+motions T_{i+1,i} (X_{i+1} = R X_i + t) and camera-to-world poses, in the scale of one unit per frame of the
+initial pair's baseline.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from preprocess.geometry import ransac, two_view
+from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors
+from preprocess.vo.tracks import Tracks
+
+DEFAULT_CONF = dict(
+    init_parallax_deg=1.0,
+    init_max_frames=40,
+    init_min_points=60,
+    window=7,
+    window_free=3,
+    keyframe_parallax_deg=2.0,
+    keyframe_track_ratio=0.3,
+    keyframe_max_gap=8,
+    ba_iterations=8,
+    huber_px=1.0,
+    outlier_px=4.0,
+    max_points_per_window=1500,
+    guard_min_parallax_deg=0.5,
+    guard_step_ratio=3.0,
+    new_point_parallax_deg=0.2,
+)
+
+
+def to_matrix(R, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t).reshape(3)
+    return T
+
+
+def half_motion(T: np.ndarray) -> np.ndarray:
+    """The 'half' of a rigid motion: rotation angle halved about the same axis, translation halved."""
+    rvec, _ = cv2.Rodrigues(T[:3, :3])
+    return to_matrix(cv2.Rodrigues(rvec * 0.5)[0], 0.5 * T[:3, 3])
+
+
+def bearings(x: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Unit viewing rays (N, 3) in the camera of pixels x (N, 2)."""
+    b = np.c_[x, np.ones(len(x))] @ np.linalg.inv(K).T
+    return b / np.linalg.norm(b, axis=1, keepdims=True)
+
+
+def rotation_free_parallax_deg(x_a, x_b, R_ba, K) -> np.ndarray:
+    """Angle (deg) between the rays of x_b and the rays of x_a turned into camera b by R_ba (X_b = R_ba X_a + t):
+    the parallax that the translation alone creates."""
+    c = np.sum((bearings(x_a, K) @ R_ba.T) * bearings(x_b, K), 1)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def triangulate_two_view(x_a, x_b, T_a, T_b, K, max_error: float, min_parallax_deg: float):
+    """World points (N, 3) from pixels in two cameras T_a, T_b (world-to-camera), and the mask of those in front
+    of both, within ``max_error`` px of both observations, with at least ``min_parallax_deg`` of parallax; and
+    the parallax (N,) degrees: the angle between the two viewing rays at the point."""
+    Xh = cv2.triangulatePoints(K @ T_a[:3], K @ T_b[:3], x_a.T.astype(np.float64), x_b.T.astype(np.float64))
+    w = np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])
+    X = (Xh[:3] / w).T
+    keep = np.ones(len(X), bool)
+    rays = []
+    for T, x in ((T_a, x_a), (T_b, x_b)):
+        Xc = X @ T[:3, :3].T + T[:3, 3]
+        z = Xc[:, 2]
+        keep &= z > 1e-6
+        uv = (Xc @ K.T)[:, :2] / np.where(np.abs(z) < 1e-12, 1e-12, z)[:, None]
+        keep &= np.linalg.norm(uv - x, axis=1) < max_error
+        centre = -T[:3, :3].T @ T[:3, 3]
+        rays.append(X - centre)
+    cosang = np.sum(rays[0] * rays[1], 1) / (np.linalg.norm(rays[0], axis=1) * np.linalg.norm(rays[1], axis=1) + 1e-300)
+    parallax = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
+    keep &= parallax >= min_parallax_deg
+    return X, keep & np.all(np.isfinite(X), 1), parallax
+
+
+class MonocularVO:
+    """Keyframe VO over one sequence. ``keypoints[f]`` (N_f, 2) pixels; ``tracks`` from
+    ``preprocess.vo.tracks.build_tracks``; ``pair_motion[i]`` for the pair (i, i + 1): dict(verified, static,
+    R, t, parallax_deg) with R, t (unit) the motion X_{i+1} = R X_i + t recovered from its verified F (None if
+    unverified) and the median rotation-free parallax of its inliers;
+    ``conf``: DEFAULT_CONF keys plus the PnP / triangulation / guard keys of the weak-pose stage."""
+
+    def __init__(self, K, keypoints, tracks: Tracks, pair_motion, conf: dict, log=None):
+        self.K = np.asarray(K, np.float64)
+        self.kp = keypoints
+        self.tracks = tracks
+        self.pm = pair_motion
+        self.c = dict(DEFAULT_CONF, **conf)
+        self.log = log
+        self.n = len(keypoints)
+        self.X = np.full((tracks.count, 3), np.nan)
+        self.T = np.full((self.n, 4, 4), np.nan)
+        self.tracked = np.zeros(self.n, bool)  # placed by PnP / BA (not a fallback)
+        self.method = ["constant_velocity"] * self.n  # how frame f got its pose
+        self.reason = [""] * self.n
+        self.points = np.zeros(self.n, np.int64)
+        self.inliers = np.zeros(self.n, np.int64)
+        self.keyframes: list[int] = []
+        self.ba_iterations = 0
+        self.ba_runs = 0
+
+    # ---- observations
+    def observed(self, f: int):
+        """(track ids, pixels) of the keypoints of frame f that belong to a track."""
+        t = self.tracks.track_of[f]
+        k = np.nonzero(t >= 0)[0]
+        return t[k], self.kp[f][k].astype(np.float64)
+
+    def shared(self, a: int, b: int):
+        """(track ids, pixels in a, pixels in b) of the tracks seen in both frames."""
+        ta, xa = self.observed(a)
+        tb, xb = self.observed(b)
+        common, ia, ib = np.intersect1d(ta, tb, assume_unique=True, return_indices=True)
+        return common, xa[ia], xb[ib]
+
+    def map_observations(self, f: int):
+        """(track ids, world points, pixels) of frame f's tracks that have a 3D point."""
+        t, x = self.observed(f)
+        ok = np.isfinite(self.X[t, 0])
+        return t[ok], self.X[t[ok]], x[ok]
+
+    # ---- steps
+    def initialise(self, f0: int) -> int | None:
+        """Initial map from frame f0 and the first frame k whose two-view reconstruction (R, t from the F of
+        their shared tracks, |t| = k - f0) has a median triangulation angle of ``init_parallax_deg``; returns k
+        or None. (Adjacent pairs of a slow start are too short a baseline: their F's translation direction can
+        be tens of degrees off.)"""
+        c = self.c
+        chosen = None
+        for k in range(f0 + 1, min(self.n, f0 + 1 + c["init_max_frames"])):
+            ids, xa, xb = self.shared(f0, k)
+            if len(ids) < c["init_min_points"]:
+                break
+            res = ransac.ransac_fundamental(xa, xb, seed=ransac.pair_seed(0, f"vo-init:{f0}:{k}"))
+            if not res["verified"]:
+                continue
+            inl = res["inliers"]
+            E = two_view.essential_from_fundamental(res["F"], self.K)
+            R, t = two_view.pose_from_essential(E, xa[inl], xb[inl], self.K)
+            T = to_matrix(R, t / np.linalg.norm(t) * (k - f0))
+            X, keep, par = triangulate_two_view(
+                xa[inl], xb[inl], np.eye(4), T, self.K, c["triangulation_max_error"], c["min_parallax_deg"]
+            )
+            if keep.sum() < c["init_min_points"]:
+                continue
+            chosen = (k, T, ids[inl][keep], X[keep])
+            if np.median(par[keep]) >= c["init_parallax_deg"]:
+                break
+        if chosen is None:
+            return None
+        k, T, ids, X = chosen
+        self.T[f0], self.T[k] = np.eye(4), T
+        self.X[ids] = X
+        for f in (f0, k):
+            self.tracked[f], self.method[f] = True, "pnp"
+        self.keyframes = [f0, k]
+        self.bundle_adjust()
+        for f in range(f0 + 1, k):
+            self.track(f, guard=False)
+        return k
+
+    def solve_pnp(self, f: int) -> dict:
+        c = self.c
+        ids, Xw, x = self.map_observations(f)
+        self.points[f] = len(ids)
+        if len(ids) < c["min_points"]:
+            return dict(ok=False, reason=f"{len(ids)} tracked 3D points (< {c['min_points']})")
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            Xw,
+            x,
+            self.K,
+            None,
+            iterationsCount=int(c["pnp_iterations"]),
+            reprojectionError=float(c["pnp_threshold"]),
+            confidence=float(c["pnp_confidence"]),
+            flags=cv2.SOLVEPNP_EPNP,
+        )
+        n_inl = 0 if inl is None else len(inl)
+        self.inliers[f] = n_inl
+        if not ok or n_inl < c["min_inliers"]:
+            return dict(ok=False, reason=f"EPnP RANSAC found {n_inl} inliers (< {c['min_inliers']})")
+        idx = inl.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(Xw[idx], x[idx], self.K, None, rvec, tvec)
+        T = to_matrix(cv2.Rodrigues(rvec)[0], tvec)
+        if not np.all(np.isfinite(T)):
+            return dict(ok=False, reason="non-finite PnP pose")
+        return dict(ok=True, T=T, inliers=n_inl)
+
+    def recent_step(self, f: int) -> float | None:
+        """Median translation length of the last (up to 5) tracked, moving steps before frame f, or None."""
+        steps = []
+        g = f - 1
+        while g >= 1 and len(steps) < 5:
+            if self.tracked[g] and self.tracked[g - 1] and self.method[g] != "static":
+                steps.append(np.linalg.norm((self.T[g] @ np.linalg.inv(self.T[g - 1]))[:3, 3]))
+            g -= 1
+        return float(np.median(steps)) if len(steps) >= 3 else None
+
+    def guard(self, f: int, T: np.ndarray) -> str:
+        """Why the pose T of frame f is implausible, or '': its rotation or translation direction disagrees
+        with the F of the pair (f - 1, f) (reason starting 'rotation' / 'translation'), or its step length
+        differs from the recent steps by more than ``guard_step_ratio`` ('step')."""
+        prev = f - 1
+        p = self.pm[prev] if prev >= 0 else {}
+        if prev < 0 or not self.tracked[prev]:  # no reference: nothing to check against
+            return ""
+        rel = T @ np.linalg.inv(self.T[prev])
+        if p.get("R") is not None:
+            dev_r = two_view.rotation_angle_deg(rel[:3, :3] @ p["R"].T)
+            if dev_r > self.c["guard_rotation_deg"]:
+                return f"rotation: PnP {dev_r:.2f} deg from the F rotation (guard)"
+            if np.linalg.norm(rel[:3, 3]) > 1e-9 and p.get("parallax_deg", 0.0) >= self.c["guard_min_parallax_deg"]:
+                dev_t = two_view.angle_between_deg(rel[:3, 3], p["t"])
+                if dev_t > self.c["guard_translation_deg"]:
+                    return f"translation: PnP direction {dev_t:.1f} deg from F's (guard)"
+        ref = self.recent_step(f)
+        if ref is not None and ref > 0:
+            ratio = np.linalg.norm(rel[:3, 3]) / ref
+            r = self.c["guard_step_ratio"]
+            if not 1 / r <= ratio <= r:
+                return f"step: PnP step {ratio:.2f} x the recent steps (guard)"
+        return ""
+
+    def track(self, f: int, guard: bool = True) -> bool:
+        r = self.solve_pnp(f)
+        if r["ok"]:
+            why = self.guard(f, r["T"]) if guard else ""
+            if not why:
+                self.T[f], self.tracked[f], self.method[f], self.reason[f] = r["T"], True, "pnp", ""
+                return True
+            p = self.pm[f - 1]
+            if why.startswith(("translation", "step")) and p.get("R") is not None:
+                # F's rotation and direction; the length PnP's, or the recent steps' when that is the doubt
+                rel = r["T"] @ np.linalg.inv(self.T[f - 1])
+                length = np.linalg.norm(rel[:3, 3]) if why.startswith("translation") else self.recent_step(f)
+                self.T[f] = to_matrix(p["R"], length * p["t"]) @ self.T[f - 1]
+                self.tracked[f], self.method[f], self.reason[f] = True, "f_direction", why
+                return True
+            r = dict(ok=False, reason=why)
+        self.fallback(f, r["reason"])
+        return False
+
+    def fallback(self, f: int, reason: str) -> None:
+        """Constant velocity from the previous two poses (or the previous pose)."""
+        a, b = f - 1, f - 2
+        if b >= 0 and np.all(np.isfinite(self.T[b])):
+            self.T[f] = self.T[a] @ np.linalg.inv(self.T[b]) @ self.T[a]
+        else:
+            self.T[f] = self.T[a]
+        self.tracked[f], self.method[f], self.reason[f] = False, "constant_velocity", reason
+        if self.log:
+            self.log.warning("frame %d not tracked (%s): previous motion used", f, reason)
+
+    def parallax_to(self, kf: int, f: int) -> float:
+        ids, xa, xb = self.shared(kf, f)
+        if len(ids) == 0:
+            return 0.0
+        R = (self.T[f] @ np.linalg.inv(self.T[kf]))[:3, :3]
+        return float(np.median(rotation_free_parallax_deg(xa, xb, R, self.K)))
+
+    def needs_keyframe(self, f: int) -> bool:
+        c, kf = self.c, self.keyframes[-1]
+        if f - kf >= c["keyframe_max_gap"]:
+            return True
+        n_kf = len(self.map_observations(kf)[0])
+        if self.inliers[f] < c["keyframe_track_ratio"] * n_kf:
+            return True
+        return self.parallax_to(kf, f) >= c["keyframe_parallax_deg"]
+
+    def add_keyframe(self, f: int) -> None:
+        c = self.c
+        window = self.keyframes[-(c["window"] - 1) :]
+        ids_f, x_f = self.observed(f)
+        new = ~np.isfinite(self.X[ids_f, 0])
+        for kf in window:  # oldest first: the widest baseline triangulates a track
+            if not new.any():
+                break
+            tk, xk = self.observed(kf)
+            common, ia, ib = np.intersect1d(ids_f[new], tk, assume_unique=True, return_indices=True)
+            if len(common) == 0:
+                continue
+            X, keep, _ = triangulate_two_view(
+                xk[ib],
+                x_f[new][ia],
+                self.T[kf],
+                self.T[f],
+                self.K,
+                c["triangulation_max_error"],
+                c["new_point_parallax_deg"],
+            )
+            self.X[common[keep]] = X[keep]
+            new = ~np.isfinite(self.X[ids_f, 0])
+        self.keyframes.append(f)
+        self.bundle_adjust()
+        window = self.keyframes[-c["window"] :]
+        for g in range(window[min(2, len(window) - 1)], f + 1):  # re-place the tracked frames on the new points
+            if g not in window and self.tracked[g]:
+                self.replace(g)
+
+    def replace(self, f: int) -> None:
+        """Frame f by PnP once more, on the points as they are now (later keyframes triangulate many of the
+        tracks it sees); kept unless it turns the camera by more than the rotation guard."""
+        r = self.solve_pnp(f)
+        if (
+            r["ok"]
+            and two_view.rotation_angle_deg((r["T"] @ np.linalg.inv(self.T[f]))[:3, :3]) < self.c["guard_rotation_deg"]
+        ):
+            self.T[f] = r["T"]
+
+    def bundle_adjust(self) -> None:
+        c = self.c
+        window = self.keyframes[-c["window"] :]
+        N = len(window)
+        obs_ids = [self.observed(kf) for kf in window]
+        ids = np.unique(np.concatenate([t for t, _ in obs_ids]))
+        ids = ids[np.isfinite(self.X[ids, 0])]
+        table = np.full((len(ids), N), -1)
+        obs = np.zeros((len(ids), N, 2))
+        for n, (t, x) in enumerate(obs_ids):
+            pos = np.searchsorted(ids, t)
+            hit = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == t)
+            table[pos[hit], n] = 1
+            obs[pos[hit], n] = x[hit]
+        mask = table >= 0
+        multi = mask.sum(1) >= 2
+        ids, obs, mask = ids[multi], obs[multi], mask[multi]
+        if len(ids) > c["max_points_per_window"]:  # keep the longest-observed points
+            order = np.argsort(-mask.sum(1), kind="stable")[: c["max_points_per_window"]]
+            order.sort()
+            ids, obs, mask = ids[order], obs[order], mask[order]
+        if len(ids) == 0:
+            return
+        fixed = np.arange(N) < max(2, N - c["window_free"])
+        T, X, info = bundle_adjust(
+            self.T[window],
+            self.X[ids],
+            obs,
+            mask,
+            self.K,
+            fixed,
+            dict(huber_px=c["huber_px"], max_iterations=c["ba_iterations"]),
+        )
+        self.ba_iterations += info["iterations"]
+        self.ba_runs += 1
+        self.T[window] = T
+        err = reprojection_errors(T, X, obs, mask, self.K)
+        bad = np.any(mask & (err > c["outlier_px"]), 1)
+        X[bad] = np.nan
+        self.X[ids] = X
+
+    # ---- the sequence
+    def run(self) -> dict | None:
+        """Poses of all frames, or None when no initial pair was found (the caller falls back)."""
+        f0 = 0
+        k = None
+        while f0 < min(self.n - 1, 10):
+            k = self.initialise(f0)
+            if k is not None:
+                break
+            f0 += 1
+        if k is None:
+            return None
+        for f in range(f0):  # frames before the map: the first mapped pose
+            self.T[f] = self.T[f0]
+            self.reason[f] = "before the initial pair"
+        for f in range(k + 1, self.n):
+            p = self.pm[f - 1]
+            if p.get("static"):
+                self.T[f], self.tracked[f], self.method[f] = self.T[f - 1], self.tracked[f - 1], "static"
+                continue
+            if self.track(f):
+                if not self.tracked[f - 1] and f >= 2 and self.tracked[f - 2] and self.method[f - 1] != "static":
+                    # one untracked frame between two tracked ones: half-way between them
+                    self.T[f - 1] = half_motion(self.T[f] @ np.linalg.inv(self.T[f - 2])) @ self.T[f - 2]
+                    self.method[f - 1] = "skip_pair"
+                if self.needs_keyframe(f):
+                    self.add_keyframe(f)
+        # the frames that are not keyframes, once more on the final points (later keyframes triangulated many
+        # of the tracks they see)
+        kfs = set(self.keyframes)
+        for f in range(f0, self.n):
+            if self.tracked[f] and f not in kfs and self.method[f] != "static":
+                self.replace(f)
+        # world = the first frame's camera
+        T0inv = np.linalg.inv(self.T[0])
+        T_cw = self.T @ T0inv
+        absolute = np.linalg.inv(T_cw)
+        relative = np.stack([T_cw[i + 1] @ absolute[i] for i in range(self.n - 1)])
+        return dict(
+            absolute=absolute,
+            relative=relative,
+            frame_method=self.method,
+            frame_reason=self.reason,
+            tracked=self.tracked.copy(),
+            points=self.points,
+            inliers=self.inliers,
+            keyframes=list(self.keyframes),
+            ba_runs=self.ba_runs,
+            ba_iterations=self.ba_iterations,
+            initial_pair=(f0, k),
+        )

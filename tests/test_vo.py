@@ -1,0 +1,139 @@
+"""The monocular VO front end: tracks from pairwise matches, and the windowed bundle adjustment."""
+
+from collections import deque
+
+import cv2
+import numpy as np
+import pytest
+
+from preprocess.vo.bundle_adjustment import bundle_adjust, jacobians, perturb, project, reprojection_errors
+from preprocess.vo.tracks import build_tracks
+
+K = np.array([[718.0, 0.0, 607.0], [0.0, 718.0, 185.0], [0.0, 0.0, 1.0]])
+
+
+def bfs_components(num_keypoints, edges):
+    """Reference: the connected components of the (frame, keypoint) graph by breadth-first search."""
+    adj = {}
+    for fa, fb, m in edges:
+        for a, b in m:
+            adj.setdefault((fa, int(a)), []).append((fb, int(b)))
+            adj.setdefault((fb, int(b)), []).append((fa, int(a)))
+    seen, comps = set(), []
+    for node in adj:
+        if node in seen:
+            continue
+        comp, queue = [], deque([node])
+        seen.add(node)
+        while queue:
+            n = queue.popleft()
+            comp.append(n)
+            for q in adj[n]:
+                if q not in seen:
+                    seen.add(q)
+                    queue.append(q)
+        comps.append(comp)
+    return comps
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_tracks_are_the_connected_components_of_the_matches(seed):
+    rng = np.random.default_rng(seed)
+    n_frames, n_kp = 12, 60
+    edges = []
+    for f in range(n_frames - 1):
+        for g in (f + 1, f + 2):  # adjacent pairs and some longer ones, as a 5-frame snippet matches them
+            if g >= n_frames or (g == f + 2 and rng.random() < 0.5):
+                continue
+            a = rng.choice(n_kp, 40, replace=False)
+            b = rng.choice(n_kp, 40, replace=False)  # one-to-one within a pair, as mutual matching gives
+            edges.append((f, g, np.c_[a, b]))
+    tr = build_tracks([n_kp] * n_frames, edges)
+    expected = set()
+    for comp in bfs_components([n_kp] * n_frames, edges):
+        frames = [f for f, _ in comp]
+        ok = [(f, k) for f, k in comp if frames.count(f) == 1]  # a frame holding two keypoints keeps neither
+        if len({f for f, _ in ok}) >= 2:
+            expected.add(frozenset(ok))
+    got = {frozenset(tr.observations(t).items()) for t in range(tr.count)}
+    assert got == expected and tr.count == len(expected) > 10
+    for f in range(n_frames):  # track_of agrees with the observation lists
+        for k, t in enumerate(tr.track_of[f]):
+            assert (t < 0) or tr.observations(int(t))[f] == k
+
+
+def test_track_with_two_keypoints_in_one_frame_drops_that_frame():
+    # 0:0 - 1:0 - 2:0 and 0:0 - 1:1: frame 1 holds two keypoints of one component
+    tr = build_tracks([2, 2, 2], [(0, 1, [[0, 0], [0, 1]]), (1, 2, [[0, 0]])])
+    assert tr.count == 1 and tr.observations(0) == {0: 0, 2: 0}
+    assert list(tr.track_of[1]) == [-1, -1]
+
+
+def window_problem(seed, N=6, m=400, noise=0.5):
+    """A forward-driving window: N cameras 1 m apart turning 1.5 deg per frame, m points seen by most."""
+    rng = np.random.default_rng(seed)
+    T = np.tile(np.eye(4), (N, 1, 1))
+    c, yaw = np.zeros(3), 0.0
+    for n in range(N):
+        R = cv2.Rodrigues(np.array([0.01 * rng.normal(), yaw, 0.01 * rng.normal()]))[0].T
+        T[n, :3, :3], T[n, :3, 3] = R, -R @ c
+        c = c + R.T @ np.array([0.05 * rng.normal(), 0.0, 1.0])
+        yaw += np.radians(1.5)
+    X = np.c_[rng.uniform(-15, 15, m), rng.uniform(-3, 2, m), rng.uniform(8, 40, m)]
+    uv, z, _ = project(T, X, K)
+    mask = (z > 0.5) & (rng.random((m, N)) < 0.8)
+    keep = mask.sum(1) >= 2
+    X, uv, mask = X[keep], uv[keep], mask[keep]
+    obs = uv + rng.normal(0, noise, uv.shape)
+    return T, X, obs, mask, rng
+
+
+def test_ba_jacobians_match_finite_differences():
+    T, X, obs, mask, rng = window_problem(0, N=4, m=30)
+    T = perturb(T, rng.normal(0, 0.01, (len(T), 6)))
+    X = X + rng.normal(0, 0.2, X.shape)
+    uv, z, Xc = project(T, X, K)
+    ok = mask & (z > 1e-6)
+    Jc, Jp = jacobians(T, Xc, ok, K)
+    h = 1e-6
+    for n in range(len(T)):
+        for d in range(6):
+            step = np.zeros((len(T), 6))
+            step[n, d] = h
+            num = (project(perturb(T, step), X, K)[0] - project(perturb(T, -step), X, K)[0]) / (2 * h)
+            np.testing.assert_allclose(Jc[:, n, :, d][ok[:, n]], num[:, n][ok[:, n]], rtol=1e-4, atol=1e-4)
+    for d in range(3):
+        dX = np.zeros_like(X)
+        dX[:, d] = h
+        num = (project(T, X + dX, K)[0] - project(T, X - dX, K)[0]) / (2 * h)
+        np.testing.assert_allclose(Jp[..., d][ok], num[ok], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ba_brings_noisy_window_back_and_holds_the_gauge(seed):
+    T, X, obs, mask, rng = window_problem(seed)
+    outliers = rng.random(mask.shape) < 0.03  # gross outliers the Huber loss must shrug off
+    obs = obs + outliers[..., None] * rng.normal(0, 40, obs.shape)
+    fixed = np.arange(len(T)) < 2
+    step = np.zeros((len(T), 6))
+    step[2:, :3] = rng.normal(0, np.radians(0.5), (len(T) - 2, 3))
+    step[2:, 3:] = rng.normal(0, 0.15, (len(T) - 2, 3))
+    T0, X0 = perturb(T, step), X * rng.uniform(0.9, 1.1, (len(X), 1))
+    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=30))
+    e0 = reprojection_errors(T0, X0, obs, mask, K)[mask & ~outliers]
+    e1 = reprojection_errors(T1, X1, obs, mask, K)[mask & ~outliers]
+    assert info["cost"] < info["initial_cost"] and np.median(e1) < 0.6 < 10 * 0.6 < np.median(e0)
+    np.testing.assert_array_equal(T1[fixed], T0[fixed])  # the gauge: the fixed poses do not move at all
+    centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
+    ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
+    assert max(ang) < 0.05 and np.abs(centre(T1) - centre(T)).max() < 0.03, (ang, centre(T1) - centre(T))
+    assert np.abs(centre(T0) - centre(T)).max() > 0.1  # it had something to correct
+
+
+def test_ba_without_fixed_cameras_and_empty_windows():
+    T, X, obs, mask, _ = window_problem(5, N=3, m=50)
+    T1, X1, info = bundle_adjust(T, X[:0], obs[:0], mask[:0], K, np.zeros(3, bool))
+    assert info["iterations"] == 0 and np.array_equal(T1, T)
+    T2, X2, info = bundle_adjust(T, X, obs, mask, K, np.ones(3, bool))  # every pose fixed: points only
+    np.testing.assert_array_equal(T2, T)
+    assert info["cost"] <= info["initial_cost"]
