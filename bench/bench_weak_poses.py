@@ -4,7 +4,10 @@ Runs ``match_pairs.main`` and ``weak_poses.main`` one after the other on the sam
 done before timing), for the embedded dataset (stereo source) and, if present, the real KITTI sample (mono).
 The SIFT of the stereo partner belongs to the features stage (``extract_features`` for ``features_stereo.h5``) and is not counted.
 
-    python bench/bench_weak_poses.py [--frames 40]
+    python bench/bench_weak_poses.py [--frames 100]
+
+Rows: the embedded sequence with the stereo and the mono source (the same features and matches), and the KITTI
+sample from its first frame (mono; at most its 160 frames).
 """
 
 from __future__ import annotations
@@ -28,16 +31,18 @@ from preprocess.data import synthetic  # noqa: E402
 from preprocess.stages import features, match_pairs, weak_poses  # noqa: E402
 
 
-def run(name, man, ds, seq, tmp, stereo, frames):
-    features.main({}, man, ds, seq, tmp / f"{name}_f.h5")
-    if stereo:
+def run(name, man, ds, seq, tmp, stereo, frames, source=None):
+    """One row: the match stage, then the weak-pose stage (``source`` as the manifest's default if None)."""
+    if not (tmp / f"{name}_f.h5").exists():
+        features.main({}, man, ds, seq, tmp / f"{name}_f.h5")
+    if stereo and not (tmp / f"{name}_fs.h5").exists():
         features.main({}, man, ds, seq, tmp / f"{name}_fs.h5", stereo=True)
     t = time.perf_counter()
     match_pairs.main({}, tmp / f"{name}_f.h5", tmp / f"{name}_m.h5", threads=2)
     t_match = time.perf_counter() - t
     t = time.perf_counter()
     out = weak_poses.main(
-        {},
+        {} if source is None else dict(source=source),
         man,
         ds,
         seq,
@@ -50,12 +55,14 @@ def run(name, man, ds, seq, tmp, stereo, frames):
     t_weak = time.perf_counter() - t
     ev = out["evaluation"] or {}
     ate = (ev.get("ate_sim3") or {}).get("rmse", float("nan"))
-    return name, frames, 1e3 * t_match / frames, 1e3 * t_weak / frames, out["result"]["source"], ate
+    vo = out["result"].get("vo") or {}
+    extra = f"{vo['keyframes']} keyframes, {vo['ba_iterations']} BA iterations" if vo.get("used") else ""
+    return name, frames, 1e3 * t_match / frames, 1e3 * t_weak / frames, out["result"]["source"], ate, extra
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--frames", type=int, default=40, help="frames per sequence")
+    p.add_argument("--frames", type=int, default=100, help="frames per sequence (the KITTI sample has 160)")
     a = p.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmpd:
@@ -79,6 +86,7 @@ def main():
             )
         )
         rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames))
+        rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames, source="mono"))
         sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
         if sample.is_dir():
             km = tmp / "k.yaml"
@@ -91,20 +99,20 @@ def main():
                                 "root": str(sample),
                                 "sequences": ["07"],
                                 "camera": "image_0",
-                                "frames": [40, 40 + a.frames],
+                                "frames": [0, min(160, a.frames)],
                                 "splits": {"train": ["07"]},
                             }
                         }
                     }
                 )
             )
-            rows.append(run("KITTI 07 1226x370", km, "k", "07", tmp, False, a.frames))
+            rows.append(run("KITTI 07 1226x370", km, "k", "07", tmp, False, min(160, a.frames)))
     print(
-        "\n| data | frames | match + verify ms/frame | weak poses ms/frame | ratio | source | weak ATE Sim(3) RMSE m |"
+        "\n| data | frames | match + verify ms/frame | weak poses ms/frame | ratio | source | weak ATE Sim(3) RMSE m | VO |"
     )
-    print("|---|---|---|---|---|---|---|")
-    for name, n, tm, tw, src, ate in rows:
-        print(f"| {name} | {n} | {tm:.1f} | {tw:.1f} | {tw / tm:.0%} | {src} | {ate:.3f} |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, n, tm, tw, src, ate, extra in rows:
+        print(f"| {name} | {n} | {tm:.1f} | {tw:.1f} | {tw / tm:.0%} | {src} | {ate:.3f} | {extra} |")
 
 
 if __name__ == "__main__":

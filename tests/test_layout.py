@@ -109,6 +109,7 @@ LAYERS = {
     "preprocess.utils": 0,
     "preprocess.data": 1,
     "preprocess.geometry": 1,
+    "preprocess.vo": 1.5,
     "preprocess.stages": 2,
     "preprocess.defaults": 3,
     "train": 2,
@@ -122,7 +123,7 @@ def _layer(module):
 
 
 def test_imports_point_down_the_layers():
-    """utils < data, geometry < stages, train < train.evaluation; no stage imports another stage; the
+    """utils < data, geometry < vo < stages, train < train.evaluation; no stage imports another stage; the
     training code never imports the stages or its evaluation package."""
     from preprocess.utils.code_version import _direct_imports
 

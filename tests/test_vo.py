@@ -137,3 +137,10 @@ def test_ba_without_fixed_cameras_and_empty_windows():
     T2, X2, info = bundle_adjust(T, X, obs, mask, K, np.ones(3, bool))  # every pose fixed: points only
     np.testing.assert_array_equal(T2, T)
     assert info["cost"] <= info["initial_cost"]
+
+
+def test_inverse_3x3_equals_numpy():
+    from preprocess.vo.bundle_adjustment import inverse_3x3
+
+    A = np.random.default_rng(0).normal(size=(200, 3, 3))
+    np.testing.assert_allclose(inverse_3x3(A), np.linalg.inv(A), rtol=1e-8, atol=1e-8)

@@ -49,6 +49,30 @@ def _exp_so3(w: np.ndarray) -> np.ndarray:
     return np.stack([cv2.Rodrigues(x.reshape(3, 1))[0] for x in w]) if len(w) else np.zeros((0, 3, 3))
 
 
+def inverse_3x3(A: np.ndarray) -> np.ndarray:
+    """Inverses of (m, 3, 3) matrices by the adjugate (the points' blocks: symmetric positive definite once
+    damped), several times faster than ``np.linalg.inv`` on many small matrices."""
+    a, b, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
+    d, e, f = A[:, 1, 0], A[:, 1, 1], A[:, 1, 2]
+    g, h, i = A[:, 2, 0], A[:, 2, 1], A[:, 2, 2]
+    adj = np.stack(
+        [
+            e * i - f * h,
+            c * h - b * i,
+            b * f - c * e,
+            f * g - d * i,
+            a * i - c * g,
+            c * d - a * f,
+            d * h - e * g,
+            b * g - a * h,
+            a * e - b * d,
+        ],
+        -1,
+    ).reshape(-1, 3, 3)
+    det = a * adj[:, 0, 0] + b * adj[:, 1, 0] + c * adj[:, 2, 0]
+    return adj / np.where(np.abs(det) < 1e-300, 1e-300, det)[:, None, None]
+
+
 def jacobians(T_cw, Xc, ok, K):
     """Jacobians of the pixel residuals, (m, N, 2, 6) with respect to the pose step (w, v) of the left
     perturbation and (m, N, 2, 3) with respect to the world point, at camera-frame points Xc (m, N, 3)."""
@@ -103,7 +127,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
         Jc, Jp = jacobians(T, Xc, ok, K)
         wJc, wJp = Jc * w[..., None, None], Jp * w[..., None, None]
         wJcT = wJc.swapaxes(-1, -2)  # (m, N, 6, 2)
-        Hcc = (wJcT @ Jc).sum(0)  # (N, 6, 6)
+        Hcc = np.einsum("mnki,mnkj->nij", wJc, Jc, optimize=True)  # (N, 6, 6)
         gc = (wJcT @ r[..., None])[..., 0].sum(0)  # (N, 6)
         wJp2 = wJp.reshape(m, 2 * N, 3)
         Hpp = wJp2.swapaxes(1, 2) @ Jp.reshape(m, 2 * N, 3)  # (m, 3, 3)
@@ -112,9 +136,9 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
         Bf = B[:, free].transpose(1, 2, 0, 3).reshape(6 * len(free), m, 3)  # rows: (camera, dof)
         while True:
             Hpp_d = Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3)
-            Hpp_inv = np.linalg.inv(Hpp_d)
+            Hpp_inv = inverse_3x3(Hpp_d)
             if len(free):
-                Wf = np.einsum("rmk,mkl->rml", Bf, Hpp_inv, optimize=True)  # B Hpp^-1, (6F, m, 3)
+                Wf = (Bf.transpose(1, 0, 2) @ Hpp_inv).transpose(1, 0, 2)  # B Hpp^-1, (6F, m, 3)
                 S = -(Wf.reshape(6 * len(free), 3 * m) @ Bf.reshape(6 * len(free), 3 * m).T)
                 Hf = Hcc[free] + (lam * np.einsum("nii->ni", Hcc[free]) + 1e-9)[..., None] * np.eye(6)
                 for a in range(len(free)):

@@ -1,5 +1,5 @@
-# The embedded synthetic dataset of data_manifest.yaml, with monocular weak poses (F + EPnP on triangulated
-# points, no stereo partner): snakemake --cores 2 ablation --config manifest=workflow/manifests/synthetic_mono.yaml
+# The embedded synthetic dataset of data_manifest.yaml, with monocular weak poses (the keyframe VO of
+# preprocess/vo: tracks, PnP, sliding-window bundle adjustment; no stereo partner): snakemake --cores 2 ablation --config manifest=workflow/manifests/synthetic_mono.yaml
 # The root is the same folder (relative roots are resolved against this file's folder) and the synthetic
 # block is data_manifest.yaml's, exactly: rule generate_synthetic sees the same root and settings, so the
 # rendered frames are reused, never rendered again (tests/test_report.py checks the two entries agree).
