@@ -94,25 +94,34 @@ def test_weak_trajectory_of_embedded_sequence(synth, source):
     assert json.loads((root / f"{source}.json").read_text())["source"] == source
 
 
-def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
-    """A black frame and a duplicated frame: the pose file is still complete, failures are counted."""
-    root, man = synth
-    data = tmp_path / "data"
+def doctored_copy(synth, tmp_path, black, copies, cameras):
+    """A copy of the fixture's frames with the frames in ``black`` set to black and frame k replaced by frame
+    copies[k], in the given cameras; returns its manifest."""
     import shutil
 
+    root, man = synth
+    data = tmp_path / "data"
     shutil.copytree(root / "data", data)
-    for cam in ("image_2", "image_3"):
-        img = cv2.imread(str(data / "sequences/00" / cam / "000005.png"))
-        cv2.imwrite(str(data / "sequences/00" / cam / "000005.png"), np.zeros_like(img))
-        shutil.copy(data / "sequences/00" / cam / "000008.png", data / "sequences/00" / cam / "000009.png")
+    for cam in cameras:
+        d = data / "sequences/00" / cam
+        for k in black:
+            cv2.imwrite(str(d / f"{k:06d}.png"), np.zeros_like(cv2.imread(str(d / f"{k:06d}.png"))))
+        for k, src in copies.items():
+            shutil.copy(d / f"{src:06d}.png", d / f"{k:06d}.png")
     m2 = tmp_path / "m.yaml"
     m2.write_text(man.read_text().replace(str(root / "data"), str(data)))
-    features.main({}, m2, "s", "00", tmp_path / "features.h5")
-    features.main({}, m2, "s", "00", tmp_path / "features_stereo.h5", stereo=True)
+    return m2
+
+
+def run_weak_poses(man, tmp_path, conf, stereo):
+    """features (and the stereo partner's), matches and weak poses of the doctored copy, in tmp_path."""
+    features.main({}, man, "s", "00", tmp_path / "features.h5")
+    if stereo:
+        features.main({}, man, "s", "00", tmp_path / "features_stereo.h5", stereo=True)
     match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5")
-    out = weak_poses.main(
-        {},
-        m2,
+    return weak_poses.main(
+        conf,
+        man,
         "s",
         "00",
         tmp_path / "features.h5",
@@ -121,8 +130,14 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
         tmp_path / "w.txt",
         tmp_path / "w.json",
         None,
-        stereo_h5=tmp_path / "features_stereo.h5",
+        stereo_h5=(tmp_path / "features_stereo.h5") if stereo else None,
     )
+
+
+def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
+    """A black frame and a duplicated frame: the pose file is still complete, failures are counted."""
+    m2 = doctored_copy(synth, tmp_path, black=[5], copies={9: 8}, cameras=("image_2", "image_3"))
+    out = run_weak_poses(m2, tmp_path, {}, stereo=True)
     res = out["result"]
     assert np.all(np.isfinite(res["absolute"])) and len((tmp_path / "w.txt").read_text().splitlines()) == 12
     assert res["counts"]["skip_pair"] == 2  # pairs 4-5 and 5-6 bridged by 4-6
@@ -134,31 +149,8 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
 
 def test_mono_vo_survives_a_black_frame_and_a_static_stretch(synth, tmp_path):
     """mono (keyframe VO): frame 5 black, frames 8-10 one image (the car stands still for two pairs)."""
-    root, man = synth
-    data = tmp_path / "data"
-    import shutil
-
-    shutil.copytree(root / "data", data)
-    img_dir = data / "sequences/00/image_2"
-    cv2.imwrite(str(img_dir / "000005.png"), np.zeros_like(cv2.imread(str(img_dir / "000005.png"))))
-    for k in (9, 10):
-        shutil.copy(img_dir / "000008.png", img_dir / f"{k:06d}.png")
-    m2 = tmp_path / "m.yaml"
-    m2.write_text(man.read_text().replace(str(root / "data"), str(data)))
-    features.main({}, m2, "s", "00", tmp_path / "features.h5")
-    match_pairs.main({}, tmp_path / "features.h5", tmp_path / "matches.h5")
-    out = weak_poses.main(
-        dict(source="mono"),
-        m2,
-        "s",
-        "00",
-        tmp_path / "features.h5",
-        tmp_path / "matches.h5",
-        tmp_path / "w.h5",
-        tmp_path / "w.txt",
-        tmp_path / "w.json",
-        None,
-    )
+    m2 = doctored_copy(synth, tmp_path, black=[5], copies={9: 8, 10: 8}, cameras=("image_2",))
+    out = run_weak_poses(m2, tmp_path, dict(source="mono"), stereo=False)
     res = out["result"]
     assert res["vo"]["used"] and res["vo"]["keyframes"] >= 2
     assert np.all(np.isfinite(res["absolute"])) and len((tmp_path / "w.txt").read_text().splitlines()) == 12

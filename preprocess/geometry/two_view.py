@@ -88,3 +88,20 @@ def pose_from_essential(E, x_i, x_j, K_i, K_j=None):
     nj = cv2.undistortPoints(np.asarray(x_j, np.float64).reshape(-1, 1, 2), K_j, None).reshape(-1, 2)
     _, R, t, _ = cv2.recoverPose(np.asarray(E, np.float64), ni, nj, np.eye(3))
     return R, t.reshape(3)
+
+
+def to_matrix(R, t) -> np.ndarray:
+    """4 x 4 rigid transform [R | t]."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = np.asarray(t).reshape(3)
+    return T
+
+
+def interpolate_half(T: np.ndarray) -> np.ndarray:
+    """The 'half' of a rigid motion: rotation angle halved about the same axis, translation halved."""
+    import cv2
+
+    rvec, _ = cv2.Rodrigues(T[:3, :3])
+    R_half, _ = cv2.Rodrigues(rvec * 0.5)
+    return to_matrix(R_half, 0.5 * T[:3, 3])

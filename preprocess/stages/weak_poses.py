@@ -36,6 +36,8 @@ import numpy as np  # noqa: E402
 from preprocess.data.datasets import Sequence, resolve_sequence  # noqa: E402
 from preprocess.data.kitti import write_poses_file  # noqa: E402
 from preprocess.geometry import matching, stereo, trajectory, two_view  # noqa: E402
+from preprocess.geometry.pnp import solve_pnp  # noqa: E402
+from preprocess.geometry.two_view import interpolate_half, to_matrix  # noqa: E402
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.conf import merge_conf
@@ -70,52 +72,6 @@ def default_source(ds: dict, seq: Sequence) -> str:
     if seq.depth_loader is not None:
         return "depth"
     return "mono"
-
-
-def to_matrix(R, t) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(t).reshape(3)
-    return T
-
-
-def interpolate_half(T: np.ndarray) -> np.ndarray:
-    """The 'half' of a rigid motion: rotation angle halved about the same axis, translation halved."""
-    rvec, _ = cv2.Rodrigues(T[:3, :3])
-    R_half, _ = cv2.Rodrigues(rvec * 0.5)
-    return to_matrix(R_half, 0.5 * T[:3, 3])
-
-
-def solve_pnp(X, x, K, conf) -> dict:
-    """EPnP + RANSAC (+ LM): T (4x4, points of X's frame -> camera of x), inliers count, or a failure reason."""
-    if len(X) < conf["min_points"]:
-        return dict(ok=False, reason=f"{len(X)} 2D-3D matches (< {conf['min_points']})", points=len(X), inliers=0)
-    ok, rvec, tvec, inl = cv2.solvePnPRansac(
-        np.ascontiguousarray(X, np.float64),
-        np.ascontiguousarray(x, np.float64),
-        K,
-        None,
-        iterationsCount=int(conf["pnp_iterations"]),
-        reprojectionError=float(conf["pnp_threshold"]),
-        confidence=float(conf["pnp_confidence"]),
-        flags=cv2.SOLVEPNP_EPNP,
-    )
-    n_inl = 0 if inl is None else len(inl)
-    if not ok or n_inl < conf["min_inliers"]:
-        return dict(
-            ok=False,
-            reason=f"EPnP RANSAC found {n_inl} inliers (< {conf['min_inliers']})",
-            points=len(X),
-            inliers=n_inl,
-        )
-    if conf["refine_lm"]:
-        idx = inl.ravel()
-        rvec, tvec = cv2.solvePnPRefineLM(X[idx].astype(np.float64), x[idx].astype(np.float64), K, None, rvec, tvec)
-    R, _ = cv2.Rodrigues(rvec)
-    T = to_matrix(R, tvec)
-    if not np.all(np.isfinite(T)):
-        return dict(ok=False, reason="non-finite PnP pose", points=len(X), inliers=n_inl)
-    return dict(ok=True, T=T, points=len(X), inliers=n_inl, reason="")
 
 
 def triangulate(x_i, x_j, K, T_j_i, conf):

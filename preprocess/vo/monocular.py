@@ -37,6 +37,8 @@ import cv2
 import numpy as np
 
 from preprocess.geometry import ransac, two_view
+from preprocess.geometry.pnp import solve_pnp
+from preprocess.geometry.two_view import interpolate_half, to_matrix
 from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors
 from preprocess.vo.tracks import Tracks
 
@@ -57,19 +59,6 @@ DEFAULT_CONF = dict(
     guard_step_ratio=3.0,
     new_point_parallax_deg=0.2,
 )
-
-
-def to_matrix(R, t) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = np.asarray(t).reshape(3)
-    return T
-
-
-def half_motion(T: np.ndarray) -> np.ndarray:
-    """The 'half' of a rigid motion: rotation angle halved about the same axis, translation halved."""
-    rvec, _ = cv2.Rodrigues(T[:3, :3])
-    return to_matrix(cv2.Rodrigues(rvec * 0.5)[0], 0.5 * T[:3, 3])
 
 
 def bearings(x: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -200,26 +189,9 @@ class MonocularVO:
         self.points[f] = len(ids)
         if len(ids) < c["min_points"]:
             return dict(ok=False, reason=f"{len(ids)} tracked 3D points (< {c['min_points']})")
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(
-            Xw,
-            x,
-            self.K,
-            None,
-            iterationsCount=int(c["pnp_iterations"]),
-            reprojectionError=float(c["pnp_threshold"]),
-            confidence=float(c["pnp_confidence"]),
-            flags=cv2.SOLVEPNP_EPNP,
-        )
-        n_inl = 0 if inl is None else len(inl)
-        self.inliers[f] = n_inl
-        if not ok or n_inl < c["min_inliers"]:
-            return dict(ok=False, reason=f"EPnP RANSAC found {n_inl} inliers (< {c['min_inliers']})")
-        idx = inl.ravel()
-        rvec, tvec = cv2.solvePnPRefineLM(Xw[idx], x[idx], self.K, None, rvec, tvec)
-        T = to_matrix(cv2.Rodrigues(rvec)[0], tvec)
-        if not np.all(np.isfinite(T)):
-            return dict(ok=False, reason="non-finite PnP pose")
-        return dict(ok=True, T=T, inliers=n_inl)
+        r = solve_pnp(Xw, x, self.K, dict(c, refine_lm=True))
+        self.inliers[f] = r["inliers"]
+        return r
 
     def recent_step(self, f: int) -> float | None:
         """Median translation length of the last (up to 5) tracked, moving steps before frame f, or None."""
@@ -406,7 +378,7 @@ class MonocularVO:
             if self.track(f):
                 if not self.tracked[f - 1] and f >= 2 and self.tracked[f - 2] and self.method[f - 1] != "static":
                     # one untracked frame between two tracked ones: half-way between them
-                    self.T[f - 1] = half_motion(self.T[f] @ np.linalg.inv(self.T[f - 2])) @ self.T[f - 2]
+                    self.T[f - 1] = interpolate_half(self.T[f] @ np.linalg.inv(self.T[f - 2])) @ self.T[f - 2]
                     self.method[f - 1] = "skip_pair"
                 if self.needs_keyframe(f):
                     self.add_keyframe(f)
