@@ -170,6 +170,17 @@ def test_mono_vo_survives_a_black_frame_and_a_static_stretch(synth, tmp_path):
     assert ev["vo"]["keyframes"] == res["vo"]["keyframes"]
 
 
+def test_mono_without_an_initial_pair_falls_back_to_pairwise_chaining(synth, tmp_path):
+    """A car that never moves (every frame the first one): no pair has parallax, so the VO cannot start; the
+    stage says so, uses the pairwise chaining (identity for the static pairs) and writes finite poses."""
+    m2 = doctored_copy(synth, tmp_path, black=[], copies={k: 0 for k in range(1, 12)}, cameras=("image_2",))
+    out = run_weak_poses(m2, tmp_path, dict(source="mono"), stereo=False)
+    res = out["result"]
+    assert res["vo"]["used"] is False
+    assert res["counts"]["static"] == 11 and np.all(np.isfinite(res["absolute"]))
+    np.testing.assert_allclose(res["absolute"], np.tile(np.eye(4), (12, 1, 1)), atol=1e-12)
+
+
 @pytest.mark.slow
 @needs_kitti_sample
 def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
