@@ -300,7 +300,7 @@ class MonocularVO:
         self.keyframes.append(f)
         self.bundle_adjust()
         window = self.keyframes[-c["window"] :]
-        for g in range(window[min(2, len(window) - 1)], f + 1):  # re-place the tracked frames on the new points
+        for g in range(window[-2] if len(window) >= 2 else f, f + 1):  # re-place the frames since the last keyframe
             if g not in window and self.tracked[g]:
                 self.replace(g)
 
