@@ -15,14 +15,14 @@ The ``mono`` weak poses (no stereo partner, no depth). Steps:
    ``keyframe_parallax_deg``, when fewer than ``keyframe_track_ratio`` of the last keyframe's points are still
    tracked, or after ``keyframe_max_gap`` frames. A new keyframe triangulates the tracks it shares with the
    window's keyframes, then the last ``window`` keyframes and their points are bundle-adjusted (Huber
-   reprojection error; the two oldest keyframes of the window fixed, which holds the gauge and the scale),
-   points that stay far off (``outlier_px``) are dropped, and the frames of the window that are not keyframes
-   are re-placed on the refined points (motion-only LM).
+   reprojection error; the newest ``window_free`` keyframes move, the older ones, at least two, are fixed and
+   hold the gauge and the scale), points that stay far off (``outlier_px``) are dropped, and the frames since
+   the previous keyframe are placed again by PnP on the refined points. After the last frame, every frame
+   that is not a keyframe is placed once more on the final points.
 4. **Fallbacks**, each counted: a frame whose PnP translation direction fails the guard, or whose step length
    is more than ``guard_step_ratio`` off the recent steps', takes F's rotation and direction with PnP's length
    (or the recent steps' length) (``f_direction``); a pair whose F says "no camera motion" takes the identity
-   (``static``); a frame
-   that cannot be tracked (too few points or inliers, a guard) takes the previous motion
+   (``static``); a frame that cannot be tracked (too few points or inliers, a guard) takes the previous motion
    (``constant_velocity``), and once the next frame is tracked again it is re-placed half-way
    (``skip_pair``: a black or duplicated frame). No pose is ever NaN.
 
