@@ -144,3 +144,32 @@ def test_inverse_3x3_equals_numpy():
 
     A = np.random.default_rng(0).normal(size=(200, 3, 3))
     np.testing.assert_allclose(inverse_3x3(A), np.linalg.inv(A), rtol=1e-8, atol=1e-8)
+
+
+def test_triangulation_and_rotation_free_parallax_against_synthetic_truth():
+    from preprocess.geometry.two_view import rotation_free_parallax_deg, to_matrix, triangulate_two_view
+
+    T, X, _, _, rng = window_problem(7, N=2, m=300, noise=0.0)
+    uv, z, _ = project(T, X, K)
+    Xt, keep, par = triangulate_two_view(uv[:, 0], uv[:, 1], T[0], T[1], K, 1.0, 0.0)
+    assert keep.all() and np.abs(Xt - X).max() < 1e-6
+    c0, c1 = (np.einsum("ji,j->i", A[:3, :3], -A[:3, 3]) for A in T)  # camera centres
+    a, b = X - c0, X - c1
+    ref = np.degrees(np.arccos(np.sum(a * b, 1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1)))
+    np.testing.assert_allclose(par, ref, atol=1e-6)
+    # a point moved 5 px off its epipolar line in one view fails the reprojection limit; a high parallax bound
+    # drops all
+    from preprocess.geometry.two_view import fundamental_from_pose
+
+    rel = T[1] @ np.linalg.inv(T[0])
+    lines = np.c_[uv[:, 0], np.ones(len(uv))] @ fundamental_from_pose(rel[:3, :3], rel[:3, 3], K).T
+    moved = uv[:, 1].copy()
+    moved[:10] += 5.0 * lines[:10, :2] / np.linalg.norm(lines[:10, :2], axis=1, keepdims=True)
+    assert not triangulate_two_view(uv[:, 0], moved, T[0], T[1], K, 1.0, 0.0)[1][:10].any()
+    assert not triangulate_two_view(uv[:, 0], uv[:, 1], T[0], T[1], K, 1.0, 90.0)[1].any()
+    # a pure rotation creates no parallax; adding the translation back creates exactly the triangulation angle
+    R_ba = (T[1] @ np.linalg.inv(T[0]))[:3, :3]
+    T_rot = to_matrix(R_ba @ T[0][:3, :3], R_ba @ T[0][:3, 3])  # camera 1 turned, not moved
+    uv_rot, _, _ = project(np.stack([T[0], T_rot]), X, K)
+    assert rotation_free_parallax_deg(uv[:, 0], uv_rot[:, 1], R_ba, K).max() < 1e-5  # arccos round-off near 0
+    np.testing.assert_allclose(rotation_free_parallax_deg(uv[:, 0], uv[:, 1], R_ba, K), ref, atol=1e-6)

@@ -105,3 +105,41 @@ def interpolate_half(T: np.ndarray) -> np.ndarray:
     rvec, _ = cv2.Rodrigues(T[:3, :3])
     R_half, _ = cv2.Rodrigues(rvec * 0.5)
     return to_matrix(R_half, 0.5 * T[:3, 3])
+
+
+def bearings(x: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Unit viewing rays (N, 3) in the camera of pixels x (N, 2)."""
+    b = np.c_[x, np.ones(len(x))] @ np.linalg.inv(K).T
+    return b / np.linalg.norm(b, axis=1, keepdims=True)
+
+
+def rotation_free_parallax_deg(x_a, x_b, R_ba, K) -> np.ndarray:
+    """Angle (deg) between the rays of x_b and the rays of x_a turned into camera b by R_ba (X_b = R_ba X_a + t):
+    the parallax that the translation alone creates."""
+    c = np.sum((bearings(x_a, K) @ R_ba.T) * bearings(x_b, K), 1)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def triangulate_two_view(x_a, x_b, T_a, T_b, K, max_error: float, min_parallax_deg: float):
+    """World points (N, 3) from pixels in two cameras T_a, T_b (world-to-camera), and the mask of those in front
+    of both, within ``max_error`` px of both observations, with at least ``min_parallax_deg`` of parallax; and
+    the parallax (N,) degrees: the angle between the two viewing rays at the point."""
+    import cv2
+
+    Xh = cv2.triangulatePoints(K @ T_a[:3], K @ T_b[:3], x_a.T.astype(np.float64), x_b.T.astype(np.float64))
+    w = np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])
+    X = (Xh[:3] / w).T
+    keep = np.ones(len(X), bool)
+    rays = []
+    for T, x in ((T_a, x_a), (T_b, x_b)):
+        Xc = X @ T[:3, :3].T + T[:3, 3]
+        z = Xc[:, 2]
+        keep &= z > 1e-6
+        uv = (Xc @ K.T)[:, :2] / np.where(np.abs(z) < 1e-12, 1e-12, z)[:, None]
+        keep &= np.linalg.norm(uv - x, axis=1) < max_error
+        centre = -T[:3, :3].T @ T[:3, 3]
+        rays.append(X - centre)
+    cosang = np.sum(rays[0] * rays[1], 1) / (np.linalg.norm(rays[0], axis=1) * np.linalg.norm(rays[1], axis=1) + 1e-300)
+    parallax = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
+    keep &= parallax >= min_parallax_deg
+    return X, keep & np.all(np.isfinite(X), 1), parallax

@@ -37,7 +37,7 @@ from preprocess.data.datasets import Sequence, resolve_sequence  # noqa: E402
 from preprocess.data.kitti import write_poses_file  # noqa: E402
 from preprocess.geometry import matching, stereo, trajectory, two_view  # noqa: E402
 from preprocess.geometry.pnp import solve_pnp  # noqa: E402
-from preprocess.geometry.two_view import interpolate_half, to_matrix  # noqa: E402
+from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view  # noqa: E402
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.conf import merge_conf
@@ -72,26 +72,6 @@ def default_source(ds: dict, seq: Sequence) -> str:
     if seq.depth_loader is not None:
         return "depth"
     return "mono"
-
-
-def triangulate(x_i, x_j, K, T_j_i, conf):
-    """Points (M, 3) in camera i from correspondences and the motion; mask of kept ones (positive depth in
-    both views, reprojection error, parallax)."""
-    P_i = K @ np.eye(3, 4)
-    P_j = K @ T_j_i[:3, :]
-    Xh = cv2.triangulatePoints(P_i, P_j, x_i.T.astype(np.float64), x_j.T.astype(np.float64))
-    X = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
-    Xj = X @ T_j_i[:3, :3].T + T_j_i[:3, 3]
-    keep = (X[:, 2] > 0) & (Xj[:, 2] > 0)
-    for P, x in ((P_i, x_i), (P_j, x_j)):
-        proj = np.c_[X, np.ones(len(X))] @ P.T
-        err = np.linalg.norm(proj[:, :2] / np.where(np.abs(proj[:, 2:]) < 1e-12, 1e-12, proj[:, 2:]) - x, axis=1)
-        keep &= err < conf["triangulation_max_error"]
-    c_j = -T_j_i[:3, :3].T @ T_j_i[:3, 3]
-    a, b = X, X - c_j
-    cosang = np.sum(a * b, 1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-300)
-    keep &= np.degrees(np.arccos(np.clip(cosang, -1, 1))) > conf["min_parallax_deg"]
-    return X, keep
 
 
 class WeakPoseEstimator:
@@ -167,11 +147,6 @@ class WeakPoseEstimator:
             )
         X, idx = self.points3d(i)
         R_f, t_f, fa, fb, m = self._f_rotation(p, i, j)
-        parallax = np.median(
-            monocular.rotation_free_parallax_deg(
-                fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), R_f, self.K
-            )
-        )
         lookup = np.full(len(fa), -1)
         lookup[idx] = np.arange(len(idx))
         sel = lookup[m[:, 0]] >= 0
@@ -181,7 +156,10 @@ class WeakPoseEstimator:
             dev_t = two_view.angle_between_deg(res["T"][:3, 3], t_f)
             if dev > self.conf["guard_rotation_deg"]:
                 res.update(ok=False, reason=f"PnP rotation {dev:.2f} deg from the F rotation (guard)")
-            elif dev_t > self.conf["guard_translation_deg"] and parallax >= self.conf["guard_min_parallax_deg"]:
+            elif (
+                dev_t > self.conf["guard_translation_deg"]
+                and median_parallax_deg(fa, fb, m, R_f, self.K) >= self.conf["guard_min_parallax_deg"]
+            ):
                 res.update(ok=False, reason=f"PnP translation {dev_t:.1f} deg from the F direction (guard)")
         return res
 
@@ -220,7 +198,15 @@ class WeakPoseEstimator:
         elif i > 0:
             res.update(reason="scale kept: no triangulated points from the previous pair", scale_fallback=True)
         T = to_matrix(R, self.mono_scale * t_dir)
-        X, keep = triangulate(fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), self.K, T, self.conf)
+        X, keep, _ = triangulate_two_view(
+            fa[m[:, 0]].astype(np.float64),
+            fb[m[:, 1]].astype(np.float64),
+            np.eye(4),
+            T,
+            self.K,
+            self.conf["triangulation_max_error"],
+            self.conf["min_parallax_deg"],
+        )
         Xj = X @ T[:3, :3].T + T[:3, 3]
         self.mono_map = {int(b): Xj[k] for k, b in enumerate(m[:, 1]) if keep[k]}
         res["T"] = T
@@ -295,11 +281,22 @@ def estimate_sequence(est: WeakPoseEstimator, log=None) -> dict:
     )
 
 
+def median_parallax_deg(fa, fb, m, R, K) -> float:
+    """Median rotation-free parallax (deg) of the matches m (keypoint indices into fa, fb) under rotation R."""
+    return float(
+        np.median(rotation_free_parallax_deg(fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), R, K))
+    )
+
+
 def pair_motion(est: WeakPoseEstimator, p: dict, i: int, j: int) -> dict:
-    """R, unit t (X_j = R X_i + t) of a verified pair's F and the median rotation-free parallax of its inliers."""
+    """R, unit t (X_j = R X_i + t) of a verified pair's F and the median rotation-free parallax of its inliers;
+    for an unverified pair, whether its F says "no camera motion"."""
+    if not p["verified"]:
+        return dict(verified=False, static="no camera motion" in p["reason"], R=None, t=None)
     R, t, fa, fb, m = est._f_rotation(p, i, j)
-    par = monocular.rotation_free_parallax_deg(fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64), R, est.K)
-    return dict(verified=True, static=False, R=R, t=t / np.linalg.norm(t), parallax_deg=float(np.median(par)))
+    return dict(
+        verified=True, static=False, R=R, t=t / np.linalg.norm(t), parallax_deg=median_parallax_deg(fa, fb, m, R, est.K)
+    )
 
 
 def track_edges(est: WeakPoseEstimator, log=None):
@@ -333,17 +330,10 @@ def track_edges(est: WeakPoseEstimator, log=None):
         i, j = sorted((index[a], index[b]))
         p = add(i, j)
         if p is not None and j == i + 1:
-            if p["verified"]:
-                motion[i] = pair_motion(est, p, i, j)
-            else:
-                motion[i]["static"] = "no camera motion" in p["reason"]
+            motion[i] = pair_motion(est, p, i, j)
     for i in range(len(seq) - 1):
         if (i, i + 1) not in done:  # an adjacent pair no snippet needed: matched now
-            p = add(i, i + 1)
-            if p["verified"]:
-                motion[i] = pair_motion(est, p, i, i + 1)
-            else:
-                motion[i]["static"] = "no camera motion" in p["reason"]
+            motion[i] = pair_motion(est, add(i, i + 1), i, i + 1)
     for i in range(len(seq) - 1):
         if not motion[i]["verified"] and not motion[i]["static"]:
             for a, b in ((i - 1, i + 1), (i, i + 2)):
@@ -361,6 +351,20 @@ def track_edges(est: WeakPoseEstimator, log=None):
     return edges, motion
 
 
+# the weak-pose settings the VO shares with the pairwise sources (PnP, triangulation, guards)
+VO_STAGE_KEYS = (
+    "pnp_threshold",
+    "pnp_iterations",
+    "pnp_confidence",
+    "min_points",
+    "min_inliers",
+    "guard_rotation_deg",
+    "guard_translation_deg",
+    "triangulation_max_error",
+    "min_parallax_deg",
+)
+
+
 def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
     """The ``mono`` source: keyframe VO with a sliding-window bundle adjustment (``preprocess.vo``) on the
     tracks of the verified matches; the pairwise chaining (``estimate_sequence``) if no initial pair is found."""
@@ -369,16 +373,7 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
     kps = [est.features(fid)["keypoints"] for fid in seq.frame_ids]
     edges, motion = track_edges(est, log)
     trk = tracks.build_tracks([len(k) for k in kps], edges)
-    vo_conf = {k: est.conf[k] for k in monocular.DEFAULT_CONF}
-    vo_conf.update(
-        {k: est.conf[k] for k in ("pnp_threshold", "pnp_iterations", "pnp_confidence", "min_points", "min_inliers")}
-    )
-    vo_conf.update(
-        {
-            k: est.conf[k]
-            for k in ("guard_rotation_deg", "guard_translation_deg", "triangulation_max_error", "min_parallax_deg")
-        }
-    )
+    vo_conf = {k: est.conf[k] for k in (*monocular.DEFAULT_CONF, *VO_STAGE_KEYS)}
     r = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log).run()
     if r is None:
         log.warning("%s: no initial pair with enough parallax: pairwise mono chaining used", seq.name)

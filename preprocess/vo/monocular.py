@@ -33,12 +33,11 @@ initial pair's baseline.
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from preprocess.geometry import ransac, two_view
 from preprocess.geometry.pnp import solve_pnp
-from preprocess.geometry.two_view import interpolate_half, to_matrix
+from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view
 from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors
 from preprocess.vo.tracks import Tracks
 
@@ -59,42 +58,6 @@ DEFAULT_CONF = dict(
     guard_step_ratio=3.0,
     new_point_parallax_deg=0.2,
 )
-
-
-def bearings(x: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Unit viewing rays (N, 3) in the camera of pixels x (N, 2)."""
-    b = np.c_[x, np.ones(len(x))] @ np.linalg.inv(K).T
-    return b / np.linalg.norm(b, axis=1, keepdims=True)
-
-
-def rotation_free_parallax_deg(x_a, x_b, R_ba, K) -> np.ndarray:
-    """Angle (deg) between the rays of x_b and the rays of x_a turned into camera b by R_ba (X_b = R_ba X_a + t):
-    the parallax that the translation alone creates."""
-    c = np.sum((bearings(x_a, K) @ R_ba.T) * bearings(x_b, K), 1)
-    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
-
-
-def triangulate_two_view(x_a, x_b, T_a, T_b, K, max_error: float, min_parallax_deg: float):
-    """World points (N, 3) from pixels in two cameras T_a, T_b (world-to-camera), and the mask of those in front
-    of both, within ``max_error`` px of both observations, with at least ``min_parallax_deg`` of parallax; and
-    the parallax (N,) degrees: the angle between the two viewing rays at the point."""
-    Xh = cv2.triangulatePoints(K @ T_a[:3], K @ T_b[:3], x_a.T.astype(np.float64), x_b.T.astype(np.float64))
-    w = np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])
-    X = (Xh[:3] / w).T
-    keep = np.ones(len(X), bool)
-    rays = []
-    for T, x in ((T_a, x_a), (T_b, x_b)):
-        Xc = X @ T[:3, :3].T + T[:3, 3]
-        z = Xc[:, 2]
-        keep &= z > 1e-6
-        uv = (Xc @ K.T)[:, :2] / np.where(np.abs(z) < 1e-12, 1e-12, z)[:, None]
-        keep &= np.linalg.norm(uv - x, axis=1) < max_error
-        centre = -T[:3, :3].T @ T[:3, 3]
-        rays.append(X - centre)
-    cosang = np.sum(rays[0] * rays[1], 1) / (np.linalg.norm(rays[0], axis=1) * np.linalg.norm(rays[1], axis=1) + 1e-300)
-    parallax = np.degrees(np.arccos(np.clip(cosang, -1, 1)))
-    keep &= parallax >= min_parallax_deg
-    return X, keep & np.all(np.isfinite(X), 1), parallax
 
 
 class MonocularVO:
@@ -187,8 +150,6 @@ class MonocularVO:
         c = self.c
         ids, Xw, x = self.map_observations(f)
         self.points[f] = len(ids)
-        if len(ids) < c["min_points"]:
-            return dict(ok=False, reason=f"{len(ids)} tracked 3D points (< {c['min_points']})")
         r = solve_pnp(Xw, x, self.K, dict(c, refine_lm=True))
         self.inliers[f] = r["inliers"]
         return r
@@ -321,14 +282,13 @@ class MonocularVO:
         obs_ids = [self.observed(kf) for kf in window]
         ids = np.unique(np.concatenate([t for t, _ in obs_ids]))
         ids = ids[np.isfinite(self.X[ids, 0])]
-        table = np.full((len(ids), N), -1)
+        mask = np.zeros((len(ids), N), bool)
         obs = np.zeros((len(ids), N, 2))
         for n, (t, x) in enumerate(obs_ids):
             pos = np.searchsorted(ids, t)
             hit = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == t)
-            table[pos[hit], n] = 1
+            mask[pos[hit], n] = True
             obs[pos[hit], n] = x[hit]
-        mask = table >= 0
         multi = mask.sum(1) >= 2
         ids, obs, mask = ids[multi], obs[multi], mask[multi]
         if len(ids) > c["max_points_per_window"]:  # keep the longest-observed points
