@@ -190,7 +190,7 @@ def test_sampson_jacobian_matches_finite_differences():
     F = np.linalg.inv(S).T @ fundamental_from_pose(R, t, K) @ np.linalg.inv(S)
     F = F / np.abs(F).max() + rng.normal(0, 1e-3, (3, 3))
     hi, hj = np.c_[xi * 1e-3, np.ones(50)], np.c_[xj * 1e-3, np.ones(50)]
-    _, J = _signed_sampson(F, hi, hj, with_jacobian=True)
+    _, J = _signed_sampson(F, hi, hj, dF=np.eye(9).reshape(9, 3, 3))
     num = np.empty_like(J)
     for k in range(9):
         dF = np.zeros(9)
@@ -210,3 +210,53 @@ def test_sampson_refinement_lowers_error_and_keeps_rank2():
     F1 = refine_sampson(F0, xi, xj, 10)
     assert np.sum(sampson_distance(F1, xi, xj) ** 2) < np.sum(sampson_distance(F0, xi, xj) ** 2)
     assert np.linalg.svd(F1, compute_uv=False)[2] < 1e-12
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_null_vector_of_the_gram_matrix_equals_the_svd(seed):
+    from preprocess.geometry.ransac import _apply, design_matrix, hartley_normalization, null_vector
+
+    rng = np.random.default_rng(seed)
+    for n, noise in ((9, 0.0), (10, 0.5), (60, 0.0), (400, 0.5), (3000, 2.0)):
+        xi, xj, _, _ = scene(rng, n, noise=noise)
+        A = design_matrix(_apply(hartley_normalization(xi), xi), _apply(hartley_normalization(xj), xj))
+        ref = np.linalg.svd(A)[2][-1]
+        assert abs(null_vector(A) @ ref) > 1 - 1e-12, (n, noise)
+
+
+def test_irls_eight_point_equals_the_weighted_eight_point_loop():
+    from preprocess.geometry.ransac import _sampson_terms, irls_eight_point
+
+    rng = np.random.default_rng(7)
+    xi, xj, _, _ = scene(rng, 300, noise=1.0)
+    F = eight_point(xi, xj)
+    hi, hj = np.c_[xi, np.ones(len(xi))], np.c_[xj, np.ones(len(xj))]
+    for _ in range(3):  # the refit as ransac_fundamental ran it before irls_eight_point
+        F = eight_point(xi, xj, weights=1.0 / np.sqrt(_sampson_terms(F, hi, hj)[1] + 1e-12))
+    np.testing.assert_allclose(irls_eight_point(xi, xj, 3), F, atol=1e-10)
+    np.testing.assert_allclose(irls_eight_point(xi, xj, 0), eight_point(xi, xj), atol=1e-12)
+
+
+def test_sampson_refinement_reaches_a_stationary_point():
+    """The summed squared Sampson distance, differentiated numerically over rank-2 matrices in a chart of the
+    test's own (Fn = U Rx(p) diag(1, s + p_7, 0) (V Ry(p))^T about the SVD of the Hartley-normalised F, central
+    differences), is flat at the refined F: a wrong analytic Jacobian in the Levenberg-Marquardt stops short."""
+    from preprocess.geometry.ransac import _rodrigues, hartley_normalization, refine_sampson
+
+    def gradient_norm(F, xi, xj):
+        Ti, Tj = hartley_normalization(xi), hartley_normalization(xj)
+        U, S, Vt = np.linalg.svd(np.linalg.inv(Tj).T @ F @ np.linalg.inv(Ti))
+        s = S[1] / S[0]
+
+        def cost(p):
+            G = U @ _rodrigues(p[:3]) @ np.diag([1.0, s + p[6], 0.0]) @ (Vt.T @ _rodrigues(p[3:6])).T
+            return np.sum(sampson_distance(Tj.T @ G @ Ti, xi, xj) ** 2)
+
+        return np.linalg.norm([(cost(e) - cost(-e)) / 2e-5 for e in np.eye(7) * 1e-5])
+
+    rng = np.random.default_rng(8)
+    for _ in range(3):
+        xi, xj, _, _ = scene(rng, 500, noise=0.7)
+        F0 = eight_point(xi, xj)
+        F1 = refine_sampson(F0, xi, xj, 30)
+        assert gradient_norm(F1, xi, xj) < 1e-3 * gradient_norm(F0, xi, xj)  # measured: 5e-5 - 1e-4

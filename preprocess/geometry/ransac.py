@@ -17,7 +17,7 @@ import inspect
 
 import numpy as np
 
-from preprocess.geometry.two_view import sampson_distance
+from preprocess.geometry.two_view import sampson_distance, sampson_squared
 
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
@@ -69,9 +69,36 @@ def eight_point(x_i: np.ndarray, x_j: np.ndarray, weights: np.ndarray | None = N
     A = design_matrix(_apply(Ti, x_i), _apply(Tj, x_j))
     if weights is not None:
         A = A * np.asarray(weights, np.float64)[:, None]
-    _, _, Vt = np.linalg.svd(A, full_matrices=len(A) < 9)
-    Fn = enforce_rank2(Vt[-1].reshape(3, 3))
+    Fn = enforce_rank2(null_vector(A).reshape(3, 3))
     return _unit(Tj.T @ Fn @ Ti)
+
+
+def irls_eight_point(x_i: np.ndarray, x_j: np.ndarray, steps: int = 3) -> np.ndarray:
+    """The least-squares 8-point F of N >= 8 correspondences, then ``steps`` refits with each row weighted by
+    1 / sqrt(Sampson denominator) of the previous F (so the algebraic error approximates the Sampson
+    distance). The same as ``eight_point`` called with those weights, on one design matrix built once.
+    Returns F (unit norm, rank 2), x_j^T F x_i = 0 in pixels."""
+    x_i, x_j = np.asarray(x_i, np.float64), np.asarray(x_j, np.float64)
+    Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
+    A = design_matrix(_apply(Ti, x_i), _apply(Tj, x_j))
+    hi, hj = np.c_[x_i, np.ones(len(x_i))], np.c_[x_j, np.ones(len(x_j))]
+    w = np.ones(len(x_i))
+    for step in range(steps + 1):
+        F = _unit(Tj.T @ enforce_rank2(null_vector(A * w[:, None]).reshape(3, 3)) @ Ti)
+        if step < steps:
+            w = 1.0 / np.sqrt(_sampson_terms(F, hi, hj)[1] + 1e-12)
+    return F
+
+
+def null_vector(A: np.ndarray) -> np.ndarray:
+    """Unit right singular vector of the smallest singular value of A (M, 9): the least-squares solution of
+    A f = 0, |f| = 1. For M > 9 it is the eigenvector of the smallest eigenvalue of the 9 x 9 Gram matrix
+    A^T A (its error is about eps lambda_1 / (lambda_8 - lambda_9), negligible for Hartley-normalised rows of
+    an over-determined system, and an SVD of A would also form the M x 9 left vectors); for M <= 9 (a minimal
+    sample, where lambda_8 may be small) the SVD of A itself."""
+    if len(A) <= 9:
+        return np.linalg.svd(A, full_matrices=True)[2][-1]
+    return np.linalg.eigh(A.T @ A)[1][:, 0]
 
 
 def _sample(rng, n: int, h: int, k: int = 8) -> np.ndarray:
@@ -168,7 +195,7 @@ def ransac_fundamental(
         _, _, Vt = np.linalg.svd(A, full_matrices=True)
         Fn = enforce_rank2(Vt[:, -1, :].reshape(h, 3, 3))
         F = Tj.T @ Fn @ Ti
-        d2 = sampson_distance(F, x_i, x_j) ** 2  # (h, n)
+        d2 = sampson_squared(F, x_i, x_j)  # (h, n)
         score = np.minimum(d2, thr2).sum(1)  # MSAC
         k = int(np.argmin(score))
         iterations += h
@@ -184,11 +211,7 @@ def ransac_fundamental(
     for _ in range(refit_iterations):
         if inl.sum() < 8:
             break
-        F_new = eight_point(x_i[inl], x_j[inl])
-        for _ in range(irls_steps):
-            hi, hj = np.c_[x_i[inl], np.ones(inl.sum())], np.c_[x_j[inl], np.ones(inl.sum())]
-            w = 1.0 / np.sqrt(_sampson_terms(F_new, hi, hj)[1] + 1e-12)
-            F_new = eight_point(x_i[inl], x_j[inl], weights=w)
+        F_new = irls_eight_point(x_i[inl], x_j[inl], irls_steps)
         d_new = sampson_distance(F_new, x_i, x_j)
         inl_new = d_new < threshold
         if inl_new.sum() < 0.9 * inl.sum():  # the refit fell apart (near-degenerate inliers): keep the model
@@ -250,33 +273,48 @@ def _sampson_terms(F, xi, xj):
     return a, b, Fx, Ftx
 
 
-def _signed_sampson(F, xi, xj, with_jacobian=False):
-    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) and optionally dr/dF (N, 9), F row-major."""
+def _signed_sampson(F, xi, xj, dF=None):
+    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) of homogeneous pixels xi, xj (N, 3), and
+    with ``dF`` (P, 3, 3) also their derivatives (N, P) along the directions F + e dF_p."""
     a, b, Fx, Ftx = _sampson_terms(F, xi, xj)
     b = b + 1e-300
-    r = a / np.sqrt(b)
-    if not with_jacobian:
+    sb = np.sqrt(b)
+    r = a / sb
+    if dF is None:
         return r
-    da = (xj[:, :, None] * xi[:, None, :]).reshape(-1, 9)  # d a / d F_kl = xj_k xi_l
-    db = np.zeros((len(xi), 3, 3))
-    db[:, :2, :] += 2 * Fx[:, :2, None] * xi[:, None, :]  # d (F xi)_k^2, k < 2
-    db[:, :, :2] += 2 * xj[:, :, None] * Ftx[:, None, :2]  # d (F^T xj)_l^2, l < 2
-    J = da / np.sqrt(b)[:, None] - (a / (2 * b**1.5))[:, None] * db.reshape(-1, 9)
-    return r, J
+    P = len(dF)
+    xi_t, xj_t = np.ascontiguousarray(xi.T), np.ascontiguousarray(xj.T)
+    dFx = (dF.reshape(3 * P, 3) @ xi_t).reshape(P, 3, -1)  # dF_p x_i
+    dFtx = (dF.transpose(0, 2, 1)[:, :2].reshape(2 * P, 3) @ xj_t).reshape(P, 2, -1)  # rows 1-2 of dF_p^T x_j
+    da = dFx[:, 0] * xj_t[0] + dFx[:, 1] * xj_t[1] + dFx[:, 2] * xj_t[2]
+    db = 2 * (Fx[:, 0] * dFx[:, 0] + Fx[:, 1] * dFx[:, 1] + Ftx[:, 0] * dFtx[:, 0] + Ftx[:, 1] * dFtx[:, 1])
+    return r, (da / sb - (a / (2 * b * sb)) * db).T
 
 
 # Levenberg-Marquardt stops once a step lowers the summed squared Sampson distance by less than this fraction
 LM_RELATIVE_GAIN = 1e-6
 
 
+def _cross_basis() -> np.ndarray:
+    """[e_k]x for the unit vectors e_k, (3, 3, 3): the derivatives of R exp([w]x) at w = 0 are R [e_k]x."""
+    E = np.zeros((3, 3, 3))
+    for k, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+        E[k, b, a], E[k, a, b] = 1.0, -1.0
+    return E
+
+
+_CROSS = _cross_basis()
+
+
 def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
     """Minimise the summed squared Sampson distance (pixels) of the correspondences over rank-2 matrices.
 
-    Parameterisation: F = Tj^T U diag(1, s, 0) V^T Ti with U, V rotations and Ti, Tj the Hartley
-    normalizations (7 degrees of freedom, rank 2 by construction; the normalization only conditions the
-    parameters, the residuals are pixel Sampson distances). Levenberg-Marquardt (analytic dr/dF, central
-    differences for dF/dp), stopped after ``iterations`` or once a step gains less than ``LM_RELATIVE_GAIN``.
-    Returns the refined F (unit norm); the input if no step lowered the cost.
+    Parameterisation (Bartoli and Sturm's orthonormal representation): F = Tj^T U diag(1, s, 0) V^T Ti with
+    U, V rotations and Ti, Tj the Hartley normalizations (7 degrees of freedom, rank 2 by construction; the
+    normalization only conditions the parameters, the residuals are pixel Sampson distances). Each
+    Levenberg-Marquardt step is a local update U exp([a]x), V exp([b]x), s + c about the current estimate, with
+    the analytic Jacobian (dr/dF times dF/d(a, b, c) at 0); it stops after ``iterations`` or once a step gains
+    less than ``LM_RELATIVE_GAIN``. Returns the refined F (unit norm); the input if no step lowered the cost.
     """
     Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
     xi = np.c_[x_i, np.ones(len(x_i))]
@@ -287,36 +325,33 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
         U[:, 2] *= -1
     if np.linalg.det(V) < 0:
         V[:, 2] *= -1
-    s0 = S[1] / S[0]
+    s = S[1] / S[0]
 
-    def build(p):
-        Fn = (U @ _rodrigues(p[:3])) @ np.diag([1.0, s0 + p[6], 0.0]) @ (V @ _rodrigues(p[3:6])).T
-        return Tj.T @ Fn @ Ti
+    def build(U, V, s):
+        return Tj.T @ (U * np.array([1.0, s, 0.0])) @ V.T @ Ti
 
-    def residuals(p):
-        return _signed_sampson(build(p), xi, xj)
+    def update(p):
+        return U @ _rodrigues(p[:3]), V @ _rodrigues(p[3:6]), s + p[6]
 
-    p = np.zeros(7)
-    r = residuals(p)
+    r = _signed_sampson(build(U, V, s), xi, xj)
     cost = r @ r
-    lam, eps = 1e-3, 1e-7
+    lam = 1e-3
     for _ in range(iterations):
-        # chain rule: analytic dr/dF (N x 9) times a central-difference dF/dp (9 x 7; only 3x3 products)
-        _, JF = _signed_sampson(build(p), xi, xj, with_jacobian=True)
-        dFdp = np.empty((9, 7))
-        for k in range(7):
-            dp = np.zeros(7)
-            dp[k] = eps
-            dFdp[:, k] = ((build(p + dp) - build(p - dp)) / (2 * eps)).reshape(9)
-        J = JF @ dFdp
+        # dFn/da_k = U [e_k]x D V^T, dFn/db_k = U D [e_k]x^T V^T, dFn/dc = U diag(0, 1, 0) V^T; F = Tj^T Fn Ti
+        D = np.diag([1.0, s, 0.0])
+        dFn = np.concatenate(
+            [U @ _CROSS @ D @ V.T, U @ D @ _CROSS.transpose(0, 2, 1) @ V.T, (np.outer(U[:, 1], V[:, 1]))[None]]
+        )
+        _, J = _signed_sampson(build(U, V, s), xi, xj, dF=Tj.T @ dFn @ Ti)
         g, Hm = J.T @ r, J.T @ J
         step = np.zeros(7)
         for _ in range(10):
             step = np.linalg.solve(Hm + lam * np.diag(np.diag(Hm) + 1e-12), -g)
-            r_new = residuals(p + step)
+            U_new, V_new, s_new = update(step)
+            r_new = _signed_sampson(build(U_new, V_new, s_new), xi, xj)
             if r_new @ r_new < cost:
                 gain = cost - r_new @ r_new
-                p, r, cost = p + step, r_new, r_new @ r_new
+                U, V, s, r, cost = U_new, V_new, s_new, r_new, r_new @ r_new
                 lam = max(lam / 10, 1e-12)
                 break
             lam *= 10
@@ -324,4 +359,4 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
             break  # no step lowered the cost: converged
         if np.linalg.norm(step) < 1e-10 or gain <= LM_RELATIVE_GAIN * cost:
             break  # converged: the last step lowered the cost by a negligible fraction
-    return _unit(build(p))
+    return _unit(build(U, V, s))

@@ -48,17 +48,25 @@ def sampson_distance(F, x_i, x_j) -> np.ndarray:
     """First-order geometric (Sampson) distance in pixels of the correspondences x_i <-> x_j under F.
 
     F may be (3, 3) -> (N,) or a batch (H, 3, 3) -> (H, N)."""
+    return np.sqrt(sampson_squared(F, x_i, x_j))
+
+
+def sampson_squared(F, x_i, x_j) -> np.ndarray:
+    """The squared Sampson distance (pixels^2), as ``sampson_distance``; what RANSAC's scoring needs."""
     F = np.asarray(F, dtype=np.float64)
     xi, xj = homogeneous(x_i), homogeneous(x_j)
     single = F.ndim == 2
     Fb = F[None] if single else F
     H = len(Fb)
-    Fx = (Fb.reshape(3 * H, 3) @ xi.T).reshape(H, 3, -1)  # F x_i, (H, 3, N); one GEMM for all hypotheses
-    Ftx = (Fb.transpose(0, 2, 1).reshape(3 * H, 3) @ xj.T).reshape(H, 3, -1)  # F^T x_j
-    num = np.einsum("hkn,nk->hn", Fx, xj)
+    # one GEMM for all hypotheses each; the points as contiguous (3, N) rows (OpenBLAS took 12 ms instead of
+    # 0.2 ms for 64 hypotheses x 1100 points with the transposed view)
+    xi_t, xj_t = np.ascontiguousarray(xi.T), np.ascontiguousarray(xj.T)
+    Fx = (Fb.reshape(3 * H, 3) @ xi_t).reshape(H, 3, -1)  # F x_i, (H, 3, N)
+    Ftx = (Fb.transpose(0, 2, 1)[:, :2].reshape(2 * H, 3) @ xj_t).reshape(H, 2, -1)  # rows 1-2 of F^T x_j
+    num = Fx[:, 0] * xj_t[0] + Fx[:, 1] * xj_t[1] + Fx[:, 2] * xj_t[2]  # x_j^T F x_i
     den = Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2
-    d = np.abs(num) / np.sqrt(np.maximum(den, 1e-300))
-    return d[0] if single else d
+    d2 = num * num / np.maximum(den, 1e-300)
+    return d2[0] if single else d2
 
 
 def rotation_angle_deg(R) -> float:
