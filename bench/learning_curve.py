@@ -54,11 +54,13 @@ def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
             py.setdefault(k, []).append(yaw_deg(P[k][:3, :3]))
             gy.setdefault(k, []).append(yaw_deg(G[:3, :3]))
     corr = [np.corrcoef(py[k], gy[k])[0, 1] if np.std(py[k]) > 0 else 0.0 for k in py]
+    slope = [np.polyfit(gy[k], py[k], 1)[0] for k in py]  # 1: the turns at their true size, 0: none
     return dict(
         rot_pred=float(np.median(pa)),
         rot_gt=float(np.median(ga)),
         rot_err=float(np.median(err)),
         yaw_corr=float(np.mean(corr)),
+        yaw_slope=float(np.mean(slope)),
     )
 
 
@@ -95,7 +97,8 @@ def row(name, steps, seconds, m, rot=None):
 
 def fmt(r):
     cells = [f"{r['name']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
-    for k in ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median", "rot_pred", "rot_err", "yaw_corr"):
+    keys = ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median", "rot_pred", "rot_err", "yaw_corr")
+    for k in keys + ("yaw_slope",):
         v = r.get(k)
         cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
     return " ".join(cells)
@@ -128,6 +131,7 @@ def main(argv=None):
             ("rot_deg", 10),
             ("rot_err_deg", 10),
             ("yaw_corr", 10),
+            ("yaw_slope", 10),
         )
     )
     print(header, flush=True)

@@ -77,12 +77,19 @@ def jacobians(T_cw, Xc, ok, K):
     """Jacobians of the pixel residuals, (m, N, 2, 6) with respect to the pose step (w, v) of the left
     perturbation and (m, N, 2, 3) with respect to the world point, at camera-frame points Xc (m, N, 3)."""
     zs = np.where(ok, Xc[..., 2], 1.0)
-    Jpi = np.zeros(Xc.shape[:2] + (2, 3))
-    Jpi[..., 0, 0] = K[0, 0] / zs
-    Jpi[..., 0, 2] = -K[0, 0] * Xc[..., 0] / zs**2
-    Jpi[..., 1, 1] = K[1, 1] / zs
-    Jpi[..., 1, 2] = -K[1, 1] * Xc[..., 1] / zs**2
-    Jc = np.concatenate([Jpi @ -_skew(Xc), Jpi], -1)  # d Xc = w x Xc + v
+    x, y, z = Xc[..., 0], Xc[..., 1], zs
+    a, e = K[0, 0] / z, K[1, 1] / z  # d pi / d Xc = [[a, 0, c], [0, e, f]]
+    c, f = -a * x / z, -e * y / z
+    zero = np.zeros_like(a)
+    # d Xc = w x Xc + v: d pi / d w = (d pi / d Xc) [-Xc]x, written out element by element
+    Jc = np.stack(
+        [
+            np.stack([c * y, a * z - c * x, -a * y, a, zero, c], -1),
+            np.stack([f * y - e * z, -f * x, e * x, zero, e, f], -1),
+        ],
+        -2,
+    )
+    Jpi = Jc[..., 3:]
     Jp = Jpi @ T_cw[None, :, :3, :3]
     return Jc, Jp
 
@@ -134,16 +141,18 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
         gp = (wJp2.swapaxes(1, 2) @ r.reshape(m, 2 * N, 1))[..., 0]  # (m, 3)
         B = wJcT @ Jp  # (m, N, 6, 3)
         Bf = B[:, free].transpose(1, 2, 0, 3).reshape(6 * len(free), m, 3)  # rows: (camera, dof)
+        # contiguous (3m, 6F) right factor of the Schur product: OpenBLAS is slow on the transposed view
+        BfT = np.ascontiguousarray(Bf.reshape(6 * len(free), 3 * m).T)
         while True:
             Hpp_d = Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3)
             Hpp_inv = inverse_3x3(Hpp_d)
             if len(free):
-                Wf = (Bf.transpose(1, 0, 2) @ Hpp_inv).transpose(1, 0, 2)  # B Hpp^-1, (6F, m, 3)
-                S = -(Wf.reshape(6 * len(free), 3 * m) @ Bf.reshape(6 * len(free), 3 * m).T)
+                Wf = (Bf.transpose(1, 0, 2) @ Hpp_inv).transpose(1, 0, 2).reshape(6 * len(free), 3 * m)  # B Hpp^-1
+                S = -(Wf @ BfT)
                 Hf = Hcc[free] + (lam * np.einsum("nii->ni", Hcc[free]) + 1e-9)[..., None] * np.eye(6)
                 for a in range(len(free)):
                     S[6 * a : 6 * a + 6, 6 * a : 6 * a + 6] += Hf[a]
-                rhs = -gc[free].reshape(-1) + Wf.reshape(6 * len(free), 3 * m) @ gp.reshape(-1)
+                rhs = -gc[free].reshape(-1) + Wf @ gp.reshape(-1)
                 try:
                     dc_free = np.linalg.solve(S, rhs).reshape(-1, 6)
                 except np.linalg.LinAlgError:
@@ -152,7 +161,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
                 dc_free = np.zeros((0, 6))
             dc = np.zeros((N, 6))
             dc[free] = dc_free
-            BTdc = (B.swapaxes(-1, -2) @ dc[None, :, :, None])[..., 0].sum(1)  # (m, 3)
+            BTdc = np.einsum("mnij,ni->mj", B[:, free], dc_free)  # (m, 3): sum over the free cameras of B^T dc
             dp = -(Hpp_inv @ (gp + BTdc)[..., None])[..., 0]
             T_new = perturb(T, dc)
             X_new = X + dp
