@@ -2,7 +2,7 @@
 
 Plain way: cv2.BFMatcher(NORM_L2).knnMatch(k=2) + Lowe ratio 0.8, then cv2.findFundamentalMat(FM_RANSAC,
 1 px, 0.999). Ours: the pipeline's matcher (exact mutual NN + ratio 0.8, one GEMM per row block) and
-8-point RANSAC (Sampson 1 px, LSQ/IRLS refit, LM refinement). Both run in this process on the same
+8-point RANSAC (Sampson 1 px, MSAC, LM local optimisation). Both run in this process on the same
 keypoints; pose accuracy is the rotation / translation-direction error of the pose recovered from F
 (E = K^T F K) against ground truth. The float32 GEMM rate is measured in the same run.
 

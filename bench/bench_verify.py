@@ -3,9 +3,9 @@
 On the same matches of real KITTI pairs (the sample in ../shared/data, every 5th adjacent pair) and of the
 embedded dataset (rendered here), in this process:
 
-- ours: ``ransac_fundamental`` split into its phases by timing its two refinement functions (hypotheses =
-  minimal 8-point samples + MSAC scoring, i.e. the rest; refit = the least-squares / IRLS 8-point refits;
-  LM = the Levenberg-Marquardt Sampson refinement);
+- ours: ``ransac_fundamental`` split into its phases by timing its refinement functions (hypotheses =
+  minimal 8-point samples + MSAC scoring, i.e. the rest; refit = the least-squares / IRLS 8-point refits, in
+  the baseline revision only; LM = the Levenberg-Marquardt Sampson refinement);
 - ours at ``--baseline-rev`` (default: the commit before the verification speed-up): the same function of
   that git revision, loaded from ``git show`` into this process under another module name;
 - pycolmap's ``estimate_fundamental_matrix`` and OpenCV's ``findFundamentalMat(FM_RANSAC)``, 1 px.
@@ -177,7 +177,7 @@ def main():
         F, mask = cv2.findFundamentalMat(xi, xj, cv2.FM_RANSAC, 1.0, 0.999)
         return F, mask.ravel().astype(bool)
 
-    refine = {"refit": "irls_eight_point", "LM": "refine_sampson"}
+    refine = {"LM": "refine_sampson"}
     estimators = [
         (f"ours at {a.baseline_rev}", ours(old), (old, {"refit": "eight_point", "LM": "refine_sampson"})),
         ("ours", ours(ransac), (ransac, refine)),

@@ -224,19 +224,6 @@ def test_null_vector_of_the_gram_matrix_equals_the_svd(seed):
         assert abs(null_vector(A) @ ref) > 1 - 1e-12, (n, noise)
 
 
-def test_irls_eight_point_equals_the_weighted_eight_point_loop():
-    from preprocess.geometry.ransac import _sampson_terms, irls_eight_point
-
-    rng = np.random.default_rng(7)
-    xi, xj, _, _ = scene(rng, 300, noise=1.0)
-    F = eight_point(xi, xj)
-    hi, hj = np.c_[xi, np.ones(len(xi))], np.c_[xj, np.ones(len(xj))]
-    for _ in range(3):  # the refit as ransac_fundamental ran it before irls_eight_point
-        F = eight_point(xi, xj, weights=1.0 / np.sqrt(_sampson_terms(F, hi, hj)[1] + 1e-12))
-    np.testing.assert_allclose(irls_eight_point(xi, xj, 3), F, atol=1e-10)
-    np.testing.assert_allclose(irls_eight_point(xi, xj, 0), eight_point(xi, xj), atol=1e-12)
-
-
 def test_sampson_refinement_reaches_a_stationary_point():
     """The summed squared Sampson distance, differentiated numerically over rank-2 matrices in a chart of the
     test's own (Fn = U Rx(p) diag(1, s + p_7, 0) (V Ry(p))^T about the SVD of the Hartley-normalised F, central

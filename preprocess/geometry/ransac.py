@@ -3,9 +3,10 @@
 Hypotheses come from minimal 8-point samples solved by the normalized 8-point algorithm (Hartley
 normalization, null vector by SVD, rank-2 enforcement), ``batch_size`` of them at once; all hypotheses are
 scored on all matches by the Sampson distance in pixels (one GEMM per batch), with MSAC scoring and an
-adaptive iteration count for the requested confidence. The best model is refit by least squares on all its
-inliers (optionally Sampson-weighted IRLS) and re-scored, until the inlier set stops changing; finally the
-Sampson error of the inliers is minimised by Levenberg-Marquardt over rank-2 matrices (``refine_sampson``).
+adaptive iteration count for the requested confidence. Local optimisation of the best model: the Sampson
+error of its inliers is minimised by Levenberg-Marquardt over rank-2 matrices (``refine_sampson``), the
+inliers are collected again, and so on while the MSAC score improves and the inlier set changes (at most
+``refit_iterations`` rounds).
 
 Convention: x_j^T F x_i = 0, x in pixels.
 """
@@ -17,7 +18,7 @@ import inspect
 
 import numpy as np
 
-from preprocess.geometry.two_view import sampson_distance, sampson_squared
+from preprocess.geometry.two_view import sampson_squared
 
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
@@ -71,23 +72,6 @@ def eight_point(x_i: np.ndarray, x_j: np.ndarray, weights: np.ndarray | None = N
         A = A * np.asarray(weights, np.float64)[:, None]
     Fn = enforce_rank2(null_vector(A).reshape(3, 3))
     return _unit(Tj.T @ Fn @ Ti)
-
-
-def irls_eight_point(x_i: np.ndarray, x_j: np.ndarray, steps: int = 3) -> np.ndarray:
-    """The least-squares 8-point F of N >= 8 correspondences, then ``steps`` refits with each row weighted by
-    1 / sqrt(Sampson denominator) of the previous F (so the algebraic error approximates the Sampson
-    distance). The same as ``eight_point`` called with those weights, on one design matrix built once.
-    Returns F (unit norm, rank 2), x_j^T F x_i = 0 in pixels."""
-    x_i, x_j = np.asarray(x_i, np.float64), np.asarray(x_j, np.float64)
-    Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
-    A = design_matrix(_apply(Ti, x_i), _apply(Tj, x_j))
-    hi, hj = np.c_[x_i, np.ones(len(x_i))], np.c_[x_j, np.ones(len(x_j))]
-    w = np.ones(len(x_i))
-    for step in range(steps + 1):
-        F = _unit(Tj.T @ enforce_rank2(null_vector(A * w[:, None]).reshape(3, 3)) @ Ti)
-        if step < steps:
-            w = 1.0 / np.sqrt(_sampson_terms(F, hi, hj)[1] + 1e-12)
-    return F
 
 
 def null_vector(A: np.ndarray) -> np.ndarray:
@@ -162,8 +146,9 @@ def ransac_fundamental(
     confidence: float = 0.999,
     max_iterations: int = 20000,
     batch_size: int = 64,
-    refit_iterations: int = 3,
-    irls_steps: int = 3,
+    preview_matches: int = 256,
+    preview_keep: int = 4,
+    refit_iterations: int = 2,
     lm_iterations: int = 10,
     min_inliers: int = 30,
     min_inlier_ratio: float = 0.15,
@@ -186,6 +171,12 @@ def ransac_fundamental(
     Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
     xi_n, xj_n = _apply(Ti, x_i), _apply(Tj, x_j)
     thr2 = threshold**2
+    # a fixed random subset of the matches on which every hypothesis is scored first; only the best
+    # ``preview_keep`` of each batch are scored on all matches (when there are many more matches than that)
+    preview = None
+    if 0 < preview_matches and 2 * preview_matches < n:
+        sub = np.random.default_rng([seed, 1]).choice(n, preview_matches, replace=False)  # apart from the samples
+        preview = x_i[sub], x_j[sub]
     best_score, best_F, best_count = np.inf, None, 0
     iterations, needed = 0, float(max_iterations)
     while iterations < min(needed, max_iterations):
@@ -195,6 +186,9 @@ def ransac_fundamental(
         _, _, Vt = np.linalg.svd(A, full_matrices=True)
         Fn = enforce_rank2(Vt[:, -1, :].reshape(h, 3, 3))
         F = Tj.T @ Fn @ Ti
+        if preview is not None and h > preview_keep:  # preemptive: the batch's best on a subset go on
+            s_sub = np.minimum(sampson_squared(F, *preview), thr2).sum(1)
+            F = F[np.argpartition(s_sub, preview_keep - 1)[:preview_keep]]
         d2 = sampson_squared(F, x_i, x_j)  # (h, n)
         score = np.minimum(d2, thr2).sum(1)  # MSAC
         k = int(np.argmin(score))
@@ -205,27 +199,28 @@ def ransac_fundamental(
             needed = _needed_iterations(best_count / n, confidence)
     if best_F is None or best_count < 8:
         return _unverified(n, f"RANSAC found no model with 8 or more inliers in {iterations} hypotheses", iterations)
+    # local optimisation from the best minimal model: Levenberg-Marquardt on the Sampson error of its inliers,
+    # then the inliers of the result, for as long as the MSAC score improves and the inlier set changes. (A
+    # linear 8-point refit on the inliers before the LM, as this function did until 2026-12-15, is biased on
+    # low-parallax pairs and led the LM into a worse basin: 0.5-0.7 deg rotation error on the slow first frames
+    # of KITTI 07, where LM from the minimal model reaches 0.01-0.02 deg.)
     F = _unit(best_F)
-    d = sampson_distance(F, x_i, x_j)
-    inl = d < threshold
-    for _ in range(refit_iterations):
+    d2 = sampson_squared(F, x_i, x_j)
+    score, inl = np.minimum(d2, thr2).sum(), d2 < thr2
+    for _ in range(refit_iterations if lm_iterations > 0 else 0):
         if inl.sum() < 8:
             break
-        F_new = irls_eight_point(x_i[inl], x_j[inl], irls_steps)
-        d_new = sampson_distance(F_new, x_i, x_j)
-        inl_new = d_new < threshold
-        if inl_new.sum() < 0.9 * inl.sum():  # the refit fell apart (near-degenerate inliers): keep the model
+        F_new = refine_sampson(F, x_i[inl], x_j[inl], lm_iterations)
+        d2_new = sampson_squared(F_new, x_i, x_j)
+        score_new = np.minimum(d2_new, thr2).sum()
+        if not score_new < score:
             break
+        inl_new = d2_new < thr2
         changed = not np.array_equal(inl_new, inl)
-        F, d, inl = F_new, d_new, inl_new
+        F, d2, score, inl = F_new, d2_new, score_new, inl_new
         if not changed:
             break
-    if lm_iterations > 0 and inl.sum() >= 8:
-        F_lm = refine_sampson(F, x_i[inl], x_j[inl], lm_iterations)
-        d_lm = sampson_distance(F_lm, x_i, x_j)
-        if (d_lm < threshold).sum() >= 0.9 * inl.sum():
-            F, d = F_lm, d_lm
-            inl = d < threshold
+    d = np.sqrt(d2)
     count = int(inl.sum())
     if not np.all(np.isfinite(F)):
         return _unverified(n, "non-finite fundamental matrix", iterations)
@@ -282,13 +277,19 @@ def _signed_sampson(F, xi, xj, dF=None):
     r = a / sb
     if dF is None:
         return r
-    P = len(dF)
+    # dr/dF (9, N), F row-major: d a / d F_kl = xj_k xi_l; d b / d F_kl = 2 (F xi)_k xi_l [k < 2]
+    # + 2 xj_k (F^T xj)_l [l < 2]; then along each direction: dr/dp = dF_p . dr/dF (one 9 x N GEMM)
     xi_t, xj_t = np.ascontiguousarray(xi.T), np.ascontiguousarray(xj.T)
-    dFx = (dF.reshape(3 * P, 3) @ xi_t).reshape(P, 3, -1)  # dF_p x_i
-    dFtx = (dF.transpose(0, 2, 1)[:, :2].reshape(2 * P, 3) @ xj_t).reshape(P, 2, -1)  # rows 1-2 of dF_p^T x_j
-    da = dFx[:, 0] * xj_t[0] + dFx[:, 1] * xj_t[1] + dFx[:, 2] * xj_t[2]
-    db = 2 * (Fx[:, 0] * dFx[:, 0] + Fx[:, 1] * dFx[:, 1] + Ftx[:, 0] * dFtx[:, 0] + Ftx[:, 1] * dFtx[:, 1])
-    return r, (da / sb - (a / (2 * b * sb)) * db).T
+    Fx0, Fx1, Ft0, Ft1 = (2 * np.ascontiguousarray(v) for v in (Fx[:, 0], Fx[:, 1], Ftx[:, 0], Ftx[:, 1]))
+    da = (xj_t[:, None, :] * xi_t[None, :, :]).reshape(9, -1)
+    db = np.empty((3, 3, len(a)))
+    db[0] = Fx0 * xi_t
+    db[1] = Fx1 * xi_t
+    db[2] = 0.0
+    db[:, 0] += xj_t * Ft0
+    db[:, 1] += xj_t * Ft1
+    JF = da / sb - (a / (2 * b * sb)) * db.reshape(9, -1)
+    return r, (np.asarray(dF).reshape(-1, 9) @ JF).T
 
 
 # Levenberg-Marquardt stops once a step lowers the summed squared Sampson distance by less than this fraction

@@ -32,9 +32,10 @@ properties:
       confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
       max_iterations: {type: integer, minimum: 1}
       batch_size: {type: integer, minimum: 1, description: hypotheses scored at once}
-      refit_iterations: {type: integer, minimum: 0}
-      irls_steps: {type: integer, minimum: 0, description: Sampson-weighted reweightings per refit}
-      lm_iterations: {type: integer, minimum: 0, description: Levenberg-Marquardt steps on the Sampson error of the inliers}
+      preview_matches: {type: integer, minimum: 0, description: "hypotheses are scored on this many random matches first (0: off; used when there are over twice as many)"}
+      preview_keep: {type: integer, minimum: 1, description: the best hypotheses of each batch on the preview that are scored on all matches}
+      refit_iterations: {type: integer, minimum: 0, description: "local-optimisation rounds: LM on the inliers, then the inliers again"}
+      lm_iterations: {type: integer, minimum: 0, description: Levenberg-Marquardt steps per round on the Sampson error of the inliers}
       min_inliers: {type: integer, minimum: 8}
       min_inlier_ratio: {type: number, minimum: 0, maximum: 1, description: fewer inliers than this fraction of the matches - unverified}
       min_parallax_px: {type: number, minimum: 0, description: below this median displacement the pair is static}
