@@ -247,3 +247,22 @@ def test_sampson_refinement_reaches_a_stationary_point():
         F0 = eight_point(xi, xj)
         F1 = refine_sampson(F0, xi, xj, 30)
         assert gradient_norm(F1, xi, xj) < 1e-3 * gradient_norm(F0, xi, xj)  # measured: 5e-5 - 1e-4
+
+
+def test_preemptive_scoring_keeps_the_model_of_full_scoring():
+    """Scoring every hypothesis on a 256-match preview first and only the best 4 of a batch on all matches must
+    choose the same model as scoring all of them on everything (the preview is drawn apart from the samples):
+    on scenes with 30-50 % outliers the chosen minimal model (no local optimisation, which would hide a wrong
+    choice) and the iteration count agree, and with the local optimisation the results."""
+    for seed, ratio in ((0, 0.3), (1, 0.5)):
+        rng = np.random.default_rng(seed)
+        xi, xj, R, t = scene(rng, 1500, noise=0.5)
+        k = int(ratio * len(xi))
+        out = rng.choice(len(xi), k, replace=False)
+        xj[out] = np.c_[rng.uniform(0, W, k), rng.uniform(0, H, k)]
+        for lm in (0, 10):
+            full = ransac_fundamental(xi, xj, seed=3, preview_matches=0, lm_iterations=lm)
+            pre = ransac_fundamental(xi, xj, seed=3, lm_iterations=lm)
+            assert pre["iterations"] == full["iterations"]
+            np.testing.assert_array_equal(pre["inliers"], full["inliers"])
+            np.testing.assert_allclose(pre["F"], full["F"], atol=1e-12)
