@@ -38,13 +38,7 @@ from preprocess.data import synthetic  # noqa: E402
 from preprocess.data.datasets import load_sequence, read_image  # noqa: E402
 from preprocess.geometry.matching import match_descriptors  # noqa: E402
 from preprocess.geometry.ransac import pair_seed, ransac_fundamental  # noqa: E402
-from preprocess.geometry.two_view import (  # noqa: E402
-    angle_between_deg,
-    essential_from_fundamental,
-    pose_from_essential,
-    relative_pose,
-    rotation_angle_deg,
-)
+from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose  # noqa: E402
 from preprocess.stages.features import extract, make_sift  # noqa: E402
 
 
@@ -88,11 +82,6 @@ def ours(fa, fb, key, precision="fp32"):
     return xi, xj, r["F"], r["inliers"], t1 - t0, t2 - t1
 
 
-def pose_errors(F, xi, xj, inl, K, T):
-    R, t = pose_from_essential(essential_from_fundamental(F, K), xi[inl], xj[inl], K)
-    return rotation_angle_deg(R @ T[:3, :3].T), angle_between_deg(t, T[:3, 3])
-
-
 def run_dataset(name, seq, sift, pairs):
     feats, t_sift = [], []
     for k in range(pairs + 1):
@@ -113,7 +102,7 @@ def run_dataset(name, seq, sift, pairs):
             ("plain", lambda: plain_way(feats[k], feats[k + 1])),
         ):
             xi, xj, F, inl, tm, tv = fn()
-            rot, tdir = pose_errors(F, xi, xj, inl, seq.K, T)
+            rot, tdir = fundamental_pose_errors(F, xi[inl], xj[inl], seq.K, T)
             rows[label].append((tm, tv, rot, tdir, len(xi), int(inl.sum())))
     kp = np.mean([len(f["keypoints"]) for f in feats])
     return dict(

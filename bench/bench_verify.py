@@ -40,13 +40,7 @@ from preprocess.data import synthetic  # noqa: E402
 from preprocess.data.datasets import load_sequence, read_image  # noqa: E402
 from preprocess.geometry import ransac  # noqa: E402
 from preprocess.geometry.matching import match_descriptors  # noqa: E402
-from preprocess.geometry.two_view import (  # noqa: E402
-    angle_between_deg,
-    essential_from_fundamental,
-    pose_from_essential,
-    relative_pose,
-    rotation_angle_deg,
-)
+from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose  # noqa: E402
 from preprocess.stages.features import extract, make_sift  # noqa: E402
 
 
@@ -107,11 +101,6 @@ def pairs_of(seq, starts, sift):
     return out
 
 
-def errors(F, inl, xi, xj, K, T):
-    R, t = pose_from_essential(essential_from_fundamental(F, K), xi[inl], xj[inl], K)
-    return rotation_angle_deg(R @ T[:3, :3].T), angle_between_deg(t, T[:3, 3])
-
-
 def run(name, seq, pairs, estimators, reps):
     rows = []
     for label, fn, phases in estimators:
@@ -133,7 +122,7 @@ def run(name, seq, pairs, estimators, reps):
             times.append(best)
             for k, v in spent.items():
                 phase_ms.setdefault(k, []).append(v)
-            errs.append(errors(F, inl, xi, xj, seq.K, T))
+            errs.append(fundamental_pose_errors(F, xi[inl], xj[inl], seq.K, T))
             inliers.append(int(inl.sum()))
         ms = {k: 1e3 * np.median(v) for k, v in phase_ms.items()}
         total = 1e3 * np.median(times)

@@ -10,13 +10,7 @@ from preprocess.data import synthetic
 from preprocess.data.datasets import load_sequence, read_image
 from preprocess.geometry.matching import match_descriptors
 from preprocess.geometry.ransac import pair_seed, ransac_fundamental
-from preprocess.geometry.two_view import (
-    angle_between_deg,
-    essential_from_fundamental,
-    pose_from_essential,
-    relative_pose,
-    rotation_angle_deg,
-)
+from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose
 from preprocess.stages.features import extract, make_sift
 
 pycolmap = pytest.importorskip("pycolmap")
@@ -41,8 +35,7 @@ def compare(seq, pair_starts):
         }
         T = relative_pose(seq.poses[i], seq.poses[i + 1])
         for k, (F, inl) in res.items():
-            R, t = pose_from_essential(essential_from_fundamental(F, seq.K), xi[inl], xj[inl], seq.K)
-            out[k].append((rotation_angle_deg(R @ T[:3, :3].T), angle_between_deg(t, T[:3, 3])))
+            out[k].append(fundamental_pose_errors(F, xi[inl], xj[inl], seq.K, T))
         for k in agree:
             a, b = res["ours"][1], res[k][1]
             agree[k].append((a & b).sum() / (a | b).sum())  # Jaccard index of the inlier sets

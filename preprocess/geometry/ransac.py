@@ -58,18 +58,16 @@ def _unit(F):
     return F * np.where(sign == 0, 1.0, sign)
 
 
-def eight_point(x_i: np.ndarray, x_j: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+def eight_point(x_i: np.ndarray, x_j: np.ndarray) -> np.ndarray:
     """Normalized 8-point algorithm on N >= 8 correspondences (least squares for N > 8).
 
-    Returns F (3x3, unit Frobenius norm, rank 2) with x_j^T F x_i = 0 in pixels. ``weights`` scale the rows.
+    Returns F (3x3, unit Frobenius norm, rank 2) with x_j^T F x_i = 0 in pixels.
     """
     x_i, x_j = np.asarray(x_i, np.float64), np.asarray(x_j, np.float64)
     if len(x_i) < 8:
         raise ValueError(f"the 8-point algorithm needs at least 8 correspondences, got {len(x_i)}")
     Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
     A = design_matrix(_apply(Ti, x_i), _apply(Tj, x_j))
-    if weights is not None:
-        A = A * np.asarray(weights, np.float64)[:, None]
     Fn = enforce_rank2(null_vector(A).reshape(3, 3))
     return _unit(Tj.T @ Fn @ Ti)
 
@@ -334,7 +332,8 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
     def update(p):
         return U @ _rodrigues(p[:3]), V @ _rodrigues(p[3:6]), s + p[6]
 
-    r = _signed_sampson(build(U, V, s), xi, xj)
+    F_cur = build(U, V, s)
+    r = _signed_sampson(F_cur, xi, xj)
     cost = r @ r
     lam = 1e-3
     for _ in range(iterations):
@@ -343,16 +342,17 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
         dFn = np.concatenate(
             [U @ _CROSS @ D @ V.T, U @ D @ _CROSS.transpose(0, 2, 1) @ V.T, (np.outer(U[:, 1], V[:, 1]))[None]]
         )
-        _, J = _signed_sampson(build(U, V, s), xi, xj, dF=Tj.T @ dFn @ Ti)
+        _, J = _signed_sampson(F_cur, xi, xj, dF=Tj.T @ dFn @ Ti)
         g, Hm = J.T @ r, J.T @ J
         step = np.zeros(7)
         for _ in range(10):
             step = np.linalg.solve(Hm + lam * np.diag(np.diag(Hm) + 1e-12), -g)
             U_new, V_new, s_new = update(step)
-            r_new = _signed_sampson(build(U_new, V_new, s_new), xi, xj)
+            F_new = build(U_new, V_new, s_new)
+            r_new = _signed_sampson(F_new, xi, xj)
             if r_new @ r_new < cost:
                 gain = cost - r_new @ r_new
-                U, V, s, r, cost = U_new, V_new, s_new, r_new, r_new @ r_new
+                U, V, s, F_cur, r, cost = U_new, V_new, s_new, F_new, r_new, r_new @ r_new
                 lam = max(lam / 10, 1e-12)
                 break
             lam *= 10
@@ -360,4 +360,4 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
             break  # no step lowered the cost: converged
         if np.linalg.norm(step) < 1e-10 or gain <= LM_RELATIVE_GAIN * cost:
             break  # converged: the last step lowered the cost by a negligible fraction
-    return _unit(build(U, V, s))
+    return _unit(F_cur)

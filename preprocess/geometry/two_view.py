@@ -98,6 +98,14 @@ def pose_from_essential(E, x_i, x_j, K_i, K_j=None):
     return R, t.reshape(3)
 
 
+def fundamental_pose_errors(F, x_i, x_j, K, T) -> tuple[float, float]:
+    """Rotation error and translation-direction error (degrees) of the relative pose recovered from F
+    (E = K^T F K, cheirality on the correspondences x_i, x_j in pixels) against the true motion T (4x4,
+    X_j = R X_i + t)."""
+    R, t = pose_from_essential(essential_from_fundamental(F, K), x_i, x_j, K)
+    return rotation_angle_deg(R @ T[:3, :3].T), angle_between_deg(t, T[:3, 3])
+
+
 def to_matrix(R, t) -> np.ndarray:
     """4 x 4 rigid transform [R | t]."""
     T = np.eye(4)

@@ -38,13 +38,6 @@ def reprojection_errors(T_cw, X, obs, mask, K) -> np.ndarray:
     return np.where(mask & (z > 1e-6), e, np.inf)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    z = np.zeros(v.shape[:-1])
-    return np.stack([z, -v[..., 2], v[..., 1], v[..., 2], z, -v[..., 0], -v[..., 1], v[..., 0], z], -1).reshape(
-        *v.shape[:-1], 3, 3
-    )
-
-
 def _exp_so3(w: np.ndarray) -> np.ndarray:
     return np.stack([cv2.Rodrigues(x.reshape(3, 1))[0] for x in w]) if len(w) else np.zeros((0, 3, 3))
 
