@@ -8,6 +8,9 @@ datasets:
     sequences: ["00", "01", "02", "03"]
     camera: image_2
     stereo_camera: image_3
+    # training size of the caches: half the paper's 128 x 416, so that `all` trains 2000 steps within its
+    # CPU budget (the learning curves at both sizes are in the README, "Training")
+    cache: {height: 64, width: 208}
     splits:
       train: ["00", "01"]
       val: ["02"]

@@ -173,6 +173,36 @@ def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch)
     assert ck["step"] == 2 and all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
 
 
+def test_a_non_finite_step_changes_no_weight_and_no_optimizer_state(small_cache, tmp_path, monkeypatch):
+    import copy
+
+    import train.trainer as tr
+    from train import distributed
+
+    opts = small_opts(small_cache, tmp_path, max_steps=3)
+    t = tr.Trainer(opts, tmp_path, torch.device("cpu"), distributed.Context(), lambda m: None)
+    batches = iter(t.make_loader())
+    t.train_step(t.model, next(batches))  # a good step first: Adam has moments and a step count
+    # the weights (batch-norm statistics move in any forward pass and are not the optimizer's business)
+    model0, optim0 = copy.deepcopy(dict(t.model.named_parameters())), copy.deepcopy(t.optim.state_dict())
+    real = tr.batch_losses
+
+    def poisoned(model, batch, o):
+        loss, terms = real(model, batch, o)
+        return loss * float("nan"), terms
+
+    monkeypatch.setattr(tr, "batch_losses", poisoned)
+    _, finite = t.train_step(t.model, next(batches))
+    assert finite.item() == 0.0
+    for k, v in t.model.named_parameters():
+        assert torch.equal(v, model0[k]), k
+    state0, state1 = optim0["state"], t.optim.state_dict()["state"]
+    assert state0.keys() == state1.keys() and state0
+    for i in state0:
+        for k in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(state0[i][k], state1[i][k]), (i, k)
+
+
 def test_checkpoint_of_another_variant_is_refused(small_cache, tmp_path):
     train(small_opts(small_cache, tmp_path, max_steps=1, checkpoint_every=1), log=lambda m: None)
     with pytest.raises(TrainingError, match="checkpoint of variant 'pairwise_matching'"):

@@ -12,6 +12,9 @@ from helpers import REPO, needs_kitti_sample
 
 from preprocess.utils import h5io
 
+# the variant `all` trains (workflow/config.yaml); the tests read its run folder
+RUN = yaml.safe_load((REPO / "workflow" / "config.yaml").read_text())["train"]["default_variant"]
+
 pytestmark = pytest.mark.slow
 
 
@@ -94,10 +97,10 @@ def test_all_produces_caches(workdir):
         assert json.loads((d / "weak_poses_eval.json").read_text())["source"] == "stereo"
         with h5io.open_cache(d / "train_cache.h5", "train_cache") as f:
             assert f["images"].shape == (6, 64, 208, 3)
-    run = workdir / "results" / "train" / "tiny" / "pairwise_matching"
+    run = workdir / "results" / "train" / "tiny" / RUN
     assert (run / "weights.pt").is_file() and (run / "eval" / "01.json").is_file()
     report = (workdir / "results" / "report.md").read_text()
-    assert "Table I" in report and "Table III" in report and "pairwise_matching" in report
+    assert "Table I" in report and "Table III" in report and RUN in report
 
 
 def test_nothing_to_do_when_unchanged(workdir):
@@ -247,8 +250,8 @@ def assert_same_results(ref, other, exact=False):
     for seq in ("00", "01"):
         for f in ("features.h5", "matches.h5", "weak_poses.h5", "train_cache.h5"):
             assert h5_digest(other / "results/tiny" / seq / f) == h5_digest(ref / "results/tiny" / seq / f), (seq, f)
-    a = torch.load(ref / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
-    b = torch.load(other / "results/train/tiny/pairwise_matching/weights.pt", weights_only=False)
+    a = torch.load(ref / f"results/train/tiny/{RUN}/weights.pt", weights_only=False)
+    b = torch.load(other / f"results/train/tiny/{RUN}/weights.pt", weights_only=False)
     for k in a["encoder"]:
         if exact:
             assert torch.equal(a["encoder"][k], b["encoder"][k]), k
@@ -276,7 +279,7 @@ def wait_for(path, proc, timeout=300):
     "sig, stage_file",
     [
         ("SIGINT", "results/tiny/00/features.h5"),  # during matching / stereo SIFT of the first sequence
-        ("SIGKILL", "results/train/tiny/pairwise_matching/checkpoint.pt"),  # during training
+        ("SIGKILL", f"results/train/tiny/{RUN}/checkpoint.pt"),  # during training
     ],
 )
 def test_interrupted_run_completes_to_identical_results(workdir, tmp_path_factory, sig, stage_file):
@@ -337,11 +340,11 @@ def test_eigen_split_target_on_a_raw_fixture(workdir, tmp_path_factory):
     args = ("--config", "manifest=raw.yaml", "--configfile", "tiny.yaml")
     code, out = snakemake(wd, "--cores", "2", "all", *args)
     assert code == 0, out[-3000:]
-    opts = yaml.safe_load((wd / "results/train/raw/pairwise_matching/options.yaml").read_text())
+    opts = yaml.safe_load((wd / f"results/train/raw/{RUN}/options.yaml").read_text())
     assert opts["train_caches"] == [f"results/raw/{train_drive}/train_cache.h5"]
     with h5io.open_cache(wd / f"results/raw/{train_drive}/train_cache.h5", "train_cache") as f:
         assert f["snippets"].shape[0] == 3  # of 4: the window around frame 5 holds the static frame
-    ev = json.loads((wd / "results/train/raw/pairwise_matching/split_eval/eigen.json").read_text())
+    ev = json.loads((wd / f"results/train/raw/{RUN}/split_eval/eigen.json").read_text())
     assert ev["images"] == 3 and ev["trained"]["disparity_resized_cap80"]["images"] == 3
     report = (wd / "results/report.md").read_text()
     assert "## Depth on the test split files (KITTI Eigen split)" in report and "| eigen (3) |" in report

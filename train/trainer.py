@@ -235,8 +235,10 @@ class Trainer:
         self.model = model.to(device)
         self.model.precision = resolve_precision(opts.precision, device)
         log(f"networks run in {self.model.precision} on {device}")
+        # fused Adam: one kernel for all parameters (the per-parameter loop was a fifth of a CPU step), and
+        # its found_inf flag skips a non-finite step on the device, without a host synchronisation
         self.optim = torch.optim.Adam(
-            parameter_groups(self.model, opts), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2)
+            parameter_groups(self.model, opts), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2), fused=True
         )
         self.step = 0
         self.log_rows: list[dict] = []
@@ -301,9 +303,7 @@ class Trainer:
         finite = torch.isfinite(loss.detach()).float()
         if self.ctx.world > 1:  # every process must skip and stop together
             torch.distributed.all_reduce(finite, op=torch.distributed.ReduceOp.MIN)
-        for p in model.parameters():
-            if p.grad is not None:
-                p.grad.mul_(finite).nan_to_num_(0.0)
+        self.optim.found_inf = 1.0 - finite  # fused Adam leaves weights, moments and step count as they are
         for group in self.optim.param_groups:
             group["lr"] = learning_rate_at(group["base_lr"], opts, self.step)
         self.optim.step()

@@ -1,5 +1,5 @@
 # snakemake --cores 2 ablation --configfile workflow/ablation_cpu.yaml: the ablation (5 variants x 3 seeds) in the
-# 300-step CPU setting: about 70 minutes on 2 free cores (15 trainings of about 4.3 min, and the data), estimated.
+# 1000-step CPU setting (train/configs/cpu_ablation.yaml).
 train:
   setting: train/configs/cpu_ablation.yaml
 # seeds 1-3, not 0: the run of seed 0 would be named plain `pairwise_matching`, the folder of `all`'s 500-step run,

@@ -18,7 +18,7 @@ train:
   # options file of the training setting (the small CPU one here; the paper's setting is the Options defaults)
   setting: train/configs/cpu_small.yaml
   # the variant `all` trains; `ablation` trains every variant listed below
-  default_variant: pairwise_matching
+  default_variant: prior_weak_pose
   variants: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]
   # give each training job one GPU (Snakemake resource gpu=1: run with --resources gpu=N to limit sharing)
   gpu: false

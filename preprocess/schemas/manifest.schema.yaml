@@ -87,6 +87,15 @@ $defs:
         description: where the weak-pose stage takes 3D points from (default stereo if a stereo camera is given, else depth for synthetic, else mono)
       synthetic:
         $ref: "#/$defs/synthetic"
+      cache:
+        type: object
+        additionalProperties: false
+        description: >
+          training size of this dataset's caches (build_cache's height and width, pixels), over the stage's
+          default 128 x 416 (the paper's); the workflow config's cache settings override it
+        properties:
+          height: {type: integer, minimum: 16}
+          width: {type: integer, minimum: 16}
       intrinsics:
         type: object
         additionalProperties: false

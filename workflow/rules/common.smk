@@ -53,8 +53,11 @@ def as_json(obj):
 
 
 def dataset_entry(wildcards):
-    """The manifest entry of a dataset, as JSON: a change to it reruns that dataset's jobs."""
-    return as_json(MANIFEST["datasets"][wildcards.dataset])
+    """The manifest entry of a dataset, as JSON: a change to it reruns that dataset's jobs. Its training size
+    (``cache``) is left out: build_cache has it as a parameter of its own, so changing it reruns the caches and
+    what follows them, not the features and matches."""
+    entry = {k: v for k, v in MANIFEST["datasets"][wildcards.dataset].items() if k != "cache"}
+    return as_json(entry)
 
 
 def synthetic_previews():
@@ -90,9 +93,10 @@ def matching_conf():
     return as_json(conf)
 
 
-def cache_conf():
-    """The cache stage's settings: config overrides, and the snippet length the matching was given."""
-    conf = dict(config["cache"])
+def cache_conf(wildcards):
+    """The cache stage's settings: the dataset's training size from the manifest, then the config's overrides,
+    and the snippet length the matching was given."""
+    conf = dict(MANIFEST["datasets"][wildcards.dataset].get("cache", {}), **config["cache"])
     if "snippet_length" in config["matching"]:
         conf["snippet_length"] = config["matching"]["snippet_length"]
     return as_json(conf)

@@ -46,7 +46,7 @@ rule build_cache:
     params:
         py=PY,
         manifest=MANIFEST_PATH,
-        conf=cache_conf(),
+        conf=cache_conf,
         code=code_version("preprocess.stages.build_cache"),
     log:
         "logs/{dataset}/{sequence}/build_cache.log",
