@@ -1,10 +1,14 @@
-"""Benchmark: one training step (forward, backward, Adam) per variant and encoder, and the data loader.
+"""Benchmark: one training step (forward, backward, Adam) per variant, encoder and image size, the trainer's
+step against a baseline in the same run, and the data loader.
 
-Batch 4 at 128 x 416 from a cache of the embedded dataset (rendered here unless --cache is given), on this
-CPU and on a GPU when one is present. Prints images per second, and the data loader's snippets per second
-measured in the same run, so the ratio says whether loading could limit training.
+Baseline: fp32 networks and the per-parameter (for-loop) Adam with the gradients masked one parameter at a time,
+the trainer's step before bfloat16 and fused Adam. Trainer: ``Trainer.train_step``'s recipe, the networks under
+the precision ``auto`` resolves to (bfloat16 on a CPU with AMX / AVX-512 BF16 or on a CUDA GPU), fused Adam whose
+``found_inf`` skips a non-finite step. Batch 4 from caches of the embedded dataset at each ``--sizes`` (rendered
+here unless --cache is given, which fixes the size to the cache's), on this CPU and on a GPU when one is present.
+Prints seconds per step, the speedup, and the data loader's margin.
 
-    python bench/bench_train.py [--steps 5] [--layers 18 50] [--cache results/synthetic/00/train_cache.h5]
+    python bench/bench_train.py [--steps 5] [--layers 18 50] [--sizes 128x416 64x208] [--variants pairwise_matching]
 """
 
 from __future__ import annotations
@@ -25,10 +29,10 @@ sys.path.insert(0, str(REPO))
 from train.data import SnippetDataset  # noqa: E402
 from train.model import DepthPoseModel, batch_losses  # noqa: E402
 from train.options import VARIANTS, Options  # noqa: E402
-from train.trainer import collate  # noqa: E402
+from train.trainer import collate, resolve_precision  # noqa: E402
 
 
-def make_cache(tmp: Path) -> Path:
+def make_cache(tmp: Path, sizes: list[tuple[int, int]]) -> dict:
     from preprocess.data import synthetic
     from preprocess.stages import build_cache, features, match_pairs, weak_poses
 
@@ -56,14 +60,21 @@ def make_cache(tmp: Path) -> Path:
     weak_poses.main(
         {}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt", stereo_h5=tmp / "fs.h5"
     )
-    build_cache.main({}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "cache.h5")
-    return tmp / "cache.h5"
+    caches = {}
+    for h, w in sizes:
+        out = tmp / f"cache_{h}x{w}.h5"
+        build_cache.main(dict(height=h, width=w), man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", out)
+        caches[(h, w)] = out
+    return caches
 
 
-def time_steps(opts, batch, device, steps):
+def time_steps(opts, batch, device, steps, recipe: str) -> float:
+    """Median seconds of a step after two warm-ups; ``recipe`` is ``baseline`` or ``trainer`` (module docstring)."""
     torch.manual_seed(0)
     model = DepthPoseModel(opts).to(device)
-    optim = torch.optim.Adam(model.parameters(), lr=1e-4)
+    fused = recipe == "trainer"
+    model.precision = resolve_precision("auto", device) if fused else "fp32"
+    optim = torch.optim.Adam(model.parameters(), lr=1e-4, fused=fused, foreach=None if fused else False)
     batch = {k: v.to(device) for k, v in batch.items()}
     times = []
     for k in range(steps + 2):
@@ -71,8 +82,15 @@ def time_steps(opts, batch, device, steps):
             torch.cuda.synchronize()
         t = time.perf_counter()
         loss, _ = batch_losses(model, batch, opts)
-        optim.zero_grad()
+        optim.zero_grad(set_to_none=True)
         loss.backward()
+        finite = torch.isfinite(loss.detach()).float()
+        if fused:
+            optim.found_inf = 1.0 - finite
+        else:
+            for p in model.parameters():
+                if p.grad is not None:
+                    p.grad.mul_(finite).nan_to_num_(0.0)
         optim.step()
         if device.type == "cuda":
             torch.cuda.synchronize()
@@ -86,31 +104,41 @@ def main():
     p.add_argument("--steps", type=int, default=5, help="timed steps per configuration (after 2 warm-ups)")
     p.add_argument("--layers", type=int, nargs="+", default=[18, 50], help="ResNet depths")
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), help="variants to time")
+    p.add_argument("--sizes", nargs="+", default=["128x416", "64x208"], help="cache sizes HxW to render and time")
     p.add_argument("--cache", type=Path, help="a train_cache.h5 (default: render a small one)")
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
+    sizes = [tuple(int(v) for v in x.split("x")) for x in a.sizes]
     with tempfile.TemporaryDirectory() as tmpd:
-        cache = a.cache or make_cache(Path(tmpd))
-        ds = SnippetDataset([cache])
-        n = min(len(ds), 32)
-        t = time.perf_counter()
-        items = [ds[k % len(ds)] for k in range(n)]
-        load = (time.perf_counter() - t) / n
-        batch = collate(items[:4])
+        caches = {"cache": a.cache} if a.cache else make_cache(Path(tmpd), sizes)
         devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
-        print(f"\ndata loader: {1 / load:.1f} snippets/s in one process ({1e3 * load:.1f} ms per snippet of 3 frames)")
-        print("\n| device | encoder | variant | s/step | images/s | loader margin |")
-        print("|---|---|---|---|---|---|")
-        for dev in devices:
-            for layers in a.layers:
-                for v in a.variants:
-                    opts = Options(variant=v).apply_variant()
-                    opts.num_layers = layers
-                    s = time_steps(opts, batch, dev, a.steps)
-                    # one step consumes 4 snippets; the loader's time for them relative to the step
-                    margin = s / (4 * load)
-                    print(f"| {dev.type} | ResNet-{layers} | {v} | {s:.3f} | {4 / s:.1f} | {margin:.0f}x |")
+        print(
+            "\n| device | encoder | size | variant | baseline s/step (fp32, loop Adam) | trainer s/step | speedup "
+            "| trainer images/s | loader margin |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|")
+        for cache in caches.values():
+            ds = SnippetDataset([cache])
+            n = min(len(ds), 32)
+            t = time.perf_counter()
+            items = [ds[k % len(ds)] for k in range(n)]
+            load = (time.perf_counter() - t) / n
+            batch = collate(items[:4])
+            size = "x".join(str(v) for v in batch["target"].shape[-2:])
+            for dev in devices:
+                for layers in a.layers:
+                    for v in a.variants:
+                        opts = Options(variant=v).apply_variant()
+                        opts.num_layers = layers
+                        base = time_steps(opts, batch, dev, a.steps, "baseline")
+                        new = time_steps(opts, batch, dev, a.steps, "trainer")
+                        # one step consumes 4 snippets; the loader's time for them relative to the step
+                        margin = new / (4 * load)
+                        print(
+                            f"| {dev.type} | ResNet-{layers} | {size} | {v} | {base:.3f} | {new:.3f} | "
+                            f"{base / new:.2f}x | {4 / new:.1f} | {margin:.0f}x |"
+                        )
     print(
         "\nloader margin = training-step time / time to load its 4 snippets in one process (>= 10x: loading "
         "does not limit training even without worker processes)."

@@ -2,7 +2,7 @@
 # 1000-step CPU setting (train/configs/cpu_ablation.yaml).
 train:
   setting: train/configs/cpu_ablation.yaml
-# seeds 1-3, not 0: the run of seed 0 would be named plain `pairwise_matching`, the folder of `all`'s 500-step run,
-# which this 300-step setting would then retrain and overwrite
+# seeds 1-3, not 0: the runs of seed 0 take the plain variant names, and plain `prior_weak_pose` is the folder of
+# `all`'s 2000-step run, which this 1000-step setting would then retrain and overwrite
 ablation:
   seeds: [1, 2, 3]
