@@ -2,7 +2,7 @@
 step against a baseline in the same run, and the data loader.
 
 Baseline: fp32 networks and the per-parameter (for-loop) Adam with the gradients masked one parameter at a time,
-the trainer's step before bfloat16 and fused Adam. Trainer: ``Trainer.train_step``'s recipe, the networks under
+the trainer's step before bfloat16 and fused Adam. Trainer: ``Trainer.train_step`` itself, the networks under
 the precision ``auto`` resolves to (bfloat16 on a CPU with AMX / AVX-512 BF16 or on a CUDA GPU), fused Adam whose
 ``found_inf`` skips a non-finite step. Batch 4 from caches of the embedded dataset at each ``--sizes`` (rendered
 here unless --cache is given, which fixes the size to the cache's), on this CPU and on a GPU when one is present.
@@ -14,6 +14,7 @@ Prints seconds per step, the speedup, and the data loader's margin.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import tempfile
 import time
@@ -26,13 +27,14 @@ import yaml
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from train import distributed  # noqa: E402
 from train.data import SnippetDataset  # noqa: E402
 from train.model import DepthPoseModel, batch_losses  # noqa: E402
 from train.options import VARIANTS, Options  # noqa: E402
-from train.trainer import collate, resolve_precision  # noqa: E402
+from train.trainer import Trainer, collate  # noqa: E402
 
 
-def make_cache(tmp: Path, sizes: list[tuple[int, int]]) -> dict:
+def make_cache(tmp: Path, sizes: list[tuple[int, int]]) -> list[Path]:
     from preprocess.data import synthetic
     from preprocess.stages import build_cache, features, match_pairs, weak_poses
 
@@ -60,38 +62,43 @@ def make_cache(tmp: Path, sizes: list[tuple[int, int]]) -> dict:
     weak_poses.main(
         {}, man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt", stereo_h5=tmp / "fs.h5"
     )
-    caches = {}
-    for h, w in sizes:
-        out = tmp / f"cache_{h}x{w}.h5"
+    caches = [tmp / f"cache_{h}x{w}.h5" for h, w in sizes]
+    for (h, w), out in zip(sizes, caches):
         build_cache.main(dict(height=h, width=w), man, "s", "00", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", out)
-        caches[(h, w)] = out
     return caches
 
 
-def time_steps(opts, batch, device, steps, recipe: str) -> float:
+def time_steps(opts, batch, device, steps, recipe: str, cache: Path, tmp: Path) -> float:
     """Median seconds of a step after two warm-ups; ``recipe`` is ``baseline`` or ``trainer`` (module docstring)."""
     torch.manual_seed(0)
-    model = DepthPoseModel(opts).to(device)
-    fused = recipe == "trainer"
-    model.precision = resolve_precision("auto", device) if fused else "fp32"
-    optim = torch.optim.Adam(model.parameters(), lr=1e-4, fused=fused, foreach=None if fused else False)
-    batch = {k: v.to(device) for k, v in batch.items()}
+    if recipe == "trainer":  # the trainer's own step, on a Trainer built for this cache
+        opts = dataclasses.replace(opts, train_caches=[str(cache)], precision="auto", out_dir=str(tmp / "run"))
+        trainer = Trainer(opts, tmp / "run", device, distributed.Context(), log=lambda m: None)
+
+        def step():
+            trainer.train_step(trainer.model, batch)
+
+    else:  # the trainer's step before bfloat16 and fused Adam
+        model = DepthPoseModel(opts).to(device)
+        optim = torch.optim.Adam(model.parameters(), lr=1e-4, foreach=False)
+        on_device = {k: v.to(device) for k, v in batch.items()}
+
+        def step():
+            loss, _ = batch_losses(model, on_device, opts)
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            finite = torch.isfinite(loss.detach()).float()
+            for p in model.parameters():
+                if p.grad is not None:
+                    p.grad.mul_(finite).nan_to_num_(0.0)
+            optim.step()
+
     times = []
     for k in range(steps + 2):
         if device.type == "cuda":
             torch.cuda.synchronize()
         t = time.perf_counter()
-        loss, _ = batch_losses(model, batch, opts)
-        optim.zero_grad(set_to_none=True)
-        loss.backward()
-        finite = torch.isfinite(loss.detach()).float()
-        if fused:
-            optim.found_inf = 1.0 - finite
-        else:
-            for p in model.parameters():
-                if p.grad is not None:
-                    p.grad.mul_(finite).nan_to_num_(0.0)
-        optim.step()
+        step()
         if device.type == "cuda":
             torch.cuda.synchronize()
         if k >= 2:  # two warm-up steps
@@ -111,14 +118,14 @@ def main():
     torch.set_num_threads(a.threads)
     sizes = [tuple(int(v) for v in x.split("x")) for x in a.sizes]
     with tempfile.TemporaryDirectory() as tmpd:
-        caches = {"cache": a.cache} if a.cache else make_cache(Path(tmpd), sizes)
+        caches = [a.cache] if a.cache else make_cache(Path(tmpd), sizes)
         devices = [torch.device("cpu")] + ([torch.device("cuda")] if torch.cuda.is_available() else [])
         print(
             "\n| device | encoder | size | variant | baseline s/step (fp32, loop Adam) | trainer s/step | speedup "
             "| trainer images/s | loader margin |"
         )
         print("|---|---|---|---|---|---|---|---|---|")
-        for cache in caches.values():
+        for cache in caches:
             ds = SnippetDataset([cache])
             n = min(len(ds), 32)
             t = time.perf_counter()
@@ -131,8 +138,8 @@ def main():
                     for v in a.variants:
                         opts = Options(variant=v).apply_variant()
                         opts.num_layers = layers
-                        base = time_steps(opts, batch, dev, a.steps, "baseline")
-                        new = time_steps(opts, batch, dev, a.steps, "trainer")
+                        base = time_steps(opts, batch, dev, a.steps, "baseline", cache, Path(tmpd))
+                        new = time_steps(opts, batch, dev, a.steps, "trainer", cache, Path(tmpd))
                         # one step consumes 4 snippets; the loader's time for them relative to the step
                         margin = new / (4 * load)
                         print(
