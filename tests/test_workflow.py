@@ -116,6 +116,22 @@ def test_matching_setting_change_reruns_matching_only(workdir, tmp_path):
     assert code == 0 and jobs.get("match_pairs") == 2 and "extract_features" not in jobs, out[-2000:]
 
 
+def test_training_options_of_the_config_rerun_training_only(workdir, tmp_path):
+    """``train.options`` (what workflow/ablation_cpu.yaml uses for its 1000 steps) reaches the trainer as flags,
+    a run's own @key=value wins over it, and an unknown name is refused before any job runs."""
+    over = tmp_path / "over.yaml"
+    over.write_text("train:\n  options: {max_steps: 2, flip: true}\n")
+    code, out = snakemake(workdir, "-n", "-p", "all", *TINY, str(over))
+    jobs = planned(out)
+    assert code == 0 and jobs.get("train") == 1 and "build_cache" not in jobs, out[-2000:]
+    assert "--max-steps 2 --flip true" in out, out[-2000:]
+    code, out = snakemake(workdir, "-n", "-p", f"results/train/tiny/{RUN}@max_steps=4/weights.pt", *TINY, str(over))
+    assert code == 0 and "--max-steps 4 --flip true" in out and "--max-steps 2" not in out, out[-2000:]
+    over.write_text("train:\n  options: {max_step: 2}\n")
+    code, out = snakemake(workdir, "-n", "all", *TINY, str(over))
+    assert code != 0 and "unknown training options ['max_step']" in out, out[-2000:]
+
+
 @pytest.mark.parametrize(
     "edited, expected",
     [

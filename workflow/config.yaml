@@ -17,6 +17,9 @@ cache: {}       # preprocess.stages.build_cache.DEFAULT_CONF (training size)
 train:
   # options file of the training setting (the small CPU one here; the paper's setting is the Options defaults)
   setting: train/configs/cpu_small.yaml
+  # options on top of the setting file for every run (train/options.py names), e.g. {max_steps: 1000}; a run's
+  # own @key=value settings win over these
+  options: {}
   # the variant `all` trains; `ablation` trains every variant listed below
   default_variant: prior_weak_pose
   variants: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]

@@ -96,6 +96,10 @@ properties:
     additionalProperties: false
     properties:
       setting: {type: string, description: YAML options file of train.options.Options}
+      options:
+        type: object
+        description: "training options on top of the setting file (train.options.Options names), e.g. {max_steps: 1000}"
+        additionalProperties: {type: [number, integer, string, boolean]}
       default_variant: {enum: [baseline_nomask, baseline_mask, pairwise_matching, prior_weak_pose, direct_weak_pose]}
       variants:
         type: array

@@ -187,12 +187,25 @@ def parse_run(run):
     return variant, dict(o.split("=", 1) for o in overrides)
 
 
+def option_flag(key, value):
+    """One trainer flag: ``max_steps, 1000`` -> ``--max-steps 1000`` (booleans as true / false)."""
+    if isinstance(value, bool):
+        value = str(value).lower()
+    return f"--{key.replace('_', '-')} {value}"
+
+
+_OPTION_NAMES = set(Options().to_dict())
+_bad_options = sorted(set(config["train"].get("options", {})) - _OPTION_NAMES)
+if _bad_options:
+    raise WorkflowError(f"config train.options: unknown training options {_bad_options} (see train/options.py)")
+
+
 def run_flags(wildcards):
+    """The trainer's flags of a run: its variant, then ``train.options`` of the config (on top of the setting
+    file), then the run's own ``@key=value`` settings, which win."""
     variant, override = parse_run(wildcards.run)
-    flags = f"--variant {variant}"
-    for k, v in override.items():
-        flags += f" --{k.replace('_', '-')} {v}"
-    return flags
+    options = {**config["train"].get("options", {}), **override}
+    return " ".join([f"--variant {variant}"] + [option_flag(k, v) for k, v in options.items()])
 
 
 DEFAULT_SEED = Options().seed  # the seed of a run named without @seed=N
