@@ -173,3 +173,81 @@ def test_triangulation_and_rotation_free_parallax_against_synthetic_truth():
     uv_rot, _, _ = project(np.stack([T[0], T_rot]), X, K)
     assert rotation_free_parallax_deg(uv[:, 0], uv_rot[:, 1], R_ba, K).max() < 1e-5  # arccos round-off near 0
     np.testing.assert_allclose(rotation_free_parallax_deg(uv[:, 0], uv[:, 1], R_ba, K), ref, atol=1e-6)
+
+
+def search_problem(seed):
+    """A window of 5 keyframes that see m points, and a sixth frame with keypoints at the true projections of
+    most of them, none chained to the keyframes by a match: what the map-point search must find. Half of the
+    points' keypoints in the new frame also start a track of their own (matched into a later frame), which the
+    search must merge; distractor keypoints lie 1.5 px beside some projections with other descriptors."""
+    from preprocess.vo.monocular import MonocularVO
+
+    T, X, _, _, rng = window_problem(seed, N=6, m=300, noise=0.0)
+    N, m = len(T), len(X)
+    uv, z, _ = project(T, X, K)
+    desc = rng.integers(0, 256, (m, 128)).astype(np.uint8)
+    kps, descs, edges = [], [], []
+    for n in range(N - 1):  # keyframes: every point, keypoint k = point k, matched along the window
+        kps.append(uv[:, n].astype(np.float32))
+        descs.append(desc)
+        if n:
+            edges.append((n - 1, n, np.c_[np.arange(m), np.arange(m)]))
+    inside = (z[:, -1] > 0.5) & (np.abs(uv[:, -1, 0] - 600) < 600) & (np.abs(uv[:, -1, 1] - 185) < 185)
+    shown = np.nonzero(inside & (rng.random(m) < 0.8))[0]
+    distract = shown[rng.random(len(shown)) < 0.3]
+    noise = rng.integers(-6, 7, (len(shown), 128))
+    kp_new = np.r_[uv[shown, -1], uv[distract, -1] + [1.5, 0.0]].astype(np.float32)
+    d_new = np.r_[np.clip(desc[shown].astype(int) + noise, 0, 255), rng.integers(0, 256, (len(distract), 128))]
+    kps.append(kp_new)
+    descs.append(d_new.astype(np.uint8))
+    kps.append(kp_new.copy())  # a later frame that continues half of the new frame's keypoints
+    descs.append(d_new.astype(np.uint8))
+    cont = np.arange(0, len(shown), 2)
+    edges.append((N - 1, N, np.c_[cont, cont]))
+    tr = build_tracks([len(k) for k in kps], edges)
+    vo = MonocularVO(K, kps, tr, [{}] * (N + 1), dict(search_radius_px=4.0, search_ratio=0.8), descriptors=descs)
+    track_of_point = tr.track_of[0].copy()  # keypoint k of keyframe 0 is point k
+    vo.X[track_of_point] = X
+    vo.T[: N] = T
+    vo.keyframes = list(range(N - 1))
+    return vo, track_of_point, shown, cont, N
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_map_point_search_finds_the_points_merges_their_tracks_and_skips_distractors(seed):
+    vo, track_of_point, shown, cont, N = search_problem(seed)
+    f = N - 1
+    before = vo.tracks.track_of[f].copy()
+    added = vo.search_map_points(f)
+    got = vo.tracks.track_of[f]
+    assert added == len(shown)
+    np.testing.assert_array_equal(got[: len(shown)], track_of_point[shown])  # each keypoint its own point
+    assert np.all(got[len(shown) :] == before[len(shown) :])  # the distractors keep what they had
+    # a keypoint that had a track of its own (continued in frame N) brought that track along
+    np.testing.assert_array_equal(vo.tracks.track_of[N][cont], track_of_point[shown[cont]])
+    assert vo.search_map_points(f) == 0  # nothing left to find
+
+
+def test_map_point_search_is_off_without_descriptors_or_radius():
+    vo, *_, N = search_problem(0)
+    vo.c["search_radius_px"] = 0.0
+    assert vo.search_map_points(N - 1) == 0
+    vo.c["search_radius_px"], vo.desc = 4.0, None
+    assert vo.search_map_points(N - 1) == 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pairs_within_a_radius_equal_brute_force(seed):
+    from preprocess.vo.monocular import pairs_within
+
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-50, 700, (400, 2))
+    a[:5] = [1e9, -1e12]  # projections far off the image
+    r = [8.0, 3.0, 0.5, 40.0][seed]
+    b = rng.uniform(0, 640, (500, 2))
+    b[:50] = a[100:150] + rng.normal(0, r / 3, (50, 2))
+    i, j = pairs_within(a, b, r)
+    bi, bj = np.nonzero(((a[:, None] - b[None]) ** 2).sum(-1) <= r * r)
+    np.testing.assert_array_equal(i, bi)
+    np.testing.assert_array_equal(j, bj)
+    assert len(i) > 40

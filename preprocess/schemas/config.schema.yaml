@@ -76,6 +76,9 @@ properties:
       huber_px: {type: number, exclusiveMinimum: 0, description: "mono: Huber threshold of the reprojection error"}
       outlier_px: {type: number, exclusiveMinimum: 0, description: "mono: a point with an observation this far off after BA is dropped"}
       max_points_per_window: {type: integer, minimum: 1, description: "mono: the longest-observed points kept in one BA"}
+      search_radius_px: {type: number, minimum: 0, description: "mono: radius of the search for the window's map points in each tracked frame, px (0 = no search)"}
+      search_ratio: {type: number, exclusiveMinimum: 0, maximum: 1, description: "mono: Lowe's ratio of that search, nearest over second-nearest descriptor in the radius"}
+      search_max_distance: {type: number, exclusiveMinimum: 0, description: "mono: largest descriptor distance (L2, uint8 SIFT units) that search accepts"}
       stereo:
         type: object
         additionalProperties: false

@@ -374,7 +374,8 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
     edges, motion = track_edges(est, log)
     trk = tracks.build_tracks([len(k) for k in kps], edges)
     vo_conf = {k: est.conf[k] for k in (*monocular.DEFAULT_CONF, *VO_STAGE_KEYS)}
-    r = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log).run()
+    desc = [est.features(fid)["descriptors"] for fid in seq.frame_ids] if est.conf["search_radius_px"] > 0 else None
+    r = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log, descriptors=desc).run()
     if r is None:
         log.warning("%s: no initial pair with enough parallax: pairwise mono chaining used", seq.name)
         out = estimate_sequence(est, log)
@@ -410,6 +411,7 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
             initial_pair=list(r["initial_pair"]),
             ba_runs=r["ba_runs"],
             ba_iterations=r["ba_iterations"],
+            search_found=r["search_found"],
         ),
     )
 

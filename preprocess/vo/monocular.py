@@ -57,7 +57,43 @@ DEFAULT_CONF = dict(
     guard_min_parallax_deg=0.5,
     guard_step_ratio=3.0,
     new_point_parallax_deg=0.2,
+    search_radius_px=0.0,
+    search_ratio=0.8,
+    search_max_distance=250.0,
 )
+
+
+def pairs_within(a: np.ndarray, b: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j) with ||a[i] - b[j]|| <= radius for 2D point sets (pixels), by a grid of radius-sized
+    cells: each point of a looks in the 3 x 3 cells around its own. Pairs sorted by i."""
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    sel = np.nonzero(np.all((a >= b.min(0) - radius) & (a <= b.max(0) + radius), axis=1))[0]
+    if len(sel) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    a = a[sel]  # only points of a near b's bounding box (a projection can be far off the image)
+    lo = np.minimum(a.min(0), b.min(0))
+    ca = np.floor((a - lo) / radius).astype(np.int64)
+    cb = np.floor((b - lo) / radius).astype(np.int64)
+    width = int(max(ca[:, 0].max(), cb[:, 0].max())) + 3
+    key_b = (cb[:, 1] + 1) * width + cb[:, 0] + 1
+    order = np.argsort(key_b, kind="stable")
+    sorted_b = key_b[order]
+    ii, jj = [], []
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            key = (ca[:, 1] + 1 + dy) * width + ca[:, 0] + 1 + dx
+            left = np.searchsorted(sorted_b, key, "left")
+            count = np.searchsorted(sorted_b, key, "right") - left
+            i = np.repeat(np.arange(len(a)), count)
+            start = np.repeat(left - np.cumsum(count) + count, count)  # each run's first slot, per element
+            ii.append(i)
+            jj.append(order[start + np.arange(len(i))])
+    i, j = np.concatenate(ii), np.concatenate(jj)
+    near = ((a[i] - b[j]) ** 2).sum(1) <= radius * radius
+    i, j = sel[i[near]], j[near]
+    o = np.lexsort((j, i))
+    return i[o], j[o]
 
 
 class MonocularVO:
@@ -67,9 +103,11 @@ class MonocularVO:
     unverified) and the median rotation-free parallax of its inliers;
     ``conf``: DEFAULT_CONF keys plus the PnP / triangulation / guard keys of the weak-pose stage."""
 
-    def __init__(self, K, keypoints, tracks: Tracks, pair_motion, conf: dict, log=None):
+    def __init__(self, K, keypoints, tracks: Tracks, pair_motion, conf: dict, log=None, descriptors=None):
         self.K = np.asarray(K, np.float64)
         self.kp = keypoints
+        self.desc = descriptors  # (N_f, D) per frame, for the map-point search (search_radius_px > 0)
+        self.found = 0  # observations the map-point search added
         self.tracks = tracks
         self.pm = pair_motion
         self.c = dict(DEFAULT_CONF, **conf)
@@ -219,6 +257,73 @@ class MonocularVO:
         if self.log:
             self.log.warning("frame %d not tracked (%s): previous motion used", f, reason)
 
+    def search_map_points(self, f: int) -> int:
+        """Find the window's map points in the tracked frame f (ORB-SLAM's search of the local map): every
+        point with a 3D position that a window keyframe sees and frame f does not is projected with f's pose;
+        a keypoint of f that has no 3D point of its own, within ``search_radius_px`` of the projection,
+        becomes an observation of that point when its descriptor is the nearest of the keypoints in the
+        radius by ``search_ratio`` (Lowe's test), at most ``search_max_distance`` from it (L2, in the
+        descriptors' units: OpenCV's uint8 SIFT, norm about 512), and no other point claims it more closely. A keypoint whose track has no 3D point yet brings its whole track along (the track is merged
+        where it never shares a frame with the point's). Returns the observations added to frame f."""
+        c = self.c
+        r = c["search_radius_px"]
+        if self.desc is None or r <= 0:
+            return 0
+        tof = self.tracks.track_of
+        # the window's points, each with its newest keyframe observation's descriptor, that f does not see
+        groups = [(kf, np.nonzero(tof[kf] >= 0)[0]) for kf in reversed(self.keyframes[-c["window"] :])]
+        cand_t = np.concatenate([tof[kf][k] for kf, k in groups])
+        cand_d = np.concatenate([self.desc[kf][k] for kf, k in groups])
+        ok = np.isfinite(self.X[cand_t, 0]) & ~np.isin(cand_t, tof[f])
+        cand_t, cand_d = cand_t[ok], cand_d[ok]
+        cand_t, first_seen = np.unique(cand_t, return_index=True)  # the first of a track: its newest keyframe
+        cand_d = cand_d[first_seen]
+        if len(cand_t) == 0:
+            return 0
+        Xc = self.X[cand_t] @ self.T[f][:3, :3].T + self.T[f][:3, 3]
+        front = Xc[:, 2] > 1e-6
+        cand_t, Xc, cand_d = cand_t[front], Xc[front], cand_d[front]
+        uv = Xc[:, :2] / Xc[:, 2:] * [self.K[0, 0], self.K[1, 1]] + self.K[:2, 2]
+        own = tof[f]
+        free = np.nonzero((own < 0) | ~np.isfinite(self.X[np.maximum(own, 0), 0]))[0]
+        if len(free) == 0 or len(cand_t) == 0:
+            return 0
+        pi, qi = pairs_within(uv, self.kp[f][free].astype(np.float64), r)
+        if len(pi) == 0:
+            return 0
+        dd = np.linalg.norm(cand_d[pi].astype(np.float32) - self.desc[f][free[qi]].astype(np.float32), axis=1)
+        # per point: nearest and second-nearest descriptor within the radius
+        order = np.lexsort((dd, pi))
+        pi, qi, dd = pi[order], qi[order], dd[order]
+        first = np.r_[True, pi[1:] != pi[:-1]]
+        second_d = np.full(len(pi), np.inf)
+        has_second = np.r_[pi[1:] == pi[:-1], False] & first
+        second_d[has_second] = dd[np.nonzero(has_second)[0] + 1]
+        keep = first & (dd < c["search_ratio"] * second_d) & (dd <= c["search_max_distance"])
+        pi, qi, dd = pi[keep], qi[keep], dd[keep]
+        if len(pi) == 0:
+            return 0
+        # one point per keypoint: the nearest descriptor
+        order = np.lexsort((dd, qi))
+        pi, qi = pi[order], qi[order]
+        uniq = np.r_[True, qi[1:] != qi[:-1]]
+        added = 0
+        for p, q in zip(pi[uniq].tolist(), qi[uniq].tolist()):
+            tid, kp = int(cand_t[p]), int(free[q])
+            old = int(own[kp])
+            if old < 0:
+                own[kp] = tid
+                added += 1
+                continue
+            obs = [(g, k) for g, k in self.tracks.observations(old).items() if tof[g][k] == old]
+            if any(np.any(tof[g] == tid) for g, _ in obs):
+                continue  # the two tracks share a frame: not one point
+            for g, k in obs:
+                tof[g][k] = tid
+            added += 1
+        self.found += added
+        return added
+
     def parallax_to(self, kf: int, f: int) -> float:
         ids, xa, xb = self.shared(kf, f)
         if len(ids) == 0:
@@ -336,6 +441,8 @@ class MonocularVO:
                 self.T[f], self.tracked[f], self.method[f] = self.T[f - 1], self.tracked[f - 1], "static"
                 continue
             if self.track(f):
+                if self.search_map_points(f) and self.method[f] == "pnp":
+                    self.replace(f)  # placed again with the points found
                 if not self.tracked[f - 1] and f >= 2 and self.tracked[f - 2] and self.method[f - 1] != "static":
                     # one untracked frame between two tracked ones: half-way between them
                     self.T[f - 1] = interpolate_half(self.T[f] @ np.linalg.inv(self.T[f - 2])) @ self.T[f - 2]
@@ -365,4 +472,5 @@ class MonocularVO:
             ba_runs=self.ba_runs,
             ba_iterations=self.ba_iterations,
             initial_pair=(f0, k),
+            search_found=self.found,
         )
