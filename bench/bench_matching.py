@@ -89,16 +89,16 @@ def run_dataset(name, seq, sift, pairs):
         t = time.perf_counter()
         feats.append(extract(sift, img))
         t_sift.append(time.perf_counter() - t)
-    rows = {"ours": [], "ours bf16": [], "plain": []}
+    rows = {"ours fp32": [], "ours int8": [], "plain": []}
     identical = True
     for k in range(pairs):
         T = relative_pose(seq.poses[k], seq.poses[k + 1])
         m32 = match_descriptors(feats[k]["descriptors"], feats[k + 1]["descriptors"], precision="fp32")[0]
-        m16 = match_descriptors(feats[k]["descriptors"], feats[k + 1]["descriptors"], precision="bf16")[0]
-        identical &= np.array_equal(m32, m16)
+        m8 = match_descriptors(feats[k]["descriptors"], feats[k + 1]["descriptors"], precision="int8")[0]
+        identical &= np.array_equal(m32, m8)
         for label, fn in (
-            ("ours", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}")),
-            ("ours bf16", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}", "bf16")),
+            ("ours fp32", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}")),
+            ("ours int8", lambda: ours(feats[k], feats[k + 1], f"{k}/{k + 1}", "int8")),
             ("plain", lambda: plain_way(feats[k], feats[k + 1])),
         ):
             xi, xj, F, inl, tm, tv = fn()
@@ -206,7 +206,7 @@ def main():
     for r in results:
         med = {k: np.median(np.array(v), axis=0) for k, v in r["rows"].items()}
         base = med["plain"][0] + med["plain"][1]
-        for label in ("plain", "ours", "ours bf16"):
+        for label in ("plain", "ours fp32", "ours int8"):
             tm, tv, rot, tdir, put, inl = med[label]
             flops = 2.0 * r["keypoints"] ** 2 * 130
             share = flops / tm / 1e9 / max(rate.values())
@@ -225,7 +225,8 @@ def main():
         )
     print("\nGEMM share = descriptor-product FLOPs (2 x N x N x 130) / match time / best float32 GEMM rate above.")
     print(
-        "ours bf16: the product on bfloat16 units, candidates re-scored exactly; matches identical to ours: "
+        "ours int8: the product on int8 units (offset descriptors, exact integer distances; the default where "
+        "the CPU has them); matches identical to ours fp32: "
         + ", ".join(f"{r['name']} {'yes' if r['identical'] else 'NO'}" for r in results)
     )
     print("Peak RSS of the match stage: " + ", ".join(f"{n} frames {v:.0f} MB" for n, v in rss.items()))

@@ -62,7 +62,7 @@ def test_sift_on_real_frame():
 
 def assert_same_matching(da, db, **kw):
     ref_m, ref_r = match_descriptors(da, db, precision="fp32", **kw)
-    got_m, got_r = match_descriptors(da, db, precision="bf16", **kw)
+    got_m, got_r = match_descriptors(da, db, precision="int8", **kw)
     np.testing.assert_array_equal(got_m, ref_m)
     np.testing.assert_array_equal(got_r, ref_r)
     return len(ref_m)
@@ -70,10 +70,10 @@ def assert_same_matching(da, db, **kw):
 
 @pytest.mark.parametrize("mutual", [True, False])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_bf16_matching_is_identical_to_fp32(seed, mutual):
-    """bfloat16 candidates, exact re-scoring: the same index pairs and ratios, bit for bit, on SIFT-like
-    descriptors, on near-duplicates (many candidates within the bfloat16 rounding of each other), and on
-    descriptors at the uint8 range's extremes."""
+def test_int8_matching_is_identical_to_fp32(seed, mutual):
+    """The int8 product: the same index pairs and ratios, bit for bit, on SIFT-like descriptors, on
+    near-duplicates (many candidates a squared distance of a few apart), and on descriptors at the uint8
+    range's extremes (where the offset terms are largest)."""
     da, db = sift_descriptors(seed)
     assert assert_same_matching(da, db, mutual=mutual, block_rows=256) > 500
     rng = np.random.default_rng(seed)
@@ -84,9 +84,9 @@ def test_bf16_matching_is_identical_to_fp32(seed, mutual):
 
 
 @pytest.mark.parametrize("mutual", [True, False])
-def test_bf16_matching_exact_where_rounding_reorders_the_candidates(mutual):
-    """Bright descriptors (|a . b| ~ 5e6: one bfloat16 step is 32768) with 20 copies each at squared distances
-    1..20 apart: the bfloat16 order of the copies is noise, so the exact fallback must find the true nearest."""
+def test_int8_matching_exact_on_bright_near_copies(mutual):
+    """Bright descriptors (|a . b| ~ 5e6, the int32 sums' largest) with 20 copies each at squared distances
+    1..20 apart: only exact integer distances order the copies right."""
     rng = np.random.default_rng(5)
     a = rng.integers(150, 256, (60, 128))
     copies = []
@@ -101,15 +101,15 @@ def test_bf16_matching_exact_where_rounding_reorders_the_candidates(mutual):
     assert assert_same_matching(b, a.astype(np.uint8), mutual=mutual, ratio=0.99) > 10  # the columns' turn
 
 
-def test_bf16_matching_refuses_non_integer_descriptors():
+def test_int8_matching_refuses_non_integer_descriptors():
     with pytest.raises(ValueError, match="integer descriptors"):
-        match_descriptors(np.full((10, 128), 0.5, np.float32), np.ones((10, 128), np.float32), precision="bf16")
+        match_descriptors(np.full((10, 128), 0.5, np.float32), np.ones((10, 128), np.float32), precision="int8")
     with pytest.raises(ValueError, match="precision must be one of"):
         match_descriptors(np.ones((10, 128), np.uint8), np.ones((10, 128), np.uint8), precision="fp16")
 
 
 @needs_kitti_sample
-def test_bf16_matching_identical_on_real_frames():
+def test_int8_matching_identical_on_real_frames():
     sift = make_sift({})
     frames = [
         cv2.imread(str(KITTI_SAMPLE / "sequences" / "07" / "image_0" / f"{t:06d}.png"), cv2.IMREAD_GRAYSCALE)
@@ -119,7 +119,7 @@ def test_bf16_matching_identical_on_real_frames():
     assert min(assert_same_matching(feats[0], f) for f in feats[1:]) > 500
 
 
-def test_bf16_matching_identical_on_embedded_frames(tmp_path):
+def test_int8_matching_identical_on_embedded_frames(tmp_path):
     from preprocess.data import synthetic
 
     synthetic.generate_sequence(tmp_path, "00", dict(seed=2, width=832, height=256, num_frames=3))
@@ -129,3 +129,19 @@ def test_bf16_matching_identical_on_embedded_frames(tmp_path):
         for p in sorted((tmp_path / "sequences" / "00" / "image_2").glob("*.png"))
     ]
     assert min(assert_same_matching(feats[0], f) for f in feats[1:]) > 200
+
+
+def test_auto_precision_is_int8_only_where_the_cpu_has_int8_units(monkeypatch):
+    from preprocess.geometry import matching
+    from preprocess.utils import hardware
+
+    monkeypatch.setattr(hardware, "cpu_has_int8", lambda: True)
+    assert matching.resolve_matching_precision("auto") == "int8"
+    monkeypatch.setattr(hardware, "cpu_has_int8", lambda: False)
+    assert matching.resolve_matching_precision("auto") == "fp32"
+    assert matching.resolve_matching_precision("int8") == "int8"  # asked for: a slower product, same matches
+    da, db = sift_descriptors(0)
+    m_auto, r_auto = match_descriptors(da, db)  # the default conf is auto
+    m32, r32 = match_descriptors(da, db, precision="fp32")
+    np.testing.assert_array_equal(m_auto, m32)
+    np.testing.assert_array_equal(r_auto, r32)

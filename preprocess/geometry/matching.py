@@ -7,15 +7,13 @@ mutual check are carried across blocks as values only: a's best match b is mutua
 equals b's column minimum (exact ties would pass both ways; they do not occur with real descriptors).
 
 SIFT descriptors are integers 0..255, so every squared distance is an integer below 2^24 and the float32
-GEMM is exact. ``precision="bf16"`` (``auto`` on CPUs with bfloat16 matrix units) runs the product on those
-units instead: uint8 values are exact in bfloat16 and the products are summed in float32, but each dot product
-comes out rounded to bfloat16 (8 significant bits); measured slower than float32 here so far (the per-column
-candidates and the gathers cost more than the product saves), so fp32 is the default. Those approximate
-distances only choose candidates: the
-``CANDIDATES`` nearest per row and per column are re-scored exactly in float32, and a row or column is accepted
-only if its first non-candidate, lowered by a bound on the rounding error, cannot beat the exact second-best
-(row) or minimum (column); the few that fail are computed exactly. The matches, ratios and mutual checks are
-therefore identical to the float32 matcher's, bit for bit (tests/test_matching.py).
+GEMM is exact. ``precision="int8"`` (``auto`` on CPUs with int8 matrix units: AMX-INT8 or AVX-512 VNNI)
+runs the product on those units instead, still exactly: with the offset descriptors a - 128 and b - 128 (int8),
+a . b = (a - 128) . (b - 128) + 128 (sum a + sum b) - 128^2 d for d dimensions, folded into per-row and
+per-column integer terms, so the squared distances come out of an int8 x int8 -> int32 product as exact
+integers. The matches,
+ratios and mutual checks are therefore identical to the float32 matcher's, bit for bit (tests/test_matching.py),
+with no candidates to re-score.
 """
 
 from __future__ import annotations
@@ -27,23 +25,20 @@ from preprocess.geometry import ransac
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.h5io import SNIPPET_LENGTH
 
-# precision fp32 by default: the bf16 path is exact but measured slower (README, "Matching speed and accuracy")
-DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512, precision="fp32")
-PRECISIONS = ("auto", "fp32", "bf16")
-CANDIDATES = 4  # approximate nearest neighbours re-scored exactly, per row and per column (bf16 path)
-# bound on the relative error of a bfloat16-rounded dot product (round to nearest: 2^-8; twice that, for margin)
-BF16_RELATIVE_ERROR = 2.0**-7
+# auto: the int8 product where the CPU has int8 matrix units; the same matches as fp32 either way
+DEFAULT_CONF = dict(ratio=0.8, mutual=True, block_rows=512, precision="auto")
+PRECISIONS = ("auto", "fp32", "int8")
 
 
 def resolve_matching_precision(name: str) -> str:
-    """fp32 or bf16: ``auto`` is bf16 where the CPU has bfloat16 matrix units."""
+    """fp32 or int8: ``auto`` is int8 where the CPU has int8 matrix units and torch an int8 product."""
     if name not in PRECISIONS:
         raise ValueError(f"matching precision must be one of {PRECISIONS}, got {name!r}")
     if name != "auto":
         return name
-    from preprocess.utils.hardware import cpu_has_bf16
+    from preprocess.utils.hardware import cpu_has_int8
 
-    return "bf16" if cpu_has_bf16() else "fp32"
+    return "int8" if cpu_has_int8() and hasattr(torch, "_int_mm") else "fp32"
 
 
 def _augment(desc: np.ndarray, side: str) -> torch.Tensor:
@@ -66,15 +61,15 @@ def match_descriptors(
 
     Returns ``matches`` (M, 2) int32 (index in a, index in b) and ``dist_ratio`` (M,) float32, the ratio of the
     best to the second-best L2 distance. A match is kept if that ratio is below ``ratio`` and, with
-    ``mutual``, a is also b's nearest neighbour in a. ``precision`` bf16 (integer-valued descriptors only, such
-    as SIFT's uint8) chooses candidates on bfloat16 matrix units and gives the identical result.
+    ``mutual``, a is also b's nearest neighbour in a. ``precision`` int8 (integer-valued descriptors 0..255
+    only, such as SIFT's uint8) runs the product on int8 matrix units and gives the identical result.
     """
     na, nb = len(desc_a), len(desc_b)
     if na == 0 or nb < 2:
         return np.zeros((0, 2), np.int32), np.zeros(0, np.float32)
     precision = resolve_matching_precision(precision)
-    if precision == "bf16" and nb > CANDIDATES and na > CANDIDATES:
-        return _match_bf16(desc_a, desc_b, ratio, mutual, block_rows)
+    if precision == "int8":
+        return _match_int8(desc_a, desc_b, ratio, mutual, block_rows)
     A = _augment(desc_a, "a")
     B = _augment(desc_b, "b").t().contiguous()  # (130, nb)
     best = torch.empty(na, dtype=torch.int64)
@@ -101,51 +96,35 @@ def match_descriptors(
 def _integer_descriptors(desc: np.ndarray) -> torch.Tensor:
     d = np.asarray(desc)
     if d.dtype != np.uint8 and not (np.all(d == np.round(d)) and d.min() >= 0 and d.max() <= 255):
-        raise ValueError("bf16 matching needs integer descriptors in 0..255 (SIFT's uint8)")
-    return torch.from_numpy(np.ascontiguousarray(d, dtype=np.float32))
+        raise ValueError("int8 matching needs integer descriptors in 0..255 (SIFT's uint8)")
+    return torch.from_numpy(np.ascontiguousarray(d, dtype=np.int32))
 
 
-def _match_bf16(desc_a, desc_b, ratio, mutual, block_rows) -> tuple[np.ndarray, np.ndarray]:
-    """``match_descriptors`` with the product on bfloat16 units and exact re-scoring (module docstring)."""
+def _match_int8(desc_a, desc_b, ratio, mutual, block_rows) -> tuple[np.ndarray, np.ndarray]:
+    """``match_descriptors`` with the product on int8 units, exact: |a - b|^2 = r_a + r_b - 2 (a - 128) . (b - 128)
+    with r = |x|^2 - 256 sum(x) + 128^2 d for d dimensions (integers; for SIFT's d = 128 every term is below
+    2^24 and the sums fit int32)."""
     A, B = _integer_descriptors(desc_a), _integer_descriptors(desc_b)
-    na, nb, k = len(A), len(B), CANDIDATES
-    a2, b2 = (A * A).sum(1), (B * B).sum(1)  # exact: integers below 2^24
-    Ab, Bt = A.bfloat16(), B.bfloat16().t().contiguous()
-    # |approximate - exact| squared distance <= 2 * rel * |a . b| <= 2 * rel * |a| |b| (+ float32 slack)
-    bound_a = 2.0 * BF16_RELATIVE_ERROR * a2.sqrt() * b2.sqrt().max() + 8.0
-    bound_b = 2.0 * BF16_RELATIVE_ERROR * b2.sqrt() * a2.sqrt().max() + 8.0
+    na, nb, dim = len(A), len(B), A.shape[1]
+    ra = ((A * A).sum(1) - 256 * A.sum(1) + 128 * 128 * dim).int()
+    rb = ((B * B).sum(1) - 256 * B.sum(1) + 128 * 128 * dim).int()
+    a8, b8 = (A - 128).to(torch.int8), (B - 128).to(torch.int8)
+    big = torch.iinfo(torch.int32).max
     best = torch.empty(na, dtype=torch.int64)
-    d1, d2 = torch.empty(na), torch.empty(na)
-    col_vals = torch.full((k + 1, nb), float("inf"))
-    col_rows = torch.zeros((k + 1, nb), dtype=torch.int64)
+    d1, d2 = torch.empty(na, dtype=torch.int32), torch.empty(na, dtype=torch.int32)
+    col_min = torch.full((nb,), big, dtype=torch.int32)
     for r0 in range(0, na, block_rows):
         rows = slice(r0, min(r0 + block_rows, na))
-        E = a2[rows, None] + b2[None, :] - 2.0 * (Ab[rows] @ Bt).float()  # approximate squared distances
-        vals, idx = torch.topk(E, k + 1, dim=1, largest=False, sorted=True)
-        cand = idx[:, :k]
-        exact = a2[rows, None] + b2[cand] - 2.0 * (A[rows, None, :] * B[cand]).sum(-1)
-        ev, order = exact.sort(1)
-        best[rows], d1[rows], d2[rows] = cand.gather(1, order[:, :1])[:, 0], ev[:, 0], ev[:, 1]
-        unsure = torch.nonzero(vals[:, k] - bound_a[rows] < ev[:, 1]).squeeze(1) + r0
-        if len(unsure):  # a non-candidate might be among the two nearest: score those rows exactly
-            D = a2[unsure, None] + b2[None, :] - 2.0 * (A[unsure] @ B.t())
-            v, i = torch.topk(D, 2, dim=1, largest=False, sorted=True)
-            best[unsure], d1[unsure], d2[unsure] = i[:, 0], v[:, 0], v[:, 1]
+        # (b8.t() as a view: measured twice as fast as a contiguous transposed copy)
+        D = torch.add(rb[None, :], torch._int_mm(a8[rows], b8.t()), alpha=-2).add_(ra[rows, None])
         if mutual:
-            m = min(k + 1, E.shape[0])
-            bv, bi = torch.topk(E, m, dim=0, largest=False, sorted=True)
-            allv, allr = torch.cat([col_vals, bv]), torch.cat([col_rows, bi + r0])
-            col_vals, pick = torch.topk(allv, k + 1, dim=0, largest=False, sorted=True)
-            col_rows = allr.gather(0, pick)
-    ratios = d1.clamp_min(0).sqrt() / d2.clamp_min(1e-12).sqrt()
+            col_min = torch.minimum(col_min, torch.amin(D, dim=0))
+        v1, i1 = D.min(1)  # nearest and second nearest: two passes, cheaper than topk here
+        D.scatter_(1, i1[:, None], big)
+        best[rows], d1[rows], d2[rows] = i1, v1, D.amin(1)
+    ratios = d1.float().sqrt() / d2.float().clamp_min(1e-12).sqrt()
     keep = ratios < ratio
     if mutual:
-        cand = col_rows[:k]  # (k, nb) rows nearest to each column, approximately
-        exact = a2[cand] + b2[None, :] - 2.0 * (A[cand] * B[None, :, :]).sum(-1)
-        col_min = exact.amin(0)
-        unsure = torch.nonzero(col_vals[k] - bound_b < col_min).squeeze(1)
-        if len(unsure):
-            col_min[unsure] = (a2[:, None] + b2[None, unsure] - 2.0 * (A @ B[unsure].t())).amin(0)
         keep &= d1 <= col_min[best]
     ia = torch.nonzero(keep).squeeze(1)
     matches = torch.stack([ia, best[ia]], 1).numpy().astype(np.int32)

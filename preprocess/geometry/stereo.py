@@ -41,17 +41,15 @@ def match_rectified(
                 D = sq_r[cand][None, :] - 2.0 * dl[rows_l] @ dr[cand].T  # + |l|^2, constant per row
                 bad = np.abs(yl[rows_l][:, None] - yr32[lo:hi][None, :]) > row_tolerance
                 bad |= (xl[rows_l][:, None] - xr32[cand][None, :]) < min_disparity
-                D[bad] = np.inf
-                part = np.argpartition(D, 1, axis=1)[:, :2]
-                best = np.take_along_axis(D, part, 1)
-                swap = best[:, 1] < best[:, 0]
-                part[swap] = part[swap][:, ::-1]
-                best[swap] = best[swap][:, ::-1]
-                best += sq_l[rows_l][:, None]
-                ok = np.isfinite(best[:, 0]) & (
-                    np.sqrt(np.maximum(best[:, 0], 0)) < ratio * np.sqrt(np.maximum(best[:, 1], 0))
-                )
-                out.append(np.c_[rows_l[ok], cand[part[ok, 0]]])
+                np.putmask(D, bad, np.inf)
+                # nearest and second nearest: two passes (cheaper than argpartition on these small blocks)
+                k1 = D.argmin(1)
+                ar = np.arange(len(rows_l))
+                d1 = D[ar, k1] + sq_l[rows_l]
+                D[ar, k1] = np.inf
+                d2 = D.min(1) + sq_l[rows_l]
+                ok = np.isfinite(d1) & (np.sqrt(np.maximum(d1, 0)) < ratio * np.sqrt(np.maximum(d2, 0)))
+                out.append(np.c_[rows_l[ok], cand[k1[ok]]])
         y0 += band_rows
     if not out:
         return np.zeros((0, 2), np.int64)

@@ -23,7 +23,7 @@ properties:
       ratio: {type: number, exclusiveMinimum: 0, maximum: 1, description: Lowe's ratio of best to second-best distance}
       mutual: {type: boolean, description: keep only mutual nearest neighbours}
       block_rows: {type: integer, minimum: 64, description: descriptor rows per distance block (memory)}
-      precision: {enum: [auto, fp32, bf16], description: "descriptor product: fp32 (default), or bf16 on bfloat16 matrix units (auto: where the CPU has them), re-scored exactly: the same matches as fp32, slower so far"}
+      precision: {enum: [auto, fp32, int8], description: "descriptor product: int8 on int8 matrix units (auto, the default: where the CPU has them) or fp32; both exact, the same matches"}
   ransac:
     type: object
     additionalProperties: false

@@ -44,6 +44,10 @@ from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
 from preprocess.vo import monocular, tracks  # noqa: E402
 
+# inliers (evenly strided) whose cheirality picks the pose of a verified F for the guards: the pose is E's,
+# the points only choose among its four decompositions (cv2.recoverPose on all ~2000 costs 5 ms a pair)
+CHEIRALITY_POINTS = 200
+
 DEFAULT_CONF = dict(
     source=None,
     pnp_threshold=2.0,
@@ -131,7 +135,8 @@ class WeakPoseEstimator:
         fb = self.features(self.seq.frame_ids[j])["keypoints"]
         m = p["matches"][p["inliers"]]
         E = two_view.essential_from_fundamental(p["F"], self.K)
-        R, t = two_view.pose_from_essential(E, fa[m[:, 0]], fb[m[:, 1]], self.K)
+        vote = m[:: max(1, len(m) // CHEIRALITY_POINTS)]  # which of E's four poses: a vote, not a fit
+        R, t = two_view.pose_from_essential(E, fa[vote[:, 0]], fb[vote[:, 1]], self.K)
         return R, t, fa, fb, m
 
     def metric_pair(self, i: int, j: int) -> dict:

@@ -1,4 +1,4 @@
-"""What the machine's processor offers: bfloat16 matrix units (AMX, AVX-512 BF16)."""
+"""What the machine's processor offers: bfloat16 and int8 matrix units (AMX, AVX-512 BF16 / VNNI)."""
 
 from __future__ import annotations
 
@@ -14,3 +14,14 @@ def cpu_has_bf16() -> bool:
     except OSError:
         return False
     return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+@lru_cache(maxsize=1)
+def cpu_has_int8() -> bool:
+    """True where /proc/cpuinfo lists ``amx_int8``, ``avx512_vnni`` or ``avx_vnni`` (int8 products with int32
+    sums on matrix or vector units)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return False
+    return bool({"amx_int8", "avx512_vnni", "avx_vnni"} & set(flags))
