@@ -208,7 +208,7 @@ def search_problem(seed):
     vo = MonocularVO(K, kps, tr, [{}] * (N + 1), dict(search_radius_px=4.0, search_ratio=0.8), descriptors=descs)
     track_of_point = tr.track_of[0].copy()  # keypoint k of keyframe 0 is point k
     vo.X[track_of_point] = X
-    vo.T[: N] = T
+    vo.T[:N] = T
     vo.keyframes = list(range(N - 1))
     return vo, track_of_point, shown, cont, N
 
