@@ -62,8 +62,8 @@ def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) 
         for ax, r in zip(axes[:-1, 0], chosen):
             lo, hi = r["pair"].split("/")
             p = h5io.read_pair(fm, lo, hi)
-            ka = h5io.read_frame_features(ff, lo)["keypoints"]
-            kb = h5io.read_frame_features(ff, hi)["keypoints"]
+            ka = h5io.read_frame_features(ff, lo, ("keypoints",))["keypoints"]
+            kb = h5io.read_frame_features(ff, hi, ("keypoints",))["keypoints"]
             ia, ib = (
                 read_image(seq.image_paths[index[lo]], gray=True),
                 read_image(seq.image_paths[index[hi]], gray=True),

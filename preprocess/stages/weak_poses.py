@@ -94,7 +94,9 @@ class WeakPoseEstimator:
         if key not in self._feats:
             if len(self._feats) > 8:
                 self._feats.pop(next(iter(self._feats)))
-            self._feats[key] = h5io.read_frame_features(self.stereo_feats if stereo_partner else self.feats, fid)
+            self._feats[key] = h5io.read_frame_features(
+                self.stereo_feats if stereo_partner else self.feats, fid, ("keypoints", "descriptors")
+            )
         return self._feats[key]
 
     def pair(self, i: int, j: int) -> dict:

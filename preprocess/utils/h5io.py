@@ -116,11 +116,15 @@ def write_frame_features(f: h5py.File, frame_id: str, feats: dict, image_size) -
     g.attrs["image_size"] = np.asarray(image_size, np.int64)
 
 
-def read_frame_features(f: h5py.File, frame_id: str) -> dict:
+FEATURE_FIELDS = ("keypoints", "scales", "orientations", "responses", "descriptors")
+
+
+def read_frame_features(f: h5py.File, frame_id: str, fields=FEATURE_FIELDS) -> dict:
+    """One frame's features (the datasets named in ``fields``, each a read of its own) and its image size."""
     if frame_id not in f:
         raise DataError(f.filename, f"no features for frame {frame_id}")
     g = f[frame_id]
-    out = {k: g[k][()] for k in ("keypoints", "scales", "orientations", "responses", "descriptors")}
+    out = {k: g[k][()] for k in fields}
     out["image_size"] = tuple(int(v) for v in g.attrs["image_size"])
     return out
 
