@@ -377,11 +377,16 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
     tracks of the verified matches; the pairwise chaining (``estimate_sequence``) if no initial pair is found."""
     log = log or get_logger()
     seq = est.seq
-    kps = [est.features(fid)["keypoints"] for fid in seq.frame_ids]
+    search = est.conf["search_radius_px"] > 0  # the map-point search needs every frame's descriptors
+    kps, desc = [], [] if search else None
+    for fid in seq.frame_ids:  # one read of each frame
+        f = est.features(fid)
+        kps.append(f["keypoints"])
+        if search:
+            desc.append(f["descriptors"])
     edges, motion = track_edges(est, log)
     trk = tracks.build_tracks([len(k) for k in kps], edges)
     vo_conf = {k: est.conf[k] for k in (*monocular.DEFAULT_CONF, *VO_STAGE_KEYS)}
-    desc = [est.features(fid)["descriptors"] for fid in seq.frame_ids] if est.conf["search_radius_px"] > 0 else None
     r = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log, descriptors=desc).run()
     if r is None:
         log.warning("%s: no initial pair with enough parallax: pairwise mono chaining used", seq.name)

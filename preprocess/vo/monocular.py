@@ -38,7 +38,7 @@ import numpy as np
 from preprocess.geometry import ransac, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view
-from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors
+from preprocess.vo.bundle_adjustment import bundle_adjust, project, reprojection_errors
 from preprocess.vo.tracks import Tracks
 
 DEFAULT_CONF = dict(
@@ -263,8 +263,9 @@ class MonocularVO:
         a keypoint of f that has no 3D point of its own, within ``search_radius_px`` of the projection,
         becomes an observation of that point when its descriptor is the nearest of the keypoints in the
         radius by ``search_ratio`` (Lowe's test), at most ``search_max_distance`` from it (L2, in the
-        descriptors' units: OpenCV's uint8 SIFT, norm about 512), and no other point claims it more closely. A keypoint whose track has no 3D point yet brings its whole track along (the track is merged
-        where it never shares a frame with the point's). Returns the observations added to frame f."""
+        descriptors' units: OpenCV's uint8 SIFT, norm about 512), and no other point claims it more closely. A
+        keypoint whose track has no 3D point yet brings its whole track along (the track is merged where it
+        never shares a frame with the point's). Returns the observations added to frame f."""
         c = self.c
         r = c["search_radius_px"]
         if self.desc is None or r <= 0:
@@ -280,10 +281,9 @@ class MonocularVO:
         cand_d = cand_d[first_seen]
         if len(cand_t) == 0:
             return 0
-        Xc = self.X[cand_t] @ self.T[f][:3, :3].T + self.T[f][:3, 3]
-        front = Xc[:, 2] > 1e-6
-        cand_t, Xc, cand_d = cand_t[front], Xc[front], cand_d[front]
-        uv = Xc[:, :2] / Xc[:, 2:] * [self.K[0, 0], self.K[1, 1]] + self.K[:2, 2]
+        uv, z, _ = project(self.T[f][None], self.X[cand_t], self.K)
+        front = z[:, 0] > 1e-6
+        cand_t, uv, cand_d = cand_t[front], uv[front, 0], cand_d[front]
         own = tof[f]
         free = np.nonzero((own < 0) | ~np.isfinite(self.X[np.maximum(own, 0), 0]))[0]
         if len(free) == 0 or len(cand_t) == 0:
