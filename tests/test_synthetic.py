@@ -177,3 +177,17 @@ def test_nuisances_are_present(tmp_path):
     synthetic.generate_sequence(root, "00", dict(DEFAULT, width=208, height=64, num_frames=6))
     meta = json.loads((root / "sequences" / "00" / "generator.json").read_text())
     assert np.ptp(meta["gains"]) > 0.02 and meta["num_moving_objects"] >= 2
+
+
+def test_turn_radius_setting_shapes_the_road():
+    """``turn_radius_m`` bounds the road's curvature (KITTI-like junction turns), and its default draws the same
+    road as before the setting existed (the embedded set is unchanged)."""
+    for seed in range(4):
+        default = synthetic.make_road(np.random.default_rng(seed), 400.0)
+        same = synthetic.make_road(np.random.default_rng(seed), 400.0, turn_radius=(18.0, 45.0))
+        np.testing.assert_array_equal(default.psi, same.psi)
+        assert np.abs(np.gradient(default.psi, default.s)).max() <= 1 / 18.0 + 1e-9
+        sharp = synthetic.make_road(np.random.default_rng(seed), 400.0, turn_radius=(6.0, 9.0))
+        curvature = np.abs(np.gradient(sharp.psi, sharp.s))
+        assert curvature.max() <= 1 / 6.0 + 1e-9
+        assert curvature.max() > 1 / 18.0  # sharper than any default turn

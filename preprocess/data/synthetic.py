@@ -98,8 +98,11 @@ def right_dir(psi):
     return np.stack([np.cos(psi), np.zeros_like(psi), -np.sin(psi)], -1)
 
 
-def make_road(rng: np.random.Generator, length: float, ds: float = 0.25) -> Road:
-    """Straights joined by turns (radius 18-45 m, 25-90 degrees), starting with a straight."""
+def make_road(
+    rng: np.random.Generator, length: float, ds: float = 0.25, turn_radius: tuple[float, float] = (18.0, 45.0)
+) -> Road:
+    """Straights joined by turns (radius drawn from ``turn_radius`` metres, 25-90 degrees), starting with a
+    straight."""
     curv = []
     total = 0.0
     straight = True
@@ -108,7 +111,7 @@ def make_road(rng: np.random.Generator, length: float, ds: float = 0.25) -> Road
             seg = rng.uniform(15.0, 45.0)
             curv += [0.0] * int(seg / ds)
         else:
-            radius = rng.uniform(18.0, 45.0)
+            radius = rng.uniform(*turn_radius)
             angle = np.deg2rad(rng.uniform(25.0, 90.0)) * rng.choice([-1.0, 1.0])
             seg = abs(angle) * radius
             curv += [np.sign(angle) / radius] * int(seg / ds)
@@ -599,7 +602,7 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
     speed = float(conf.get("speed", 1.0))
     rng = np.random.default_rng(sequence_seed(int(conf.get("seed", 0)), sequence))
     K = intrinsics(W, H)
-    road = make_road(rng, length=N * speed * 1.4 + 150.0)
+    road = make_road(rng, length=N * speed * 1.4 + 150.0, turn_radius=tuple(conf.get("turn_radius_m", (18.0, 45.0))))
     s0 = 20.0
     poses = camera_path(rng, road, N, speed, s0)
     rects, movers = make_scene(rng, road, s0, s0 + N * speed * 1.3, conf)

@@ -126,6 +126,13 @@ $defs:
       height: {type: integer, minimum: 32, maximum: 2048, default: 256}
       num_frames: {type: integer, minimum: 3, maximum: 100000, default: 100}
       speed: {type: number, exclusiveMinimum: 0, maximum: 5, default: 1.0, description: mean metres per frame}
+      turn_radius_m:
+        type: array
+        items: {type: number, exclusiveMinimum: 0}
+        minItems: 2
+        maxItems: 2
+        default: [18.0, 45.0]
+        description: range of the turns' radii in metres (KITTI's junction turns are about 5-10 m)
       exposure_changes: {type: boolean, default: true}
       vignetting: {type: boolean, default: true}
       specular: {type: boolean, default: true}
