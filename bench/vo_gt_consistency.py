@@ -23,7 +23,6 @@ ground truth's.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -32,28 +31,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from vo_scale_probe import run_vo  # noqa: E402
+from vo_scale_probe import sequence_and_vo, vo_arguments  # noqa: E402
 
-from preprocess.data.datasets import resolve_sequence  # noqa: E402
 from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors  # noqa: E402
 
 
 def keyframe_table(vo):
-    """(points (m, 3), observations (m, N, 2) pixels, mask (m, N)) of the tracks with a 3D point that at least
-    two of the VO's N keyframes see."""
-    kfs = vo.keyframes
-    seen = [vo.observed(kf) for kf in kfs]
-    ids = np.unique(np.concatenate([t for t, _ in seen]))
-    ids = ids[np.isfinite(vo.X[ids, 0])]
-    mask = np.zeros((len(ids), len(kfs)), bool)
-    obs = np.zeros((len(ids), len(kfs), 2))
-    for n, (t, x) in enumerate(seen):
-        pos = np.searchsorted(ids, t)
-        hit = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == t)
-        mask[pos[hit], n] = True
-        obs[pos[hit], n] = x[hit]
-    multi = mask.sum(1) >= 2
-    return vo.X[ids[multi]], obs[multi], mask[multi]
+    """(points (m, 3), pixels (m, N, 2), mask (m, N)) of the tracks with a 3D point that at least two of the
+    VO's N keyframes see."""
+    ids, obs, mask = vo.observation_table(vo.keyframes)
+    return vo.X[ids], obs, mask
 
 
 def triangulate(T_cw, obs, mask, K) -> np.ndarray:
@@ -76,19 +63,10 @@ def step_profile(T_cw, G_kf) -> str:
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--manifest", required=True)
-    p.add_argument("--dataset", required=True)
-    p.add_argument("--sequence", required=True)
-    p.add_argument("--features", type=Path, required=True, help="features.h5 of the sequence")
-    p.add_argument("--matches", type=Path, required=True, help="matches.h5 of the sequence")
-    p.add_argument("--conf", default="{}", help="weak-pose settings as JSON, on top of the stage's defaults")
+    p = vo_arguments(__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=50, help="Levenberg-Marquardt iterations of each adjustment")
     a = p.parse_args()
-    _, seq = resolve_sequence(a.manifest, a.dataset, a.sequence)
-    if seq.poses is None:
-        raise SystemExit(f"{a.dataset}/{a.sequence}: no ground-truth poses")
-    vo = run_vo(a)
+    seq, vo = sequence_and_vo(a)
     K, kfs = vo.K, vo.keyframes
     N = len(kfs)
     G = np.asarray(seq.poses, np.float64)[kfs]  # camera-to-world

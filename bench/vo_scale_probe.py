@@ -59,21 +59,32 @@ def run_vo(a) -> monocular.MonocularVO:
     return kept["vo"]
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def sequence_and_vo(a):
+    """The sequence of the parsed arguments (ground-truth poses required) and the VO as it ended on it."""
+    _, seq = resolve_sequence(a.manifest, a.dataset, a.sequence)
+    if seq.poses is None:
+        raise SystemExit(f"{a.dataset}/{a.sequence}: no ground-truth poses")
+    return seq, run_vo(a)
+
+
+def vo_arguments(description: str) -> argparse.ArgumentParser:
+    """The probes' common arguments: the sequence, its caches and the weak-pose settings."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--manifest", required=True)
     p.add_argument("--dataset", required=True)
     p.add_argument("--sequence", required=True)
     p.add_argument("--features", type=Path, required=True, help="features.h5 of the sequence")
     p.add_argument("--matches", type=Path, required=True, help="matches.h5 of the sequence")
     p.add_argument("--conf", default="{}", help="weak-pose settings as JSON, on top of the stage's defaults")
+    return p
+
+
+def main():
+    p = vo_arguments(__doc__.splitlines()[0])
     p.add_argument("--ref-from", type=int, default=60, help="first frame of the part whose step scale is 1")
     p.add_argument("--points", type=int, default=400, help="points checked per keyframe")
     a = p.parse_args()
-    _, seq = resolve_sequence(a.manifest, a.dataset, a.sequence)
-    if seq.poses is None:
-        raise SystemExit(f"{a.dataset}/{a.sequence}: no ground-truth poses")
-    vo = run_vo(a)
+    seq, vo = sequence_and_vo(a)
     G = np.asarray(seq.poses, np.float64)  # camera-to-world
     Gcw = np.linalg.inv(G)
     est_steps = np.linalg.norm(np.diff(np.linalg.inv(vo.T)[:, :3, 3], axis=0), axis=1)

@@ -380,11 +380,11 @@ class MonocularVO:
         ):
             self.T[f] = r["T"]
 
-    def bundle_adjust(self) -> None:
-        c = self.c
-        window = self.keyframes[-c["window"] :]
-        N = len(window)
-        obs_ids = [self.observed(kf) for kf in window]
+    def observation_table(self, frames: list[int]):
+        """(track ids (m,), pixels (m, N, 2), mask (m, N)) of the tracks with a 3D point that at least two of
+        the N ``frames`` see: the dense table of ``bundle_adjust``."""
+        N = len(frames)
+        obs_ids = [self.observed(f) for f in frames]
         ids = np.unique(np.concatenate([t for t, _ in obs_ids]))
         ids = ids[np.isfinite(self.X[ids, 0])]
         mask = np.zeros((len(ids), N), bool)
@@ -395,7 +395,13 @@ class MonocularVO:
             mask[pos[hit], n] = True
             obs[pos[hit], n] = x[hit]
         multi = mask.sum(1) >= 2
-        ids, obs, mask = ids[multi], obs[multi], mask[multi]
+        return ids[multi], obs[multi], mask[multi]
+
+    def bundle_adjust(self) -> None:
+        c = self.c
+        window = self.keyframes[-c["window"] :]
+        N = len(window)
+        ids, obs, mask = self.observation_table(window)
         if len(ids) > c["max_points_per_window"]:  # keep the longest-observed points
             order = np.argsort(-mask.sum(1), kind="stable")[: c["max_points_per_window"]]
             order.sort()
