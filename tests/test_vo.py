@@ -251,3 +251,49 @@ def test_pairs_within_a_radius_equal_brute_force(seed):
     np.testing.assert_array_equal(i, bi)
     np.testing.assert_array_equal(j, bj)
     assert len(i) > 40
+
+
+def test_global_bundle_adjustment_moves_all_but_the_first_two_keyframes():
+    """The final adjustment of all keyframes (``bundle_adjust(frames, iterations)``) brings every perturbed
+    keyframe and point back, holding the first two; the windowed one moves only the newest ``window_free``."""
+    from preprocess.vo.monocular import MonocularVO
+
+    T, X, obs, mask, rng = window_problem(5, N=9, m=500)
+    N = len(T)
+    index = [np.full(len(X), -1) for _ in range(N)]  # point -> keypoint index in frame n
+    kps = []
+    for n in range(N):
+        seen = np.nonzero(mask[:, n])[0]
+        index[n][seen] = np.arange(len(seen))
+        kps.append(obs[seen, n].astype(np.float32))
+    edges = []
+    for n in range(N - 1):
+        both = np.nonzero(mask[:, n] & mask[:, n + 1])[0]
+        edges.append((n, n + 1, np.c_[index[n][both], index[n + 1][both]]))
+    for n in range(N - 2):  # points seen in n and n + 2 but not n + 1
+        skip = np.nonzero(mask[:, n] & ~mask[:, n + 1] & mask[:, n + 2])[0]
+        edges.append((n, n + 2, np.c_[index[n][skip], index[n + 2][skip]]))
+    tr = build_tracks([len(k) for k in kps], edges)
+    step = np.zeros((N, 6))
+    step[2:, :3] = rng.normal(0, np.radians(0.3), (N - 2, 3))
+    step[2:, 3:] = rng.normal(0, 0.1, (N - 2, 3))
+    T0 = perturb(T, step)
+
+    def vo_at_start():
+        vo = MonocularVO(K, kps, tr, [{}] * N, dict(window=4, window_free=2, outlier_px=100.0))
+        for k in range(len(X)):
+            n = int(np.nonzero(mask[k])[0][0])
+            vo.X[tr.track_of[n][index[n][k]]] = X[k] * rng.uniform(0.95, 1.05)
+        vo.T[:] = T0
+        vo.keyframes = list(range(N))
+        return vo
+
+    centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
+    vo = vo_at_start()
+    vo.bundle_adjust(vo.keyframes, 30)
+    np.testing.assert_array_equal(vo.T[:2], T0[:2])
+    assert np.abs(centre(vo.T) - centre(T)).max() < 0.03 < 0.1 < np.abs(centre(T0) - centre(T)).max()
+    local = vo_at_start()
+    local.bundle_adjust()  # the window: keyframes 5-8, of which 7 and 8 move
+    np.testing.assert_array_equal(local.T[:7], T0[:7])
+    assert np.abs(local.T[7:] - T0[7:]).max() > 1e-4

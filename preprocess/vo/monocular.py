@@ -17,8 +17,10 @@ The ``mono`` weak poses (no stereo partner, no depth). Steps:
    window's keyframes, then the last ``window`` keyframes and their points are bundle-adjusted (Huber
    reprojection error; the newest ``window_free`` keyframes move, the older ones, at least two, are fixed and
    hold the gauge and the scale), points that stay far off (``outlier_px``) are dropped, and the frames since
-   the previous keyframe are placed again by PnP on the refined points. After the last frame, every frame
-   that is not a keyframe is placed once more on the final points.
+   the previous keyframe are placed again by PnP on the refined points. After the last frame, a global
+   bundle adjustment of all keyframes and all their points (the first two keyframes fixed;
+   ``global_ba_iterations``, 0 = none) spreads the windows' errors over the sequence, and every frame that
+   is not a keyframe is placed once more on the final points.
 4. **Fallbacks**, each counted: a frame whose PnP translation direction fails the guard, or whose step length
    is more than ``guard_step_ratio`` off the recent steps', takes F's rotation and direction with PnP's length
    (or the recent steps' length) (``f_direction``); a pair whose F says "no camera motion" takes the identity
@@ -51,6 +53,7 @@ DEFAULT_CONF = dict(
     keyframe_track_ratio=0.3,
     keyframe_max_gap=8,
     ba_iterations=8,
+    global_ba_iterations=5,
     huber_px=1.0,
     outlier_px=4.0,
     max_points_per_window=1500,
@@ -397,18 +400,22 @@ class MonocularVO:
         multi = mask.sum(1) >= 2
         return ids[multi], obs[multi], mask[multi]
 
-    def bundle_adjust(self) -> None:
+    def bundle_adjust(self, frames: list[int] | None = None, iterations: int | None = None) -> None:
+        """Bundle adjustment of the last ``window`` keyframes (the newest ``window_free`` move) and their
+        points, at most ``max_points_per_window`` of them; or, with ``frames``, of those keyframes and all
+        their points, all but the first two moving, for ``iterations``."""
         c = self.c
-        window = self.keyframes[-c["window"] :]
+        window = self.keyframes[-c["window"] :] if frames is None else frames
         N = len(window)
         ids, obs, mask = self.observation_table(window)
-        if len(ids) > c["max_points_per_window"]:  # keep the longest-observed points
-            order = np.argsort(-mask.sum(1), kind="stable")[: c["max_points_per_window"]]
+        cap = c["max_points_per_window"] if frames is None else len(ids)
+        if len(ids) > cap:  # keep the longest-observed points
+            order = np.argsort(-mask.sum(1), kind="stable")[:cap]
             order.sort()
             ids, obs, mask = ids[order], obs[order], mask[order]
         if len(ids) == 0:
             return
-        fixed = np.arange(N) < max(2, N - c["window_free"])
+        fixed = np.arange(N) < (max(2, N - c["window_free"]) if frames is None else 2)
         T, X, info = bundle_adjust(
             self.T[window],
             self.X[ids],
@@ -416,7 +423,7 @@ class MonocularVO:
             mask,
             self.K,
             fixed,
-            dict(huber_px=c["huber_px"], max_iterations=c["ba_iterations"]),
+            dict(huber_px=c["huber_px"], max_iterations=c["ba_iterations"] if iterations is None else iterations),
         )
         self.ba_iterations += info["iterations"]
         self.ba_runs += 1
@@ -455,6 +462,8 @@ class MonocularVO:
                     self.method[f - 1] = "skip_pair"
                 if self.needs_keyframe(f):
                     self.add_keyframe(f)
+        if self.c["global_ba_iterations"] > 0 and len(self.keyframes) > 2:
+            self.bundle_adjust(self.keyframes, self.c["global_ba_iterations"])
         # the frames that are not keyframes, once more on the final points (later keyframes triangulated many
         # of the tracks they see)
         kfs = set(self.keyframes)
