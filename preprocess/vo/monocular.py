@@ -470,6 +470,13 @@ class MonocularVO:
         for f in range(f0, self.n):
             if self.tracked[f] and f not in kfs and self.method[f] != "static":
                 self.replace(f)
+        # the frames whose pose follows from their neighbours', from the neighbours as they ended: a static
+        # frame is its predecessor's pose, a bridged frame (skip_pair) half-way between its two neighbours
+        for f in range(f0 + 1, self.n):
+            if self.method[f] == "static":
+                self.T[f] = self.T[f - 1]
+            elif self.method[f] == "skip_pair" and f + 1 < self.n:
+                self.T[f] = interpolate_half(self.T[f + 1] @ np.linalg.inv(self.T[f - 1])) @ self.T[f - 1]
         # world = the first frame's camera
         T0inv = np.linalg.inv(self.T[0])
         T_cw = self.T @ T0inv
