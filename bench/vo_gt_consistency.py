@@ -36,13 +36,6 @@ from vo_scale_probe import sequence_and_vo, vo_arguments  # noqa: E402
 from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors  # noqa: E402
 
 
-def keyframe_table(vo):
-    """(points (m, 3), pixels (m, N, 2), mask (m, N)) of the tracks with a 3D point that at least two of the
-    VO's N keyframes see."""
-    ids, obs, mask = vo.observation_table(vo.keyframes)
-    return vo.X[ids], obs, mask
-
-
 def triangulate(T_cw, obs, mask, K) -> np.ndarray:
     """Linear (DLT) multi-view triangulation (m, 3) of every row of the table, in the cameras T_cw (N, 4, 4)."""
     P = np.einsum("ij,njk->nik", K, T_cw[:, :3])  # (N, 3, 4)
@@ -70,13 +63,13 @@ def main():
     K, kfs = vo.K, vo.keyframes
     N = len(kfs)
     G = np.asarray(seq.poses, np.float64)[kfs]  # camera-to-world
-    X0, obs, mask = keyframe_table(vo)
+    ids, obs, mask = vo.observation_table(kfs)  # the tracks with a 3D point that two keyframes see
     fixed = np.arange(N) < 2
     conf = dict(huber_px=vo.c["huber_px"], max_iterations=a.iterations)
     only_points = np.ones(N, bool)
     rows = []
 
-    T1, _, info = bundle_adjust(vo.T[kfs], X0, obs, mask, K, fixed, conf)
+    T1, _, info = bundle_adjust(vo.T[kfs], vo.X[ids], obs, mask, K, fixed, conf)
     rows.append(("1. VO poses, global adjustment", info["initial_cost"], info["cost"], step_profile(T1, G)))
     # ground truth in the VO's world (the first keyframe's VO pose) and units (the first two keyframes' distance)
     c_vo = np.linalg.inv(vo.T[kfs])[:, :3, 3]
@@ -93,9 +86,10 @@ def main():
     T3[:, :3, 3] = -np.einsum("nij,nj->ni", T1[:, :3, :3], centres)
     _, _, info3 = bundle_adjust(T3, triangulate(T3, obs, mask, K), obs, mask, K, only_points, conf)
     rows.append(("3. ground-truth centres, VO rotations, points only", info3["initial_cost"], info3["cost"], ""))
-    _, _, info4 = bundle_adjust(T1, triangulate(T1, obs, mask, K), obs, mask, K, only_points, conf)
+    X1 = triangulate(T1, obs, mask, K)
+    _, _, info4 = bundle_adjust(T1, X1, obs, mask, K, only_points, conf)
     rows.append(("4. solution 1's poses, points only", info4["initial_cost"], info4["cost"], ""))
-    e1 = reprojection_errors(T1, triangulate(T1, obs, mask, K), obs, mask, K)[mask]
+    e1 = reprojection_errors(T1, X1, obs, mask, K)[mask]
 
     print(f"\n{a.dataset}/{a.sequence}: {N} keyframes, {len(obs)} points, {int(mask.sum())} observations")
     print(

@@ -98,8 +98,11 @@ def right_dir(psi):
     return np.stack([np.cos(psi), np.zeros_like(psi), -np.sin(psi)], -1)
 
 
+TURN_RADIUS_M = (18.0, 45.0)  # default range of the turns' radii (the manifest's synthetic.turn_radius_m)
+
+
 def make_road(
-    rng: np.random.Generator, length: float, ds: float = 0.25, turn_radius: tuple[float, float] = (18.0, 45.0)
+    rng: np.random.Generator, length: float, ds: float = 0.25, turn_radius: tuple[float, float] = TURN_RADIUS_M
 ) -> Road:
     """Straights joined by turns (radius drawn from ``turn_radius`` metres, 25-90 degrees), starting with a
     straight."""
@@ -602,7 +605,7 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
     speed = float(conf.get("speed", 1.0))
     rng = np.random.default_rng(sequence_seed(int(conf.get("seed", 0)), sequence))
     K = intrinsics(W, H)
-    road = make_road(rng, length=N * speed * 1.4 + 150.0, turn_radius=tuple(conf.get("turn_radius_m", (18.0, 45.0))))
+    road = make_road(rng, length=N * speed * 1.4 + 150.0, turn_radius=tuple(conf.get("turn_radius_m", TURN_RADIUS_M)))
     s0 = 20.0
     poses = camera_path(rng, road, N, speed, s0)
     rects, movers = make_scene(rng, road, s0, s0 + N * speed * 1.3, conf)

@@ -19,8 +19,9 @@ The ``mono`` weak poses (no stereo partner, no depth). Steps:
    hold the gauge and the scale), points that stay far off (``outlier_px``) are dropped, and the frames since
    the previous keyframe are placed again by PnP on the refined points. After the last frame, a global
    bundle adjustment of all keyframes and all their points (the first two keyframes fixed;
-   ``global_ba_iterations``, 0 = none) spreads the windows' errors over the sequence, and every frame that
-   is not a keyframe is placed once more on the final points.
+   ``global_ba_iterations``, 0 = none) spreads the windows' errors over the sequence, every frame that is
+   not a keyframe is placed once more on the final points, and the static and bridged frames (below) take
+   their poses again from their neighbours as those ended.
 4. **Fallbacks**, each counted: a frame whose PnP translation direction fails the guard, or whose step length
    is more than ``guard_step_ratio`` off the recent steps', takes F's rotation and direction with PnP's length
    (or the recent steps' length) (``f_direction``); a pair whose F says "no camera motion" takes the identity
