@@ -94,7 +94,7 @@ def test_ba_jacobians_match_finite_differences():
     X = X + rng.normal(0, 0.2, X.shape)
     uv, z, Xc = project(T, X, K)
     ok = mask & (z > 1e-6)
-    Jc, Jp = jacobians(T, Xc, ok, K)
+    Jc, Jp = jacobians(T[None, :, :3, :3], Xc, ok, K)
     h = 1e-6
     for n in range(len(T)):
         for d in range(6):
@@ -128,6 +128,38 @@ def test_ba_brings_noisy_window_back_and_holds_the_gauge(seed):
     ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
     assert max(ang) < 0.05 and np.abs(centre(T1) - centre(T)).max() < 0.03, (ang, centre(T1) - centre(T))
     assert np.abs(centre(T0) - centre(T)).max() > 0.1  # it had something to correct
+
+
+def test_ba_step_equals_the_dense_damped_gauss_newton_step():
+    """One Levenberg-Marquardt step of the sparse solver (Schur complement over grouped block sums) equals the
+    step solved directly from the full (observations x parameters) Jacobian, taken by finite differences, with
+    the same damping: a wrong block, a wrong pair of cameras in the reduced system or a dropped observation
+    would move it far beyond the tolerance."""
+    T, X, obs, mask, rng = window_problem(7, N=5, m=40)
+    fixed = np.arange(len(T)) < 2
+    T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (3, 6))])
+    X0 = X + rng.normal(0, 0.1, X.shape)
+    lam = 1e-3
+    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=1, huber_px=1e9, initial_lambda=lam))
+    assert info["iterations"] == 1 and info["cost"] < info["initial_cost"]
+    free = np.nonzero(~fixed)[0]
+
+    def residuals(theta):
+        step = np.zeros((len(T0), 6))
+        step[free] = theta[: 6 * len(free)].reshape(-1, 6)
+        uv = project(perturb(T0, step), X0 + theta[6 * len(free) :].reshape(-1, 3), K)[0]
+        return (uv - obs)[mask].ravel()
+
+    n = 6 * len(free) + X0.size
+    h = 1e-6
+    J = np.stack([(residuals(h * np.eye(n)[i]) - residuals(-h * np.eye(n)[i])) / (2 * h) for i in range(n)], 1)
+    H, g = J.T @ J, J.T @ residuals(np.zeros(n))
+    delta = -np.linalg.solve(H + np.diag(lam * np.diag(H) + 1e-9), g)
+    step = np.zeros((len(T0), 6))
+    step[free] = delta[: 6 * len(free)].reshape(-1, 6)
+    np.testing.assert_allclose(T1, perturb(T0, step), atol=1e-7)
+    np.testing.assert_allclose(X1, X0 + delta[6 * len(free) :].reshape(-1, 3), atol=1e-6)
+    assert np.abs(delta).max() > 1e-3  # a real step, not a no-op
 
 
 def test_ba_without_fixed_cameras_and_empty_windows():

@@ -3,8 +3,10 @@ solved by Levenberg-Marquardt on the Schur complement of the points (numpy, floa
 
 Poses are world-to-camera ``T_cw`` (X_c = R X_w + t), points are world coordinates, observations are pixels of
 a pinhole camera K (no distortion: the images are rectified or undistorted upstream). The observations are a
-dense (points, cameras) table with a mask: in a window of N keyframes a point is seen at most once by each,
-which turns every block sum of the normal equations into one ``einsum``. Pose update: left perturbation,
+dense (points, cameras) table with a mask (a point is seen at most once by each keyframe); inside, only the
+observed entries are linearised, and the normal equations' blocks are sums grouped by camera, by point and, for
+the reduced camera system, by the (camera, camera) pairs that share a point, so the cost grows with the
+observations, not with points x cameras. Pose update: left perturbation,
 R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
 keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window.
 """
@@ -26,6 +28,34 @@ def project(T_cw: np.ndarray, X: np.ndarray, K: np.ndarray):
     return uv, z, Xc
 
 
+def _sum_by(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Sums of ``values`` (k, ...) grouped by ``index`` (k,) into n groups: (n, ...) (zeros where none)."""
+    shape = values.shape[1:]
+    size = int(np.prod(shape))
+    flat = (index[:, None] * size + np.arange(size)).ravel()
+    return np.bincount(flat, values.reshape(-1), minlength=n * size).reshape((n, *shape))
+
+
+def _point_pairs(point: np.ndarray, m: int):
+    """All ordered pairs (a, b) of entries of ``point`` (sorted, point-major) that name the same point,
+    a == b included: the (camera, camera) blocks the points couple in the Schur complement."""
+    counts = np.bincount(point, minlength=m)
+    first = np.cumsum(counts) - counts  # the first entry of every point
+    k = counts[point]  # for every entry, how many entries its point has
+    a = np.repeat(np.arange(len(point)), k)
+    b = first[point[a]] + (np.arange(len(a)) - np.repeat(np.cumsum(k) - k, k))
+    return a, b
+
+
+def _project_observations(R, t, X, K):
+    """Camera-frame points (k, 3) and pixels (k, 2) of points X (k, 3) in cameras (R (k, 3, 3), t (k, 3))."""
+    Xc = np.einsum("kij,kj->ki", R, X) + t
+    z = Xc[:, 2]
+    zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
+    uv = np.stack([K[0, 0] * Xc[:, 0] / zs + K[0, 2], K[1, 1] * Xc[:, 1] / zs + K[1, 2]], -1)
+    return Xc, uv
+
+
 def _huber_cost(r2: np.ndarray, ok: np.ndarray, delta: float) -> float:
     rho = np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
     return float(np.sum(rho[ok]))
@@ -33,9 +63,11 @@ def _huber_cost(r2: np.ndarray, ok: np.ndarray, delta: float) -> float:
 
 def reprojection_errors(T_cw, X, obs, mask, K) -> np.ndarray:
     """Pixel distance (m, N) of every observation to the projection (inf where behind the camera or masked)."""
-    uv, z, _ = project(T_cw, X, K)
-    e = np.linalg.norm(uv - obs, axis=-1)
-    return np.where(mask & (z > 1e-6), e, np.inf)
+    point, cam = np.nonzero(mask)
+    Xc, uv = _project_observations(T_cw[cam, :3, :3], T_cw[cam, :3, 3], X[point], K)
+    out = np.full(mask.shape, np.inf)
+    out[point, cam] = np.where(Xc[:, 2] > 1e-6, np.linalg.norm(uv - obs[point, cam], axis=-1), np.inf)
+    return out
 
 
 def _exp_so3(w: np.ndarray) -> np.ndarray:
@@ -66,9 +98,10 @@ def inverse_3x3(A: np.ndarray) -> np.ndarray:
     return adj / np.where(np.abs(det) < 1e-300, 1e-300, det)[:, None, None]
 
 
-def jacobians(T_cw, Xc, ok, K):
-    """Jacobians of the pixel residuals, (m, N, 2, 6) with respect to the pose step (w, v) of the left
-    perturbation and (m, N, 2, 3) with respect to the world point, at camera-frame points Xc (m, N, 3)."""
+def jacobians(R_cw, Xc, ok, K):
+    """Jacobians of the pixel residuals, (..., 2, 6) with respect to the pose step (w, v) of the left
+    perturbation and (..., 2, 3) with respect to the world point, at camera-frame points Xc (..., 3) of cameras
+    with world-to-camera rotations R_cw (broadcast against Xc's leading dimensions, (..., 3, 3))."""
     zs = np.where(ok, Xc[..., 2], 1.0)
     x, y, z = Xc[..., 0], Xc[..., 1], zs
     a, e = K[0, 0] / z, K[1, 1] / z  # d pi / d Xc = [[a, 0, c], [0, e, f]]
@@ -83,7 +116,7 @@ def jacobians(T_cw, Xc, ok, K):
         -2,
     )
     Jpi = Jc[..., 3:]
-    Jp = Jpi @ T_cw[None, :, :3, :3]
+    Jp = Jpi @ R_cw
     return Jc, Jp
 
 
@@ -106,55 +139,59 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
     X = np.array(X, np.float64)
     K = np.asarray(K, np.float64)
     fixed = np.asarray(fixed, bool)
-    free = np.nonzero(~fixed)[0]
     delta = float(c["huber_px"])
     m, N = mask.shape
+    point, cam = np.nonzero(mask)  # the observations, point-major
+    uv_obs = np.asarray(obs, np.float64)[point, cam]
+    free = np.nonzero(~fixed)[0]
+    F = len(free)
+    slot = np.full(N, -1)
+    slot[free] = np.arange(F)
+    of = np.nonzero(slot[cam] >= 0)[0]  # the observations by free cameras, still point-major
+    pf, cf = point[of], slot[cam[of]]
+    a, b = _point_pairs(pf, m)  # positions in ``of``
+    block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
 
     def evaluate(T, X):
-        uv, z, Xc = project(T, X, K)
-        ok = mask & (z > 1e-6)
-        r = np.where(ok[..., None], uv - obs, 0.0)
+        Xc, uv = _project_observations(T[cam, :3, :3], T[cam, :3, 3], X[point], K)
+        ok = Xc[:, 2] > 1e-6
+        r = np.where(ok[:, None], uv - uv_obs, 0.0)
         return r, ok, Xc, _huber_cost((r**2).sum(-1), ok, delta)
 
     r, ok, Xc, cost = evaluate(T, X)
-    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=int(mask.sum()))
+    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point))
     if m == 0:
         return T, X, info
     lam = float(c["initial_lambda"])
     for it in range(int(c["max_iterations"])):
         e = np.sqrt((r**2).sum(-1))
         w = np.where(ok, np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)), 0.0)  # IRLS weights of Huber
-        Jc, Jp = jacobians(T, Xc, ok, K)
-        wJc, wJp = Jc * w[..., None, None], Jp * w[..., None, None]
-        wJcT = wJc.swapaxes(-1, -2)  # (m, N, 6, 2)
-        Hcc = np.einsum("mnki,mnkj->nij", wJc, Jc, optimize=True)  # (N, 6, 6)
-        gc = (wJcT @ r[..., None])[..., 0].sum(0)  # (N, 6)
-        wJp2 = wJp.reshape(m, 2 * N, 3)
-        Hpp = wJp2.swapaxes(1, 2) @ Jp.reshape(m, 2 * N, 3)  # (m, 3, 3)
-        gp = (wJp2.swapaxes(1, 2) @ r.reshape(m, 2 * N, 1))[..., 0]  # (m, 3)
-        B = wJcT @ Jp  # (m, N, 6, 3)
-        Bf = B[:, free].transpose(1, 2, 0, 3).reshape(6 * len(free), m, 3)  # rows: (camera, dof)
-        # contiguous (3m, 6F) right factor of the Schur product: OpenBLAS is slow on the transposed view
-        BfT = np.ascontiguousarray(Bf.reshape(6 * len(free), 3 * m).T)
+        Jc, Jp = jacobians(T[cam, :3, :3], Xc, ok, K)
+        wJcT = (Jc * w[:, None, None]).swapaxes(1, 2)  # (k, 6, 2)
+        wJpT = (Jp * w[:, None, None]).swapaxes(1, 2)  # (k, 3, 2)
+        Hcc = _sum_by(cam, wJcT @ Jc, N)  # (N, 6, 6)
+        gc = _sum_by(cam, (wJcT @ r[..., None])[..., 0], N)  # (N, 6)
+        Hpp = _sum_by(point, wJpT @ Jp, m)  # (m, 3, 3)
+        gp = _sum_by(point, (wJpT @ r[..., None])[..., 0], m)  # (m, 3)
+        B = wJcT @ Jp  # (k, 6, 3): the pose-point block of every observation
+        Bf = B[of]
+        BfT = np.ascontiguousarray(Bf.swapaxes(1, 2))
         while True:
             Hpp_d = Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3)
             Hpp_inv = inverse_3x3(Hpp_d)
-            if len(free):
-                Wf = (Bf.transpose(1, 0, 2) @ Hpp_inv).transpose(1, 0, 2).reshape(6 * len(free), 3 * m)  # B Hpp^-1
-                S = -(Wf @ BfT)
-                Hf = Hcc[free] + (lam * np.einsum("nii->ni", Hcc[free]) + 1e-9)[..., None] * np.eye(6)
-                for a in range(len(free)):
-                    S[6 * a : 6 * a + 6, 6 * a : 6 * a + 6] += Hf[a]
-                rhs = -gc[free].reshape(-1) + Wf @ gp.reshape(-1)
-                try:
-                    dc_free = np.linalg.solve(S, rhs).reshape(-1, 6)
-                except np.linalg.LinAlgError:
-                    dc_free = np.zeros((len(free), 6))
-            else:
-                dc_free = np.zeros((0, 6))
             dc = np.zeros((N, 6))
-            dc[free] = dc_free
-            BTdc = np.einsum("mnij,ni->mj", B[:, free], dc_free)  # (m, 3): sum over the free cameras of B^T dc
+            if F:
+                W = Bf @ Hpp_inv[pf]  # B Hpp^-1 of every observation by a free camera
+                S4 = -_sum_by(block, W[a] @ BfT[b], F * F).reshape(F, F, 6, 6)
+                S4 = S4.transpose(0, 2, 1, 3)  # (F, 6, F, 6)
+                Hf = Hcc[free] + (lam * np.einsum("nii->ni", Hcc[free]) + 1e-9)[..., None] * np.eye(6)
+                S4[np.arange(F), :, np.arange(F), :] += Hf
+                rhs = -gc[free] + _sum_by(cf, (W @ gp[pf][..., None])[..., 0], F)
+                try:
+                    dc[free] = np.linalg.solve(S4.reshape(6 * F, 6 * F), rhs.reshape(-1)).reshape(-1, 6)
+                except np.linalg.LinAlgError:
+                    pass
+            BTdc = _sum_by(pf, (BfT @ dc[free][cf][..., None])[..., 0], m)  # (m, 3): sum of B^T dc
             dp = -(Hpp_inv @ (gp + BTdc)[..., None])[..., 0]
             T_new = perturb(T, dc)
             X_new = X + dp
