@@ -4,9 +4,10 @@ solved by Levenberg-Marquardt on the Schur complement of the points (numpy, floa
 Poses are world-to-camera ``T_cw`` (X_c = R X_w + t), points are world coordinates, observations are pixels of
 a pinhole camera K (no distortion: the images are rectified or undistorted upstream). The observations are a
 dense (points, cameras) table with a mask (a point is seen at most once by each keyframe); inside, only the
-observed entries are linearised, and the normal equations' blocks are sums grouped by camera, by point and, for
-the reduced camera system, by the (camera, camera) pairs that share a point, so the cost grows with the
-observations, not with points x cameras. Pose update: left perturbation,
+observed entries are linearised, and the normal equations' blocks are sums grouped by point, by camera (one
+matrix product over the camera's stacked Jacobian rows) and, for the reduced camera system, by the (camera,
+camera) pairs that share points (one product per pair), so the cost grows with the observations, not with
+points x cameras. Pose update: left perturbation,
 R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
 keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window.
 """
@@ -98,26 +99,30 @@ def inverse_3x3(A: np.ndarray) -> np.ndarray:
     return adj / np.where(np.abs(det) < 1e-300, 1e-300, det)[:, None, None]
 
 
-def jacobians(R_cw, Xc, ok, K):
-    """Jacobians of the pixel residuals, (..., 2, 6) with respect to the pose step (w, v) of the left
-    perturbation and (..., 2, 3) with respect to the world point, at camera-frame points Xc (..., 3) of cameras
-    with world-to-camera rotations R_cw (broadcast against Xc's leading dimensions, (..., 3, 3))."""
+def pose_jacobians(Xc, ok, K):
+    """Jacobians (..., 2, 6) of the pixel residuals with respect to the pose step (w, v) of the left
+    perturbation, at camera-frame points Xc (..., 3); columns 3: are d pixel / d Xc."""
     zs = np.where(ok, Xc[..., 2], 1.0)
     x, y, z = Xc[..., 0], Xc[..., 1], zs
     a, e = K[0, 0] / z, K[1, 1] / z  # d pi / d Xc = [[a, 0, c], [0, e, f]]
     c, f = -a * x / z, -e * y / z
     zero = np.zeros_like(a)
     # d Xc = w x Xc + v: d pi / d w = (d pi / d Xc) [-Xc]x, written out element by element
-    Jc = np.stack(
+    return np.stack(
         [
             np.stack([c * y, a * z - c * x, -a * y, a, zero, c], -1),
             np.stack([f * y - e * z, -f * x, e * x, zero, e, f], -1),
         ],
         -2,
     )
-    Jpi = Jc[..., 3:]
-    Jp = Jpi @ R_cw
-    return Jc, Jp
+
+
+def jacobians(R_cw, Xc, ok, K):
+    """Jacobians of the pixel residuals, (..., 2, 6) with respect to the pose step (w, v) of the left
+    perturbation and (..., 2, 3) with respect to the world point, at camera-frame points Xc (..., 3) of cameras
+    with world-to-camera rotations R_cw (broadcast against Xc's leading dimensions, (..., 3, 3))."""
+    Jc = pose_jacobians(Xc, ok, K)
+    return Jc, Jc[..., 3:] @ R_cw
 
 
 def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
@@ -127,6 +132,13 @@ def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
     out[:, :3, :3] = Rw @ T_cw[:, :3, :3]
     out[:, :3, 3] = np.einsum("nij,nj->ni", Rw, T_cw[:, :3, 3]) + step[:, 3:]
     return out
+
+
+def _groups(index: np.ndarray, n: int) -> list[np.ndarray]:
+    """Positions of every value 0..n-1 in ``index`` (a list of n index arrays, in order)."""
+    order = np.argsort(index, kind="stable")
+    bounds = np.searchsorted(index[order], np.arange(n + 1))
+    return [order[bounds[g] : bounds[g + 1]] for g in range(n)]
 
 
 def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
@@ -149,50 +161,72 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
     slot[free] = np.arange(F)
     of = np.nonzero(slot[cam] >= 0)[0]  # the observations by free cameras, still point-major
     pf, cf = point[of], slot[cam[of]]
+    by_camera = _groups(cf, F)  # positions in ``of`` of each free camera's observations
     a, b = _point_pairs(pf, m)  # positions in ``of``
     block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
+    blocks = [(q // F, q % F, g) for q, g in enumerate(_groups(block, F * F)) if len(g)]
+    blocks = [(i, j, a[g], b[g]) for i, j, g in blocks]
+
+    by_view = _groups(cam, N)  # each camera's observations (all cameras)
 
     def evaluate(T, X):
-        Xc, uv = _project_observations(T[cam, :3, :3], T[cam, :3, 3], X[point], K)
+        Xc = np.empty((len(point), 3))
+        for n, g in enumerate(by_view):  # one product per camera
+            Xc[g] = X[point[g]] @ T[n, :3, :3].T + T[n, :3, 3]
+        z = np.where(np.abs(Xc[:, 2]) < 1e-12, 1e-12, Xc[:, 2])
+        uv = np.stack([K[0, 0] * Xc[:, 0] / z + K[0, 2], K[1, 1] * Xc[:, 1] / z + K[1, 2]], -1)
         ok = Xc[:, 2] > 1e-6
         r = np.where(ok[:, None], uv - uv_obs, 0.0)
         return r, ok, Xc, _huber_cost((r**2).sum(-1), ok, delta)
 
     r, ok, Xc, cost = evaluate(T, X)
     info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point))
-    if m == 0:
+    if m == 0 or len(point) == 0:
         return T, X, info
     lam = float(c["initial_lambda"])
     for it in range(int(c["max_iterations"])):
         e = np.sqrt((r**2).sum(-1))
         w = np.where(ok, np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)), 0.0)  # IRLS weights of Huber
-        Jc, Jp = jacobians(T[cam, :3, :3], Xc, ok, K)
-        wJcT = (Jc * w[:, None, None]).swapaxes(1, 2)  # (k, 6, 2)
+        Jc = pose_jacobians(Xc, ok, K)
+        Jp = np.empty((len(point), 2, 3))
+        for n, g in enumerate(by_view):  # d pixel / d X = (d pixel / d Xc) R, one product per camera
+            Jp[g] = (Jc[g, :, 3:].reshape(-1, 3) @ T[n, :3, :3]).reshape(-1, 2, 3)
+        wJc = Jc * w[:, None, None]
         wJpT = (Jp * w[:, None, None]).swapaxes(1, 2)  # (k, 3, 2)
-        Hcc = _sum_by(cam, wJcT @ Jc, N)  # (N, 6, 6)
-        gc = _sum_by(cam, (wJcT @ r[..., None])[..., 0], N)  # (N, 6)
         Hpp = _sum_by(point, wJpT @ Jp, m)  # (m, 3, 3)
         gp = _sum_by(point, (wJpT @ r[..., None])[..., 0], m)  # (m, 3)
-        B = wJcT @ Jp  # (k, 6, 3): the pose-point block of every observation
-        Bf = B[of]
-        BfT = np.ascontiguousarray(Bf.swapaxes(1, 2))
+        # the free cameras' blocks, each one product over its observations' stacked rows
+        Jcf, wJcf, rf, Jpf = Jc[of], wJc[of], r[of], Jp[of]
+        Hf = np.zeros((F, 6, 6))
+        gf = np.zeros((F, 6))
+        for n, g in enumerate(by_camera):
+            A = wJcf[g].reshape(-1, 6)
+            Hf[n], gf[n] = A.T @ Jcf[g].reshape(-1, 6), A.T @ rf[g].reshape(-1)
+        B = wJcf.swapaxes(1, 2) @ Jpf  # (k_free, 6, 3): the pose-point block of every observation by a free camera
+        BT = np.ascontiguousarray(B.swapaxes(1, 2))
         while True:
             Hpp_d = Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3)
             Hpp_inv = inverse_3x3(Hpp_d)
             dc = np.zeros((N, 6))
             if F:
-                W = Bf @ Hpp_inv[pf]  # B Hpp^-1 of every observation by a free camera
-                S4 = -_sum_by(block, W[a] @ BfT[b], F * F).reshape(F, F, 6, 6)
-                S4 = S4.transpose(0, 2, 1, 3)  # (F, 6, F, 6)
-                Hf = Hcc[free] + (lam * np.einsum("nii->ni", Hcc[free]) + 1e-9)[..., None] * np.eye(6)
-                S4[np.arange(F), :, np.arange(F), :] += Hf
-                rhs = -gc[free] + _sum_by(cf, (W @ gp[pf][..., None])[..., 0], F)
+                W = B @ Hpp_inv[pf]  # B Hpp^-1 of every observation by a free camera
+                Wt = np.ascontiguousarray(W.transpose(1, 0, 2))  # (6, k_free, 3)
+                S = np.zeros((F, 6, F, 6))
+                for i, j, ga, gb in blocks:  # sum over the points the two cameras share of W_a B_b^T
+                    S[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
+                S[np.arange(F), :, np.arange(F), :] += Hf + (lam * np.einsum("nii->ni", Hf) + 1e-9)[..., None] * np.eye(
+                    6
+                )
+                gW = np.stack([Wt[:, g].reshape(6, -1) @ gp[pf[g]].reshape(-1) for g in by_camera])
+                rhs = -gf + gW
                 try:
-                    dc[free] = np.linalg.solve(S4.reshape(6 * F, 6 * F), rhs.reshape(-1)).reshape(-1, 6)
+                    dc[free] = np.linalg.solve(S.reshape(6 * F, 6 * F), rhs.reshape(-1)).reshape(-1, 6)
                 except np.linalg.LinAlgError:
                     pass
-            BTdc = _sum_by(pf, (BfT @ dc[free][cf][..., None])[..., 0], m)  # (m, 3): sum of B^T dc
-            dp = -(Hpp_inv @ (gp + BTdc)[..., None])[..., 0]
+            BTdc = np.zeros((len(of), 3))
+            for n, g in enumerate(by_camera):
+                BTdc[g] = (BT[g].reshape(-1, 6) @ dc[free[n]]).reshape(-1, 3)
+            dp = -(Hpp_inv @ (gp + _sum_by(pf, BTdc, m))[..., None])[..., 0]
             T_new = perturb(T, dc)
             X_new = X + dp
             r_new, ok_new, Xc_new, cost_new = evaluate(T_new, X_new)
