@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from preprocess.vo.bundle_adjustment import bundle_adjust, jacobians, perturb, project, reprojection_errors
+from preprocess.vo.colmap_bundle_adjustment import bundle_adjust_colmap
 from preprocess.vo.tracks import build_tracks
 
 K = np.array([[718.0, 0.0, 607.0], [0.0, 718.0, 185.0], [0.0, 0.0, 1.0]])
@@ -160,6 +161,30 @@ def test_ba_step_equals_the_dense_damped_gauss_newton_step():
     np.testing.assert_allclose(T1, perturb(T0, step), atol=1e-7)
     np.testing.assert_allclose(X1, X0 + delta[6 * len(free) :].reshape(-1, 3), atol=1e-6)
     assert np.abs(delta).max() > 1e-3  # a real step, not a no-op
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed):
+    """Independent reference: pycolmap's bundle adjuster (Ceres, the same Huber loss, the same fixed cameras)
+    from the same noisy start, both run to convergence, ends at the same poses, points and cost; 5 % of the
+    observations are 4-8 px outliers, so the robust loss matters."""
+    T, X, obs, mask, rng = window_problem(seed, N=6, m=300)
+    out = rng.random(mask.shape) < 0.05
+    obs = obs + np.where(out[..., None], rng.uniform(4, 8, obs.shape) * rng.choice([-1, 1], obs.shape), 0.0)
+    fixed = np.arange(len(T)) < 2
+    T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (4, 6))])
+    X0 = X + rng.normal(0, 0.3, X.shape)
+    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=100, min_relative_decrease=1e-12))
+    T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
+    cost_colmap = bundle_adjust(T2, X2, obs, mask, K, fixed, dict(max_iterations=0))[2]["cost"]
+    assert info["cost"] < 0.5 * info["initial_cost"]
+    assert abs(info["cost"] - cost_colmap) <= 1e-6 * cost_colmap
+    np.testing.assert_allclose(T1, T2, atol=1e-5)
+    # a far point that a large early step threw behind its cameras has no residual in either solver: left out
+    seen = np.isfinite(np.where(mask, reprojection_errors(T1, X1, obs, mask, K), 0)).all(1)
+    assert seen.mean() > 0.98
+    np.testing.assert_allclose(X1[seen], X2[seen], atol=1e-3)  # start 0.3 m off; Ceres stops at its tolerance
+    assert np.abs(T0 - T2).max() > 1e-2  # the start was not the optimum
 
 
 def test_ba_without_fixed_cameras_and_empty_windows():

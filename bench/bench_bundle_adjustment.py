@@ -1,0 +1,107 @@
+"""Benchmark: our bundle adjuster against pycolmap's (Ceres) on the mono VO's own problems, in one process.
+
+Runs the mono weak-pose stage once on the real KITTI sample (features and matches computed into a temporary
+folder), records every bundle adjustment it asks for (the sliding windows and the final global one), then
+solves each again with ``bundle_adjustment.bundle_adjust`` and with ``colmap_bundle_adjustment`` (Huber 1 px,
+the same fixed cameras and iteration limit, one thread) from the same start, and prints their times and the
+Huber cost each reaches.
+
+    python bench/bench_bundle_adjustment.py [--frames 160]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import yaml  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from preprocess.stages import features, match_pairs, weak_poses  # noqa: E402
+from preprocess.vo import bundle_adjustment, monocular  # noqa: E402
+from preprocess.vo.colmap_bundle_adjustment import bundle_adjust_colmap  # noqa: E402
+
+
+def record_problems(man, tmp, frames):
+    """The bundle adjustments (arguments) the mono VO runs on the sample's first ``frames`` frames."""
+    features.main({}, man, "k", "07", tmp / "f.h5")
+    match_pairs.main({}, tmp / "f.h5", tmp / "m.h5", threads=2)
+    problems, solve = [], monocular.bundle_adjust
+
+    def recording(*args):
+        problems.append(args)
+        return solve(*args)
+
+    monocular.bundle_adjust = recording
+    try:
+        weak_poses.main(dict(source="mono"), man, "k", "07", tmp / "f.h5", tmp / "m.h5", tmp / "w.h5", tmp / "w.txt")
+    finally:
+        monocular.bundle_adjust = solve
+    return problems
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--frames", type=int, default=160, help="frames of the KITTI sample to run the VO on")
+    a = p.parse_args()
+    sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
+    if not sample.is_dir():
+        sys.exit(f"{sample}: the KITTI sample is not there")
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        man = tmp / "k.yaml"
+        man.write_text(
+            yaml.safe_dump(
+                {
+                    "datasets": {
+                        "k": {
+                            "format": "kitti_odometry",
+                            "root": str(sample),
+                            "sequences": ["07"],
+                            "camera": "image_0",
+                            "frames": [0, min(160, a.frames)],
+                            "splits": {"train": ["07"]},
+                        }
+                    }
+                }
+            )
+        )
+        problems = record_problems(man, tmp, a.frames)
+    rows = {}
+    for T, X, obs, mask, K, fixed, conf in problems:
+        kind = "window" if mask.shape[1] <= 7 else "global"
+        t = time.perf_counter()
+        _, _, info = bundle_adjustment.bundle_adjust(T, X, obs, mask, K, fixed, conf)
+        t_ours = time.perf_counter() - t
+        t = time.perf_counter()
+        T2, X2, _ = bundle_adjust_colmap(T, X, obs, mask, K, fixed, conf["huber_px"], conf["max_iterations"])
+        t_colmap = time.perf_counter() - t
+        cost_colmap = bundle_adjustment.bundle_adjust(T2, X2, obs, mask, K, fixed, dict(max_iterations=0))[2]["cost"]
+        r = rows.setdefault(kind, dict(n=0, obs=0, ours=0.0, colmap=0.0, cost0=0.0, cost=0.0, cost_colmap=0.0))
+        r["n"] += 1
+        r["obs"] += info["observations"]
+        r["ours"] += t_ours
+        r["colmap"] += t_colmap
+        r["cost0"] += info["initial_cost"]
+        r["cost"] += info["cost"]
+        r["cost_colmap"] += cost_colmap
+    print("\n| problems | count | observations | ours s | pycolmap s | ratio | Huber cost: start / ours / pycolmap |")
+    print("|---|---|---|---|---|---|---|")
+    for kind, r in rows.items():
+        print(
+            f"| {kind} | {r['n']} | {r['obs']} | {r['ours']:.2f} | {r['colmap']:.2f} | {r['colmap'] / r['ours']:.2f}x |"
+            f" {r['cost0']:.0f} / {r['cost']:.0f} / {r['cost_colmap']:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""pycolmap's bundle adjuster (Ceres) behind the interface of ``bundle_adjustment.bundle_adjust``.
+
+Not used by the pipeline: it is the independent reference of ``tests/test_vo.py`` (the same Huber cost reached
+from the same start) and the baseline of ``bench/bench_bundle_adjustment.py`` (ours is faster on the mono VO's
+windows: building the reconstruction from Python costs more than Ceres saves). Same conventions: world-to-camera
+``T_cw`` (N, 4, 4), world points X (m, 3), pixels ``obs`` (m, N, 2) where ``mask`` (m, N), a pinhole K.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def bundle_adjust_colmap(T_cw, X, obs, mask, K, fixed, huber_px: float = 1.0, max_iterations: int = 10):
+    """(T_cw, X, summary): poses and points after Ceres' Levenberg-Marquardt on the Huber (``huber_px``)
+    reprojection error, the ``fixed`` cameras and the intrinsics held constant, one thread."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = 2
+    m, N = mask.shape
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(
+        pycolmap.Camera(
+            model="PINHOLE",
+            width=int(round(2 * K[0, 2])),
+            height=int(round(2 * K[1, 2])),
+            params=[K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
+            camera_id=1,
+        )
+    )
+    slot = np.cumsum(mask, 0) - 1  # each observation's index among its image's 2D points
+    for n in range(N):
+        image = pycolmap.Image(
+            name=str(n),
+            points2D=[pycolmap.Point2D(xy=xy) for xy in np.asarray(obs, np.float64)[mask[:, n], n]],
+            camera_id=1,
+            image_id=n + 1,
+        )
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(T_cw[n, :3, :3]), T_cw[n, :3, 3]))
+    ids = []
+    for p in range(m):
+        track = pycolmap.Track()
+        track.add_elements([pycolmap.TrackElement(int(n) + 1, int(slot[p, n])) for n in np.nonzero(mask[p])[0]])
+        ids.append(rec.add_point3D(np.asarray(X[p], np.float64), track))
+    config = pycolmap.BundleAdjustmentConfig()
+    config.set_constant_cam_intrinsics(1)
+    for n in range(N):
+        config.add_image(n + 1)
+        if fixed[n]:
+            config.set_constant_rig_from_world_pose(rec.image(n + 1).frame_id)
+    options = pycolmap.BundleAdjustmentOptions(
+        refine_focal_length=False, refine_principal_point=False, refine_extra_params=False, print_summary=False
+    )
+    options.ceres.loss_function_type = pycolmap.LossFunctionType.HUBER
+    options.ceres.loss_function_scale = float(huber_px)
+    options.ceres.solver_options.max_num_iterations = int(max_iterations)
+    options.ceres.solver_options.num_threads = 1
+    summary = pycolmap.create_default_bundle_adjuster(options, config, rec).solve()
+    T = np.array(T_cw, np.float64)
+    for n in range(N):
+        T[n, :3, :4] = rec.image(n + 1).cam_from_world().matrix()
+    return T, np.array([rec.point3D(i).xyz for i in ids]).reshape(-1, 3), summary
