@@ -40,6 +40,17 @@ def _parents(name: str) -> list[str]:
     return [".".join(parts[:k]) for k in range(1, len(parts))]
 
 
+def _statements(tree: ast.AST):
+    """Every statement of a module, nested bodies included (function, class, if, try, with, loop, match);
+    expressions are not entered, which is most of a tree and cannot hold an import."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+            todo.extend(getattr(node, field, ()))
+
+
 def _direct_imports(name: str, root: Path) -> tuple[str, ...]:
     """Project modules that module ``name`` imports (those that exist), and the packages above them."""
     path = module_file(name, root)
@@ -48,7 +59,7 @@ def _direct_imports(name: str, root: Path) -> tuple[str, ...]:
     tree = ast.parse(path.read_text(), filename=str(path))
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _statements(tree):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
