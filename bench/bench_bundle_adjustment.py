@@ -21,10 +21,10 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import yaml  # noqa: E402
-
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+
+from bench_weak_poses import kitti_sample_manifest  # noqa: E402
 
 from preprocess.stages import features, match_pairs, weak_poses  # noqa: E402
 from preprocess.vo import bundle_adjustment, monocular  # noqa: E402
@@ -53,28 +53,11 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=160, help="frames of the KITTI sample to run the VO on")
     a = p.parse_args()
-    sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
-    if not sample.is_dir():
-        sys.exit(f"{sample}: the KITTI sample is not there")
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
-        man = tmp / "k.yaml"
-        man.write_text(
-            yaml.safe_dump(
-                {
-                    "datasets": {
-                        "k": {
-                            "format": "kitti_odometry",
-                            "root": str(sample),
-                            "sequences": ["07"],
-                            "camera": "image_0",
-                            "frames": [0, min(160, a.frames)],
-                            "splits": {"train": ["07"]},
-                        }
-                    }
-                }
-            )
-        )
+        man = kitti_sample_manifest(tmp / "k.yaml", a.frames)
+        if man is None:
+            sys.exit("../shared/data/kitti_odometry_07_first160: the KITTI sample is not there")
         problems = record_problems(man, tmp, a.frames)
     rows = {}
     for T, X, obs, mask, K, fixed, conf in problems:

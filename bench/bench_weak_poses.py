@@ -60,6 +60,18 @@ def run(name, man, ds, seq, tmp, stereo, frames, source=None):
     return name, frames, 1e3 * t_match / frames, 1e3 * t_weak / frames, out["result"]["source"], ate, extra
 
 
+def kitti_sample_manifest(path: Path, frames: int) -> Path | None:
+    """A manifest at ``path`` for dataset ``k``, sequence 07: the first ``frames`` (at most 160) of the real KITTI
+    sample in ../shared/data; None where the sample is not there."""
+    sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
+    if not sample.is_dir():
+        return None
+    dataset = dict(format="kitti_odometry", root=str(sample), sequences=["07"], camera="image_0")
+    dataset.update(frames=[0, min(160, frames)], splits={"train": ["07"]})
+    path.write_text(yaml.safe_dump({"datasets": {"k": dataset}}))
+    return path
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=100, help="frames per sequence (the KITTI sample has 160)")
@@ -87,25 +99,8 @@ def main():
         )
         rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames))
         rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames, source="mono"))
-        sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
-        if sample.is_dir():
-            km = tmp / "k.yaml"
-            km.write_text(
-                yaml.safe_dump(
-                    {
-                        "datasets": {
-                            "k": {
-                                "format": "kitti_odometry",
-                                "root": str(sample),
-                                "sequences": ["07"],
-                                "camera": "image_0",
-                                "frames": [0, min(160, a.frames)],
-                                "splits": {"train": ["07"]},
-                            }
-                        }
-                    }
-                )
-            )
+        km = kitti_sample_manifest(tmp / "k.yaml", a.frames)
+        if km is not None:
             rows.append(run("KITTI 07 1226x370", km, "k", "07", tmp, False, min(160, a.frames)))
     print(
         "\n| data | frames | match + verify ms/frame | weak poses ms/frame | ratio | source | weak ATE Sim(3) RMSE m | VO |"
