@@ -3,6 +3,7 @@ the same inliers (> 95 % agreement), and a relative pose from our F at least as 
 
 import cv2
 import numpy as np
+import pycolmap
 import pytest
 from helpers import KITTI_SAMPLE, needs_kitti_sample
 
@@ -13,7 +14,6 @@ from preprocess.geometry.ransac import pair_seed, ransac_fundamental
 from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose
 from preprocess.stages.features import extract, make_sift
 
-pycolmap = pytest.importorskip("pycolmap")
 pycolmap.logging.minloglevel = 2
 
 

@@ -48,12 +48,21 @@ def _point_pairs(point: np.ndarray, m: int):
     return a, b
 
 
-def _project_observations(R, t, X, K):
-    """Camera-frame points (k, 3) and pixels (k, 2) of points X (k, 3) in cameras (R (k, 3, 3), t (k, 3))."""
-    Xc = np.einsum("kij,kj->ki", R, X) + t
-    z = Xc[:, 2]
-    zs = np.where(np.abs(z) < 1e-12, 1e-12, z)
-    uv = np.stack([K[0, 0] * Xc[:, 0] / zs + K[0, 2], K[1, 1] * Xc[:, 1] / zs + K[1, 2]], -1)
+def _groups(index: np.ndarray, n: int) -> list[np.ndarray]:
+    """Positions of every value 0..n-1 in ``index`` (a list of n index arrays, in order)."""
+    order = np.argsort(index, kind="stable")
+    bounds = np.searchsorted(index[order], np.arange(n + 1))
+    return [order[bounds[g] : bounds[g + 1]] for g in range(n)]
+
+
+def _project_by_camera(T_cw, X, point, by_camera, K):
+    """Camera-frame points (k, 3) and pixels (k, 2) of the observations of points ``point`` (k,) (indices into X,
+    world points), camera n's observations at positions ``by_camera[n]``: one product per camera."""
+    Xc = np.empty((len(point), 3))
+    for n, g in enumerate(by_camera):
+        Xc[g] = X[point[g]] @ T_cw[n, :3, :3].T + T_cw[n, :3, 3]
+    z = np.where(np.abs(Xc[:, 2]) < 1e-12, 1e-12, Xc[:, 2])
+    uv = np.stack([K[0, 0] * Xc[:, 0] / z + K[0, 2], K[1, 1] * Xc[:, 1] / z + K[1, 2]], -1)
     return Xc, uv
 
 
@@ -65,7 +74,7 @@ def _huber_cost(r2: np.ndarray, ok: np.ndarray, delta: float) -> float:
 def reprojection_errors(T_cw, X, obs, mask, K) -> np.ndarray:
     """Pixel distance (m, N) of every observation to the projection (inf where behind the camera or masked)."""
     point, cam = np.nonzero(mask)
-    Xc, uv = _project_observations(T_cw[cam, :3, :3], T_cw[cam, :3, 3], X[point], K)
+    Xc, uv = _project_by_camera(T_cw, X, point, _groups(cam, mask.shape[1]), K)
     out = np.full(mask.shape, np.inf)
     out[point, cam] = np.where(Xc[:, 2] > 1e-6, np.linalg.norm(uv - obs[point, cam], axis=-1), np.inf)
     return out
@@ -134,13 +143,6 @@ def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
     return out
 
 
-def _groups(index: np.ndarray, n: int) -> list[np.ndarray]:
-    """Positions of every value 0..n-1 in ``index`` (a list of n index arrays, in order)."""
-    order = np.argsort(index, kind="stable")
-    bounds = np.searchsorted(index[order], np.arange(n + 1))
-    return [order[bounds[g] : bounds[g + 1]] for g in range(n)]
-
-
 def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
     """Refine poses T_cw (N, 4, 4) and points X (m, 3) to minimise the Huber cost of the reprojection errors
     of ``obs`` (m, N, 2) pixels where ``mask`` (m, N); ``fixed`` (N,) bool cameras are held. Returns
@@ -164,17 +166,12 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
     by_camera = _groups(cf, F)  # positions in ``of`` of each free camera's observations
     a, b = _point_pairs(pf, m)  # positions in ``of``
     block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
-    blocks = [(q // F, q % F, g) for q, g in enumerate(_groups(block, F * F)) if len(g)]
-    blocks = [(i, j, a[g], b[g]) for i, j, g in blocks]
+    blocks = [(q // F, q % F, a[g], b[g]) for q, g in enumerate(_groups(block, F * F)) if len(g)]
 
     by_view = _groups(cam, N)  # each camera's observations (all cameras)
 
     def evaluate(T, X):
-        Xc = np.empty((len(point), 3))
-        for n, g in enumerate(by_view):  # one product per camera
-            Xc[g] = X[point[g]] @ T[n, :3, :3].T + T[n, :3, 3]
-        z = np.where(np.abs(Xc[:, 2]) < 1e-12, 1e-12, Xc[:, 2])
-        uv = np.stack([K[0, 0] * Xc[:, 0] / z + K[0, 2], K[1, 1] * Xc[:, 1] / z + K[1, 2]], -1)
+        Xc, uv = _project_by_camera(T, X, point, by_view, K)
         ok = Xc[:, 2] > 1e-6
         r = np.where(ok[:, None], uv - uv_obs, 0.0)
         return r, ok, Xc, _huber_cost((r**2).sum(-1), ok, delta)
@@ -214,9 +211,8 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
                 S = np.zeros((F, 6, F, 6))
                 for i, j, ga, gb in blocks:  # sum over the points the two cameras share of W_a B_b^T
                     S[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
-                S[np.arange(F), :, np.arange(F), :] += Hf + (lam * np.einsum("nii->ni", Hf) + 1e-9)[..., None] * np.eye(
-                    6
-                )
+                Hf_d = Hf + (lam * np.einsum("nii->ni", Hf) + 1e-9)[..., None] * np.eye(6)
+                S[np.arange(F), :, np.arange(F), :] += Hf_d
                 gW = np.stack([Wt[:, g].reshape(6, -1) @ gp[pf[g]].reshape(-1) for g in by_camera])
                 rhs = -gf + gW
                 try:
