@@ -256,3 +256,38 @@ def test_variant_names_have_one_source():
     train = schema["properties"]["train"]["properties"]
     assert train["default_variant"]["enum"] == list(VARIANTS)
     assert train["variants"]["items"]["enum"] == list(VARIANTS)
+
+
+def _imports_of(nodes):
+    return sorted(
+        (type(n).__name__, getattr(n, "module", "") or "", getattr(n, "level", 0), tuple(a.name for a in n.names))
+        for n in nodes
+    )
+
+
+def test_import_statements_equal_a_full_parse_of_every_module():
+    """Independent reference: ``ast.walk`` over the whole parsed module finds exactly the import statements that
+    the line scan of ``import_statements`` parses, in every project module, bench and test script; and the scan
+    handles the forms a full parse does (bracketed and backslash continuations, indented imports, a docstring
+    line that starts with ``from``)."""
+    import ast
+
+    from preprocess.utils.code_version import import_statements
+
+    files = [module_file(m) for m in _all_modules()] + sorted((REPO / "bench").glob("*.py"))
+    files += sorted((REPO / "tests").glob("*.py"))
+    for path in files:
+        src = path.read_text()
+        full = [n for n in ast.walk(ast.parse(src)) if isinstance(n, (ast.Import, ast.ImportFrom))]
+        assert _imports_of(import_statements(src)) == _imports_of(full), path
+    tricky = (
+        '"""Doc.\n\nfrom the first frame on, import what it needs\n"""\n'
+        "from a import (\n    b,  # one\n    c,\n)\n"
+        "import d, \\\n    e\n"
+        "def f():\n    if True:\n        from .g import h as i\n"
+        "class K:\n    import j.k\n"
+    )
+    assert _imports_of(import_statements(tricky)) == _imports_of(
+        n for n in ast.walk(ast.parse(tricky)) if isinstance(n, (ast.Import, ast.ImportFrom))
+    )
+    assert len(list(import_statements(tricky))) == 4

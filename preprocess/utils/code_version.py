@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import re
 from pathlib import Path
 
 PACKAGES = ("preprocess", "train")
@@ -40,15 +41,29 @@ def _parents(name: str) -> list[str]:
     return [".".join(parts[:k]) for k in range(1, len(parts))]
 
 
-def _statements(tree: ast.AST):
-    """Every statement of a module, nested bodies included (function, class, if, try, with, loop, match);
-    expressions are not entered, which is most of a tree and cannot hold an import."""
-    todo = [tree]
-    while todo:
-        node = todo.pop()
-        yield node
-        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
-            todo.extend(getattr(node, field, ()))
+_IMPORT_LINE = re.compile(r"[ \t]*(?:import|from)[ \t]")
+
+
+def import_statements(source: str):
+    """The ``import`` / ``from ... import`` statements of a module's source, any indentation (function bodies
+    included), parsed one by one instead of parsing the whole module: each line that starts with ``import``
+    or ``from``, with its continuation lines (open brackets, a trailing backslash). A line of a docstring that
+    happens to start so either does not parse (skipped) or names an import (kept: a hash over one more file
+    is safe). A one-line compound statement (``if x: import y``) is not seen; the project has none (tested
+    against a full parse of every module)."""
+    lines = source.splitlines()
+    for k, line in enumerate(lines):
+        if not _IMPORT_LINE.match(line):
+            continue
+        stmt, j = line.strip(), k
+        while (stmt.count("(") > stmt.count(")") or stmt.endswith("\\")) and j + 1 < len(lines):
+            j += 1
+            stmt += "\n" + lines[j].strip()
+        try:
+            body = ast.parse(stmt).body
+        except SyntaxError:
+            continue
+        yield from (node for node in body if isinstance(node, (ast.Import, ast.ImportFrom)))
 
 
 def _direct_imports(name: str, root: Path) -> tuple[str, ...]:
@@ -56,10 +71,9 @@ def _direct_imports(name: str, root: Path) -> tuple[str, ...]:
     path = module_file(name, root)
     if path is None:
         return ()
-    tree = ast.parse(path.read_text(), filename=str(path))
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
-    for node in _statements(tree):
+    for node in import_statements(path.read_text()):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
