@@ -266,3 +266,27 @@ def test_preemptive_scoring_keeps_the_model_of_full_scoring():
             assert pre["iterations"] == full["iterations"]
             np.testing.assert_array_equal(pre["inliers"], full["inliers"])
             np.testing.assert_allclose(pre["F"], full["F"], atol=1e-12)
+
+
+def test_pose_from_essential_equals_opencvs_recover_pose():
+    """Independent reference: cv2.recoverPose (its own decomposition and DLT triangulation) picks the same one
+    of E's four poses, to 1e-9, on 300 random motions (rotations up to about 20 deg, forward and sideways, 0.5 px keypoint noise,
+    an E 0.1 % off the true one, points 2-60 m); and the pose is the true one."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        R, _ = cv2.Rodrigues(rng.normal(size=3) * rng.choice([0.005, 0.05, 0.2]))
+        t = rng.normal(size=3) + [0, 0, rng.choice([0.0, 2.0])]
+        t /= np.linalg.norm(t)
+        X = rng.uniform([-10, -3, 2], [10, 3, 60], (200, 3))
+        xi, xj = X @ K.T, (X @ R.T + t) @ K.T
+        xi = xi[:, :2] / xi[:, 2:] + rng.normal(0, 0.5, (200, 2))
+        xj = xj[:, :2] / xj[:, 2:] + rng.normal(0, 0.5, (200, 2))
+        E = skew(t) @ R + rng.normal(0, 1e-3, (3, 3))
+        R_est, t_est = pose_from_essential(E, xi, xj, K)
+        ni, nj = (cv2.undistortPoints(x.reshape(-1, 1, 2), K, None).reshape(-1, 2) for x in (xi, xj))
+        _, R_cv, t_cv, _ = cv2.recoverPose(E, ni, nj, np.eye(3))
+        np.testing.assert_allclose(R_est, R_cv, atol=1e-9)
+        np.testing.assert_allclose(t_est, t_cv.ravel(), atol=1e-9)
+        assert rotation_angle_deg(R_est @ R.T) < 0.5 and t_est @ t > 0.99

@@ -66,6 +66,18 @@ def test_stereo_depth_agrees_with_ground_truth(synth):
     ok = z_gt > 0
     rel = np.abs(X[ok, 2] - z_gt[ok]) / z_gt[ok]
     assert len(idx) > 500 and np.median(rel) < 0.02 and np.mean(rel < 0.1) > 0.9
+    # the stage matches only the left keypoints a temporal match needs: a random half gives the same points
+    # for the keypoints of that half that the full run matched (a right keypoint two left ones want goes to
+    # the nearer of those present, so the half may gain a few)
+    half = np.random.default_rng(0).choice(len(L["keypoints"]), len(L["keypoints"]) // 2, replace=False)
+    args = (L["keypoints"], L["descriptors"], R["keypoints"], R["descriptors"], seq.K, seq.baseline)
+    Xh, idx_h = stereo_points(*args, left=half)
+    assert set(idx_h) <= set(half.tolist())
+    full = dict(zip(idx.tolist(), X))
+    both = [k for k, i in enumerate(idx_h.tolist()) if i in full]
+    expected = np.isin(idx, half).sum()
+    assert len(both) == expected and len(idx_h) <= 1.05 * expected
+    np.testing.assert_array_equal(Xh[both], np.array([full[i] for i in idx_h[both].tolist()]))
 
 
 @pytest.mark.parametrize("source", ["stereo", "depth", "mono"])

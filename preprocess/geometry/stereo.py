@@ -49,7 +49,7 @@ def match_rectified(
                 D[ar, k1] = np.inf
                 d2 = D.min(1) + sq_l[rows_l]
                 ok = np.isfinite(d1) & (np.sqrt(np.maximum(d1, 0)) < ratio * np.sqrt(np.maximum(d2, 0)))
-                out.append(np.c_[rows_l[ok], cand[k1[ok]]])
+                out.append(np.stack([rows_l[ok], cand[k1[ok]]], 1))
         y0 += band_rows
     if not out:
         return np.zeros((0, 2), np.int64)
@@ -62,14 +62,25 @@ def match_rectified(
     return m[first]
 
 
-def stereo_points(kp_l, desc_l, kp_r, desc_r, K, baseline, conf=None):
-    """3D points (M, 3) in the left camera frame (metres) and the left keypoint indices (M,) they belong to."""
+def stereo_points(kp_l, desc_l, kp_r, desc_r, K, baseline, conf=None, left=None):
+    """3D points (M, 3) in the left camera frame (metres) and the left keypoint indices (M,) they belong to.
+    ``left``: the indices of the left keypoints to match (e.g. those a temporal match needs; all if None)."""
     conf = {**DEFAULT_CONF, **(conf or {})}
+    kp_l = np.asarray(kp_l)
+    left = np.arange(len(kp_l)) if left is None else np.unique(np.asarray(left, np.int64))
     m = match_rectified(
-        kp_l, desc_l, kp_r, desc_r, conf["row_tolerance"], conf["min_disparity"], conf["ratio"], conf["band_rows"]
+        kp_l[left],
+        np.asarray(desc_l)[left],
+        kp_r,
+        desc_r,
+        conf["row_tolerance"],
+        conf["min_disparity"],
+        conf["ratio"],
+        conf["band_rows"],
     )
     if len(m) == 0:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
+    m = np.stack([left[m[:, 0]], m[:, 1]], 1)
     xl = np.asarray(kp_l, np.float64)[m[:, 0]]
     disp = xl[:, 0] - np.asarray(kp_r, np.float64)[m[:, 1], 0]
     z = K[0, 0] * baseline / disp

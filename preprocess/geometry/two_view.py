@@ -87,15 +87,32 @@ def relative_pose(T_w_i, T_w_j) -> np.ndarray:
     return np.linalg.inv(T_w_j) @ T_w_i
 
 
-def pose_from_essential(E, x_i, x_j, K_i, K_j=None):
-    """R, t (unit) of X_j = R X_i + t from E and pixel correspondences (cheirality test by cv2.recoverPose)."""
-    import cv2
-
+def pose_from_essential(E, x_i, x_j, K_i, K_j=None, far=50.0):
+    """R, t (unit) of X_j = R X_i + t from E and pixel correspondences: of E's four decompositions (the twisted
+    pair R = U W V^T, U W^T V^T, with t = +-u_3), the one that puts the most correspondences in front of both
+    cameras, nearer than ``far`` baselines (the cheirality vote of cv2.recoverPose, its decomposition, order of
+    candidates and distance threshold; each point's two depths by least squares on z_j b_j = z_i R b_i + t)."""
     K_j = K_i if K_j is None else K_j
-    ni = cv2.undistortPoints(np.asarray(x_i, np.float64).reshape(-1, 1, 2), K_i, None).reshape(-1, 2)
-    nj = cv2.undistortPoints(np.asarray(x_j, np.float64).reshape(-1, 1, 2), K_j, None).reshape(-1, 2)
-    _, R, t, _ = cv2.recoverPose(np.asarray(E, np.float64), ni, nj, np.eye(3))
-    return R, t.reshape(3)
+    b_i = np.c_[np.asarray(x_i, np.float64).reshape(-1, 2), np.ones(len(x_i))] @ np.linalg.inv(K_i).T
+    b_j = np.c_[np.asarray(x_j, np.float64).reshape(-1, 2), np.ones(len(x_j))] @ np.linalg.inv(K_j).T
+    U, _, Vt = np.linalg.svd(np.asarray(E, np.float64))
+    U = -U if np.linalg.det(U) < 0 else U
+    Vt = -Vt if np.linalg.det(Vt) < 0 else Vt
+    W = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    R1, R2, t = U @ W @ Vt, U @ W.T @ Vt, U[:, 2]
+    best, best_count = None, -1
+    for R, tc in ((R1, t), (R2, t), (R1, -t), (R2, -t)):  # recoverPose's order; a tie keeps the earlier
+        a = b_i @ R.T  # z_i a + t = z_j b_j
+        aa, bb, ab = (a * a).sum(1), (b_j * b_j).sum(1), (a * b_j).sum(1)
+        at, bt = a @ tc, b_j @ tc
+        det = aa * bb - ab * ab
+        det = np.where(np.abs(det) < 1e-15, np.nan, det)
+        z_i = (ab * bt - bb * at) / det
+        z_j = (aa * bt - ab * at) / det
+        count = int(np.count_nonzero((z_i > 0) & (z_i < far) & (z_j > 0) & (z_j < far)))
+        if count > best_count:
+            best, best_count = (R, tc), count
+    return best[0], best[1].copy()
 
 
 def fundamental_pose_errors(F, x_i, x_j, K, T) -> tuple[float, float]:

@@ -45,7 +45,7 @@ from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_p
 from preprocess.vo import monocular, tracks  # noqa: E402
 
 # inliers (evenly strided) whose cheirality picks the pose of a verified F for the guards: the pose is E's,
-# the points only choose among its four decompositions (cv2.recoverPose on all ~2000 costs 5 ms a pair)
+# the points only choose among its four decompositions (the vote on all ~2000 would cost about 3 ms a pair)
 CHEIRALITY_POINTS = 200
 
 DEFAULT_CONF = dict(
@@ -103,13 +103,14 @@ class WeakPoseEstimator:
         """Verified matches of frames i, j (indices into the sequence) from matches.h5, or matched now."""
         a, b = self.seq.frame_ids[i], self.seq.frame_ids[j]
         if h5io.pair_key(a, b) in self.matches:
-            p = h5io.read_pair(self.matches, a, b)
+            p = h5io.read_pair(self.matches, a, b, ("matches", "inliers", "F"), ("verified", "reason"))
         else:
             p = matching.match_pair(self.features(a), self.features(b), h5io.pair_key(a, b), self.match_conf)
         return p
 
-    def points3d(self, i: int):
-        """Metric 3D points of frame i (camera i, metres) and the keypoint indices they belong to."""
+    def points3d(self, i: int, wanted: np.ndarray):
+        """Metric 3D points of frame i (camera i, metres) for the keypoints ``wanted`` (indices; those a match
+        to the next frame needs) and the keypoint indices they belong to."""
         fid = self.seq.frame_ids[i]
         f = self.features(fid)
         if self.source == "stereo":
@@ -122,14 +123,17 @@ class WeakPoseEstimator:
                 self.K,
                 self.seq.baseline,
                 dict(self.conf["stereo"], max_depth=self.conf["max_depth"]),
+                left=wanted,
             )
         D = self.seq.depth(i)
-        kp = f["keypoints"]
+        wanted = np.unique(wanted)
+        kp = f["keypoints"][wanted]
         u = np.clip(np.round(kp[:, 0]).astype(int), 0, D.shape[1] - 1)
         v = np.clip(np.round(kp[:, 1]).astype(int), 0, D.shape[0] - 1)
         z = D[v, u].astype(np.float64)
-        idx = np.nonzero((z > 0) & (z < self.conf["max_depth"]))[0]
-        X = (np.c_[kp[idx], np.ones(len(idx))] @ np.linalg.inv(self.K).T) * z[idx, None]
+        keep = np.nonzero((z > 0) & (z < self.conf["max_depth"]))[0]
+        kp, z, idx = kp[keep], z[keep], wanted[keep]
+        X = (np.c_[kp, np.ones(len(idx))] @ np.linalg.inv(self.K).T) * z[:, None]
         return X, idx
 
     def _f_rotation(self, p, i, j):
@@ -152,8 +156,8 @@ class WeakPoseEstimator:
                 points=0,
                 inliers=0,
             )
-        X, idx = self.points3d(i)
         R_f, t_f, fa, fb, m = self._f_rotation(p, i, j)
+        X, idx = self.points3d(i, m[:, 0])
         lookup = np.full(len(fa), -1)
         lookup[idx] = np.arange(len(idx))
         sel = lookup[m[:, 0]] >= 0

@@ -155,17 +155,26 @@ def write_pair(f: h5py.File, i: str, j: str, result: dict) -> None:
     g.attrs["iterations"] = int(result.get("iterations", 0))
 
 
-def read_pair(f: h5py.File, i: str, j: str) -> dict:
-    """Read a pair in the order asked: matches[:, 0] indexes frame i, and x_j^T F x_i = 0."""
+PAIR_FIELDS = ("matches", "inliers", "F", "sampson")
+PAIR_ATTRS = ("num_putative", "num_inliers", "verified", "reason", "iterations")
+
+
+def read_pair(f: h5py.File, i: str, j: str, fields=PAIR_FIELDS, attrs=PAIR_ATTRS) -> dict:
+    """Read a pair in the order asked: matches[:, 0] indexes frame i, and x_j^T F x_i = 0. ``fields`` and
+    ``attrs``: the datasets and attributes to read (each is a read of its own; all by default)."""
     key = pair_key(i, j)
     if key not in f:
         raise DataError(f.filename, f"no pair {key} (was it matched with another snippet length?)")
     g = f[key]
-    out = dict(matches=g["matches"][()], inliers=g["inliers"][()], F=g["F"][()], sampson=g["sampson"][()])
-    out.update({k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()})
+    out = {k: g[k][()] for k in fields}
+    for k in attrs:
+        v = g.attrs[k]
+        out[k] = v.item() if hasattr(v, "item") else v
     if key != f"{i}/{j}":
-        out["matches"] = out["matches"][:, ::-1].copy()
-        out["F"] = out["F"].T.copy()
+        if "matches" in out:
+            out["matches"] = out["matches"][:, ::-1].copy()
+        if "F" in out:
+            out["F"] = out["F"].T.copy()
     return out
 
 
