@@ -10,10 +10,14 @@ frame and the scale):
    then the same global adjustment;
 3. the ground-truth camera centres with the rotations of solution 1, points only (best points for those
    centres), then the global adjustment;
-4. solution 1's poses with points re-triangulated, points only (the reference of 3).
+4. solution 1's poses with points re-triangulated, points only (the reference of 3 and 5);
+5. the ground-truth poses of 2, points only: the images' cost of the ground truth itself;
+6. the ground-truth centres of 2 held, rotations (but the first two keyframes') and points free: whether the
+   images accept the ground truth's trajectory, its positions, with rotations of their own.
 
 If the images and the camera model agree with the ground truth, 2 starts near its optimum (on rendered frames
-the cost falls by about 10 %) and 3 costs about what 4 does. The step lengths of the adjusted keyframes over the
+the cost falls by about 10 %) and 3 and 5 cost about what 4 does (5 has 6 parameters a keyframe fewer than 1,
+so under pure keypoint noise it costs more than 4 by about that many residuals' worth). The step lengths of the adjusted keyframes over the
 ground truth's (normalised by their median, every third step) show where the optimum's scale differs from the
 ground truth's.
 
@@ -33,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from vo_scale_probe import sequence_and_vo, vo_arguments  # noqa: E402
 
+from preprocess.geometry import two_view  # noqa: E402
 from preprocess.vo.bundle_adjustment import bundle_adjust, reprojection_errors  # noqa: E402
 
 
@@ -90,6 +95,19 @@ def main():
     _, _, info4 = bundle_adjust(T1, X1, obs, mask, K, only_points, conf)
     rows.append(("4. solution 1's poses, points only", info4["initial_cost"], info4["cost"], ""))
     e1 = reprojection_errors(T1, X1, obs, mask, K)[mask]
+    _, _, info5 = bundle_adjust(Tg, Xg, obs, mask, K, only_points, conf)
+    rows.append(("5. ground-truth poses, points only", info5["initial_cost"], info5["cost"], ""))
+    T6, _, info6 = bundle_adjust(Tg, Xg, obs, mask, K, fixed, conf, hold_centres=np.ones(N, bool))
+    turn = two_view.rotation_angle_deg
+    dev = [turn(T6[n, :3, :3] @ Tg[n, :3, :3].T) for n in range(N)]
+    rows.append(
+        (
+            "6. ground-truth centres, rotations and points free",
+            info6["initial_cost"],
+            info6["cost"],
+            f"rotations moved by median {np.median(dev):.3f} deg, max {np.max(dev):.3f} deg",
+        )
+    )
 
     print(f"\n{a.dataset}/{a.sequence}: {N} keyframes, {len(obs)} points, {int(mask.sum())} observations")
     print(

@@ -131,6 +131,28 @@ def test_ba_brings_noisy_window_back_and_holds_the_gauge(seed):
     assert np.abs(centre(T0) - centre(T)).max() > 0.1  # it had something to correct
 
 
+def test_ba_with_held_centres_moves_only_rotations_back_to_the_truth():
+    """``hold_centres``: the cameras keep their (true) centres to rounding and their rotations, started 0.5 deg
+    off, come back within 0.02 deg; without the hold the same start also moves the centres."""
+    T, X, obs, mask, rng = window_problem(5, noise=0.3)
+    fixed = np.arange(len(T)) < 1
+    step = np.zeros((len(T), 6))
+    step[1:, :3] = rng.normal(0, np.radians(0.5), (len(T) - 1, 3))
+    Rw = np.stack([cv2.Rodrigues(w.reshape(3, 1))[0] for w in step[:, :3]])
+    T0 = T.copy()
+    T0[:, :3, :3] = Rw @ T[:, :3, :3]
+    T0[:, :3, 3] = np.einsum("nij,nj->ni", Rw, T[:, :3, 3])  # the same centres, turned cameras
+    centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
+    np.testing.assert_allclose(centre(T0), centre(T), atol=1e-12)
+    held = np.ones(len(T), bool)
+    T1, X1, info = bundle_adjust(T0, X, obs, mask, K, fixed, dict(max_iterations=30), hold_centres=held)
+    np.testing.assert_allclose(centre(T1), centre(T), atol=1e-9)
+    ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
+    assert info["cost"] < info["initial_cost"] and max(ang) < 0.02, ang
+    T2, _, _ = bundle_adjust(T0, X, obs, mask, K, fixed, dict(max_iterations=30))
+    assert np.abs(centre(T2) - centre(T)).max() > 1e-4
+
+
 def test_ba_step_equals_the_dense_damped_gauss_newton_step():
     """One Levenberg-Marquardt step of the sparse solver (Schur complement over grouped block sums) equals the
     step solved directly from the full (observations x parameters) Jacobian, taken by finite differences, with

@@ -143,9 +143,11 @@ def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
     return out
 
 
-def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
+def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_centres=None):
     """Refine poses T_cw (N, 4, 4) and points X (m, 3) to minimise the Huber cost of the reprojection errors
-    of ``obs`` (m, N, 2) pixels where ``mask`` (m, N); ``fixed`` (N,) bool cameras are held. Returns
+    of ``obs`` (m, N, 2) pixels where ``mask`` (m, N); ``fixed`` (N,) bool cameras are held; ``hold_centres``
+    (N,) bool cameras keep their centre and move only their rotation (v = 0 in the step: with t <- Exp(w) t
+    the centre -R^T t stays; the probes ask what rotations and points a given trajectory needs). Returns
     (T_cw, X, info) with info = iterations, initial and final cost (sum of Huber-robustified squared pixel
     errors), the number of observations."""
     c = dict(DEFAULT_CONF, **(conf or {}))
@@ -153,6 +155,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
     X = np.array(X, np.float64)
     K = np.asarray(K, np.float64)
     fixed = np.asarray(fixed, bool)
+    held = np.zeros(len(fixed), bool) if hold_centres is None else np.asarray(hold_centres, bool)
     delta = float(c["huber_px"])
     m, N = mask.shape
     point, cam = np.nonzero(mask)  # the observations, point-major
@@ -194,6 +197,10 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None):
         gp = _sum_by(point, (wJpT @ r[..., None])[..., 0], m)  # (m, 3)
         # the free cameras' blocks, each one product over its observations' stacked rows
         Jcf, wJcf, rf, Jpf = Jc[of], wJc[of], r[of], Jp[of]
+        if held.any():  # no translation step for the held centres: their v columns are zero, so v solves to 0
+            keep_v = ~held[cam[of]][:, None, None]
+            Jcf = np.concatenate([Jcf[..., :3], Jcf[..., 3:] * keep_v], -1)
+            wJcf = np.concatenate([wJcf[..., :3], wJcf[..., 3:] * keep_v], -1)
         Hf = np.zeros((F, 6, 6))
         gf = np.zeros((F, 6))
         for n, g in enumerate(by_camera):
