@@ -6,7 +6,15 @@ import cv2
 import numpy as np
 import pytest
 
-from preprocess.vo.bundle_adjustment import bundle_adjust, jacobians, perturb, project, reprojection_errors
+from preprocess.vo import radial
+from preprocess.vo.bundle_adjustment import (
+    bundle_adjust,
+    jacobians,
+    k1_wald_statistic,
+    perturb,
+    project,
+    reprojection_errors,
+)
 from preprocess.vo.colmap_bundle_adjustment import bundle_adjust_colmap
 from preprocess.vo.tracks import build_tracks
 
@@ -183,6 +191,92 @@ def test_ba_step_equals_the_dense_damped_gauss_newton_step():
     np.testing.assert_allclose(T1, perturb(T0, step), atol=1e-7)
     np.testing.assert_allclose(X1, X0 + delta[6 * len(free) :].reshape(-1, 3), atol=1e-6)
     assert np.abs(delta).max() > 1e-3  # a real step, not a no-op
+
+
+def test_ba_step_with_radial_self_calibration_equals_the_dense_damped_gauss_newton_step():
+    """The same check with k1 as one more unknown (``bundle_adjust(..., k1=...)``): the residuals are the
+    recorded pixels minus the projections distorted by k1, the full Jacobian over the free poses, the points and
+    k1 by finite differences; a wrong distortion Jacobian, a missing k1-camera or k1-point block or a wrong sign
+    in the back-substitution moves the step beyond the tolerance."""
+    T, X, obs, mask, rng = window_problem(8, N=5, m=40)
+    fixed = np.arange(len(T)) < 2
+    T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (3, 6))])
+    X0 = X + rng.normal(0, 0.1, X.shape)
+    obs = radial.distort(obs, K, 0.03)
+    k0, lam = 0.01, 1e-3
+    conf = dict(max_iterations=1, huber_px=1e9, initial_lambda=lam)
+    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf, k1=k0)
+    assert info["iterations"] == 1 and info["cost"] < info["initial_cost"]
+    free = np.nonzero(~fixed)[0]
+    nc = 6 * len(free)
+
+    def residuals(theta):
+        step = np.zeros((len(T0), 6))
+        step[free] = theta[:nc].reshape(-1, 6)
+        uv = project(perturb(T0, step), X0 + theta[nc:-1].reshape(-1, 3), K)[0]
+        return (radial.distort(uv, K, k0 + theta[-1]) - obs)[mask].ravel()
+
+    n = nc + X0.size + 1
+    h = 1e-6
+    J = np.stack([(residuals(h * np.eye(n)[i]) - residuals(-h * np.eye(n)[i])) / (2 * h) for i in range(n)], 1)
+    H, g = J.T @ J, J.T @ residuals(np.zeros(n))
+    delta = -np.linalg.solve(H + np.diag(lam * np.diag(H) + 1e-9), g)
+    step = np.zeros((len(T0), 6))
+    step[free] = delta[:nc].reshape(-1, 6)
+    np.testing.assert_allclose(T1, perturb(T0, step), atol=1e-7)
+    np.testing.assert_allclose(X1, X0 + delta[nc:-1].reshape(-1, 3), atol=1e-6)
+    assert abs(info["k1"] - (k0 + delta[-1])) < 1e-8 and abs(delta[-1]) > 1e-4
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_ba_self_calibrates_a_radial_distortion(seed):
+    """Observations of a camera with k1 = 0.03 inside a 1226 x 370 image (0.3 px noise, 3 % outliers; up to 7 px
+    of distortion at the corners): the self-calibrating adjustment
+    from k1 = 0 and a perturbed window finds k1 within 0.002, significant, and brings the poses back (0.05 deg,
+    1 cm), and the same observations undistorted give an insignificant k1; the pinhole adjustment of the same
+    start fits the distortion into the structure and leaves the centres more
+    than 5 times further off (4-6 cm: the drift of a monocular trajectory)."""
+    T, X, obs, mask, rng = window_problem(seed, N=8, m=1500, noise=0.3)
+    obs = radial.distort(obs, K, 0.03)
+    mask &= np.all((obs >= 0) & (obs < [1226, 370]), -1)  # what a KITTI-sized image records
+    keep = mask.sum(1) >= 2
+    X, obs, mask = X[keep], obs[keep], mask[keep]
+    outliers = rng.random(mask.shape) < 0.03
+    obs = obs + outliers[..., None] * rng.normal(0, 40, obs.shape)
+    fixed = np.arange(len(T)) < 2
+    step = np.zeros((len(T), 6))
+    step[2:, :3] = rng.normal(0, np.radians(0.3), (len(T) - 2, 3))
+    step[2:, 3:] = rng.normal(0, 0.1, (len(T) - 2, 3))
+    T0 = perturb(T, step)
+    conf = dict(max_iterations=40)
+    T1, X1, info = bundle_adjust(T0, X, obs, mask, K, fixed, conf, k1=0.0)
+    assert abs(info["k1"] - 0.03) < 0.002, info["k1"]
+    centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
+    ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
+    err = np.abs(centre(T1) - centre(T)).max()
+    assert max(ang) < 0.05 and err < 0.01, (ang, centre(T1) - centre(T))
+    # the Wald statistic of the stage's test: k1 over its standard deviation, far beyond 10.8
+    chi2, sigma = k1_wald_statistic(T1, X1, obs, mask, K, fixed, info)
+    assert 0 < sigma < 0.004 and chi2 > 100, (chi2, sigma)
+    T2, _, info2 = bundle_adjust(T0, X, obs, mask, K, fixed, conf)
+    assert info2["k1"] is None and np.abs(centre(T2) - centre(T)).max() > 5 * err
+    # a pinhole camera's observations: the estimate is not significant
+    pin = radial.undistort(obs, K, 0.03)
+    T3, X3, info3 = bundle_adjust(T0, X, pin, mask, K, fixed, conf, k1=0.0)
+    chi2, _ = k1_wald_statistic(T3, X3, pin, mask, K, fixed, info3)
+    assert chi2 < 10.8, (chi2, info3["k1"])
+
+
+def test_radial_distortion_equals_opencvs_model_and_inverts():
+    """Independent reference: cv2.projectPoints with distCoeffs (k1, 0, 0, 0) gives the pixels of ``distort``;
+    ``undistort`` inverts it to 1e-9 px over a KITTI-sized image, k1 in +-0.1."""
+    rng = np.random.default_rng(0)
+    for k1 in (-0.1, -0.02, 0.0, 0.03, 0.1):
+        ideal = np.c_[rng.uniform(0, 1226, 300), rng.uniform(0, 370, 300)]
+        X = (np.c_[ideal, np.ones(300)] @ np.linalg.inv(K).T) * rng.uniform(2, 60, (300, 1))
+        ref = cv2.projectPoints(X, np.zeros(3), np.zeros(3), K, np.array([k1, 0, 0, 0.0]))[0].reshape(-1, 2)
+        np.testing.assert_allclose(radial.distort(ideal, K, k1), ref, atol=1e-8)
+        np.testing.assert_allclose(radial.undistort(radial.distort(ideal, K, k1), K, k1), ideal, atol=1e-9)
 
 
 @pytest.mark.parametrize("seed", [3, 4])

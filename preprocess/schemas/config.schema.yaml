@@ -73,7 +73,9 @@ properties:
       keyframe_track_ratio: {type: number, minimum: 0, maximum: 1, description: "mono: a new keyframe when fewer of the last keyframe's points are tracked"}
       keyframe_max_gap: {type: integer, minimum: 1, description: "mono: a new keyframe after at most this many frames"}
       ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations per window"}
-      global_ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final bundle adjustment of all keyframes (0 = none)"}
+      global_ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final pinhole bundle adjustment of all keyframes, where no radial distortion is found (0 = none)"}
+      radial_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final bundle adjustment that self-calibrates a radial distortion k1 (0 = pinhole only)"}
+      radial_min_chi2: {type: number, minimum: 0, description: "mono: k1 is kept when its Wald statistic (k1 / its standard deviation)^2 exceeds this"}
       huber_px: {type: number, exclusiveMinimum: 0, description: "mono: Huber threshold of the reprojection error"}
       outlier_px: {type: number, exclusiveMinimum: 0, description: "mono: a point with an observation this far off after BA is dropped"}
       max_points_per_window: {type: integer, minimum: 1, description: "mono: the longest-observed points kept in one BA"}

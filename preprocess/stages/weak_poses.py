@@ -428,6 +428,8 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
             ba_runs=r["ba_runs"],
             ba_iterations=r["ba_iterations"],
             search_found=r["search_found"],
+            radial_k1=r["radial_k1"],
+            radial_costs=r["radial_costs"],
         ),
     )
 

@@ -17,6 +17,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from preprocess.vo import radial as radial_model
+
 DEFAULT_CONF = dict(huber_px=1.0, max_iterations=10, min_relative_decrease=1e-6, initial_lambda=1e-4)
 
 
@@ -143,13 +145,17 @@ def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
     return out
 
 
-def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_centres=None):
+def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_centres=None, k1=None):
     """Refine poses T_cw (N, 4, 4) and points X (m, 3) to minimise the Huber cost of the reprojection errors
     of ``obs`` (m, N, 2) pixels where ``mask`` (m, N); ``fixed`` (N,) bool cameras are held; ``hold_centres``
     (N,) bool cameras keep their centre and move only their rotation (v = 0 in the step: with t <- Exp(w) t
-    the centre -R^T t stays; the probes ask what rotations and points a given trajectory needs). Returns
-    (T_cw, X, info) with info = iterations, initial and final cost (sum of Huber-robustified squared pixel
-    errors), the number of observations."""
+    the centre -R^T t stays; the probes ask what rotations and points a given trajectory needs). ``k1``: None
+    for a pinhole camera; a number to self-calibrate the camera's radial distortion from it (``radial.py``:
+    the observations are the recorded pixels, the projections are distorted by k1, and k1 is one more unknown
+    of the reduced system, shared by all cameras). Returns (T_cw, X, info) with info = iterations, initial and
+    final cost (sum of Huber-robustified squared pixel errors), the number of observations, and k1 (None
+    without it) with ``k1_sigma_per_px``, its standard deviation for a residual noise of 1 px (from the last
+    reduced system: the marginal of k1 over the poses and points)."""
     c = dict(DEFAULT_CONF, **(conf or {}))
     T = np.array(T_cw, np.float64)
     X = np.array(X, np.float64)
@@ -172,15 +178,18 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     blocks = [(q // F, q % F, a[g], b[g]) for q, g in enumerate(_groups(block, F * F)) if len(g)]
 
     by_view = _groups(cam, N)  # each camera's observations (all cameras)
+    calibrate = k1 is not None
+    k1 = float(k1) if calibrate else 0.0
+    focal = K[[0, 1], [0, 1]]
 
-    def evaluate(T, X):
+    def evaluate(T, X, k1):
         Xc, uv = _project_by_camera(T, X, point, by_view, K)
         ok = Xc[:, 2] > 1e-6
-        r = np.where(ok[:, None], uv - uv_obs, 0.0)
-        return r, ok, Xc, _huber_cost((r**2).sum(-1), ok, delta)
+        r = np.where(ok[:, None], (radial_model.distort(uv, K, k1) if calibrate else uv) - uv_obs, 0.0)
+        return r, ok, Xc, uv, _huber_cost((r**2).sum(-1), ok, delta)
 
-    r, ok, Xc, cost = evaluate(T, X)
-    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point))
+    r, ok, Xc, uv, cost = evaluate(T, X, k1)
+    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
     if m == 0 or len(point) == 0:
         return T, X, info
     lam = float(c["initial_lambda"])
@@ -191,6 +200,13 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         Jp = np.empty((len(point), 2, 3))
         for n, g in enumerate(by_view):  # d pixel / d X = (d pixel / d Xc) R, one product per camera
             Jp[g] = (Jc[g, :, 3:].reshape(-1, 3) @ T[n, :3, :3]).reshape(-1, 2, 3)
+        if calibrate:  # through the distortion: D = d distorted / d pinhole pixel, and d distorted / d k1
+            xn = (uv - K[:2, 2]) / focal
+            r2n = (xn * xn).sum(-1)
+            D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
+            D *= focal[None, :, None] / focal[None, None, :]
+            Jc, Jp = D @ Jc, D @ Jp
+            Jk = np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)  # (k, 2)
         wJc = Jc * w[:, None, None]
         wJpT = (Jp * w[:, None, None]).swapaxes(1, 2)  # (k, 3, 2)
         Hpp = _sum_by(point, wJpT @ Jp, m)  # (m, 3, 3)
@@ -208,34 +224,65 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
             Hf[n], gf[n] = A.T @ Jcf[g].reshape(-1, 6), A.T @ rf[g].reshape(-1)
         B = wJcf.swapaxes(1, 2) @ Jpf  # (k_free, 6, 3): the pose-point block of every observation by a free camera
         BT = np.ascontiguousarray(B.swapaxes(1, 2))
-        while True:
-            Hpp_d = Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3)
-            Hpp_inv = inverse_3x3(Hpp_d)
-            dc = np.zeros((N, 6))
+        if calibrate:  # k1's blocks: with itself, with every free camera, with every point
+            wJk = Jk * w[:, None]
+            Hkk, gk = float((wJk * Jk).sum()), float((wJk * r).sum())
+            Hpk = _sum_by(point, (wJpT @ Jk[..., None])[..., 0], m)  # (m, 3)
+            Jkf = Jk[of]
+            Hck = (
+                np.stack([wJcf[g].reshape(-1, 6).T @ Jkf[g].reshape(-1) for g in by_camera]) if F else np.zeros((0, 6))
+            )
+
+        def reduced_system(lam):
+            """The damped point blocks' inverses and the reduced system over the free cameras' steps (and k1's,
+            last) at this linearisation: (Hpp_inv, S, rhs)."""
+            Hpp_inv = inverse_3x3(Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3))
+            nk = int(calibrate)
+            S = np.zeros((6 * F + nk, 6 * F + nk))
+            rhs = np.zeros(6 * F + nk)
             if F:
                 W = B @ Hpp_inv[pf]  # B Hpp^-1 of every observation by a free camera
                 Wt = np.ascontiguousarray(W.transpose(1, 0, 2))  # (6, k_free, 3)
-                S = np.zeros((F, 6, F, 6))
+                Scc = np.zeros((F, 6, F, 6))
                 for i, j, ga, gb in blocks:  # sum over the points the two cameras share of W_a B_b^T
-                    S[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
+                    Scc[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
                 Hf_d = Hf + (lam * np.einsum("nii->ni", Hf) + 1e-9)[..., None] * np.eye(6)
-                S[np.arange(F), :, np.arange(F), :] += Hf_d
+                Scc[np.arange(F), :, np.arange(F), :] += Hf_d
+                S[: 6 * F, : 6 * F] = Scc.reshape(6 * F, 6 * F)
                 gW = np.stack([Wt[:, g].reshape(6, -1) @ gp[pf[g]].reshape(-1) for g in by_camera])
-                rhs = -gf + gW
+                rhs[: 6 * F] = (-gf + gW).reshape(-1)
+            if calibrate:
+                HinvHpk = (Hpp_inv @ Hpk[..., None])[..., 0]  # (m, 3)
+                S[-1, -1] = Hkk + lam * Hkk + 1e-9 - float((Hpk * HinvHpk).sum())
+                rhs[-1] = -gk + float((HinvHpk * gp).sum())
+                if F:
+                    Sck = Hck - np.stack([Wt[:, g].reshape(6, -1) @ Hpk[pf[g]].reshape(-1) for g in by_camera])
+                    S[: 6 * F, -1] = S[-1, : 6 * F] = Sck.reshape(-1)
+            return Hpp_inv, S, rhs
+
+        while True:
+            Hpp_inv, S, rhs = reduced_system(lam)
+            dc = np.zeros((N, 6))
+            dk = 0.0
+            if len(S):
                 try:
-                    dc[free] = np.linalg.solve(S.reshape(6 * F, 6 * F), rhs.reshape(-1)).reshape(-1, 6)
+                    sol = np.linalg.solve(S, rhs)
+                    dc[free] = sol[: 6 * F].reshape(-1, 6)
+                    dk = float(sol[-1]) if calibrate else 0.0
                 except np.linalg.LinAlgError:
                     pass
             BTdc = np.zeros((len(of), 3))
             for n, g in enumerate(by_camera):
                 BTdc[g] = (BT[g].reshape(-1, 6) @ dc[free[n]]).reshape(-1, 3)
-            dp = -(Hpp_inv @ (gp + _sum_by(pf, BTdc, m))[..., None])[..., 0]
+            back = gp + _sum_by(pf, BTdc, m) + (Hpk * dk if calibrate else 0.0)
+            dp = -(Hpp_inv @ back[..., None])[..., 0]
             T_new = perturb(T, dc)
             X_new = X + dp
-            r_new, ok_new, Xc_new, cost_new = evaluate(T_new, X_new)
+            r_new, ok_new, Xc_new, uv_new, cost_new = evaluate(T_new, X_new, k1 + dk)
             if cost_new < cost:
                 gain = (cost - cost_new) / max(cost, 1e-300)
-                T, X, r, ok, Xc, cost = T_new, X_new, r_new, ok_new, Xc_new, cost_new
+                T, X, r, ok, Xc, uv, cost = T_new, X_new, r_new, ok_new, Xc_new, uv_new, cost_new
+                k1 += dk
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
@@ -246,4 +293,31 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         if gain < c["min_relative_decrease"]:
             break
     info["cost"] = cost
+    info["k1"] = k1 if calibrate else None
+    if calibrate and info["iterations"]:
+        # k1's standard deviation per pixel of residual noise: sqrt of (S^-1)_kk, S the undamped reduced system
+        # of the last linearisation (the points eliminated, the cameras' steps in it: the marginal of k1)
+        reduced = reduced_system(0.0)[1]
+        e = np.zeros(len(reduced))
+        e[-1] = 1.0
+        try:
+            info["k1_sigma_per_px"] = float(np.sqrt(max(np.linalg.solve(reduced, e)[-1], 0.0)))
+        except np.linalg.LinAlgError:
+            info["k1_sigma_per_px"] = float("inf")
     return T, X, info
+
+
+def k1_wald_statistic(T_cw, X, obs, mask, K, fixed, info: dict) -> tuple[float, float]:
+    """(k1 / sigma_k1)^2 and sigma_k1 of a self-calibrating adjustment's result (``bundle_adjust(..., k1=)``):
+    the residual noise per axis estimated robustly from the median observation error (a 2D Gaussian's is
+    1.177 sigma; gross outliers do not inflate it) and corrected for the degrees of freedom the fit takes (3 a
+    point, 6 a free camera), times ``k1_sigma_per_px``. Compare the statistic with a chi-square of one degree
+    of freedom (10.8: p = 0.001)."""
+    e = reprojection_errors(T_cw, X, radial_model.undistort(obs, K, info["k1"]), mask, K)[mask]
+    e = e[np.isfinite(e)]
+    dof = 2 * len(e) - 3 * len(X) - 6 * int((~np.asarray(fixed, bool)).sum())
+    if len(e) == 0 or dof <= 0:
+        return 0.0, float("inf")
+    noise = np.median(e) / np.sqrt(2 * np.log(2)) * np.sqrt(2 * len(e) / dof)
+    sigma = noise * info.get("k1_sigma_per_px", float("inf"))
+    return (float((info["k1"] / sigma) ** 2) if sigma > 0 else 0.0), float(sigma)

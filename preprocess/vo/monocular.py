@@ -41,7 +41,8 @@ import numpy as np
 from preprocess.geometry import ransac, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view
-from preprocess.vo.bundle_adjustment import bundle_adjust, project, reprojection_errors
+from preprocess.vo import radial
+from preprocess.vo.bundle_adjustment import bundle_adjust, k1_wald_statistic, project, reprojection_errors
 from preprocess.vo.tracks import Tracks
 
 DEFAULT_CONF = dict(
@@ -55,6 +56,8 @@ DEFAULT_CONF = dict(
     keyframe_max_gap=8,
     ba_iterations=8,
     global_ba_iterations=5,
+    radial_iterations=40,
+    radial_min_chi2=100.0,
     huber_px=1.0,
     outlier_px=4.0,
     max_points_per_window=1500,
@@ -127,6 +130,8 @@ class MonocularVO:
         self.keyframes: list[int] = []
         self.ba_iterations = 0
         self.ba_runs = 0
+        self.radial_k1 = 0.0  # the radial distortion found by the final self-calibrating adjustment
+        self.calibration: dict[str, float] = {}  # the final adjustment's costs without and with k1, its test
 
     # ---- observations
     def observed(self, f: int):
@@ -434,6 +439,51 @@ class MonocularVO:
         X[bad] = np.nan
         self.X[ids] = X
 
+    def calibrate_radial(self) -> None:
+        """The final global bundle adjustment of all keyframes but the first two and all their points, with
+        self-calibration of a radial distortion k1 (``radial.py``) where the images ask for one: first with k1
+        as one more unknown (``radial_iterations`` at most), and k1 is kept when it is significant, its Wald
+        statistic (k1 / its standard deviation)^2 above ``radial_min_chi2`` (``k1_wald_statistic``; the
+        default 100 asks for a 10-sigma k1: the nominal 10.8 of p = 0.001 assumes independent keypoint errors,
+        and the embedded set's undistorted renders reach 1-10, the KITTI sample about 8000); else the pinhole
+        adjustment from the VO's poses (``global_ba_iterations``) replaces it. With k1, every frame's keypoints
+        are undistorted for what follows (the other frames' placement)."""
+        c = self.c
+        kfs = self.keyframes
+        ids, obs, mask = self.observation_table(kfs)
+        if len(ids) == 0:
+            return
+        fixed = np.arange(len(kfs)) < 2
+        T0, X0 = self.T[kfs], self.X[ids]
+        self.calibration = {}
+        if c["radial_iterations"] > 0:
+            conf = dict(huber_px=c["huber_px"], max_iterations=c["radial_iterations"])
+            T, X, info = bundle_adjust(T0, X0, obs, mask, self.K, fixed, conf, k1=0.0)
+            self.ba_iterations += info["iterations"]
+            self.ba_runs += 1
+            chi2, sigma = k1_wald_statistic(T, X, obs, mask, self.K, fixed, info)
+            self.calibration = dict(
+                k1=info["k1"], k1_sigma=float(sigma), chi2=round(float(chi2), 1), iterations=info["iterations"]
+            )
+            if chi2 > c["radial_min_chi2"]:
+                self.radial_k1 = float(info["k1"])
+                self.kp = [radial.undistort(k, self.K, self.radial_k1).astype(np.float32) for k in self.kp]
+                self._finish_global(kfs, ids, T, X, radial.undistort(obs, self.K, self.radial_k1), mask)
+                return
+        if c["global_ba_iterations"] > 0:
+            conf = dict(huber_px=c["huber_px"], max_iterations=c["global_ba_iterations"])
+            T, X, info = bundle_adjust(T0, X0, obs, mask, self.K, fixed, conf)
+            self.ba_iterations += info["iterations"]
+            self.ba_runs += 1
+            self._finish_global(kfs, ids, T, X, obs, mask)
+
+    def _finish_global(self, kfs, ids, T, X, obs, mask) -> None:
+        """The global adjustment's poses and points into the map, the points far off (``outlier_px``) dropped."""
+        self.T[kfs] = T
+        err = reprojection_errors(T, X, obs, mask, self.K)
+        X[np.any(mask & (err > self.c["outlier_px"]), 1)] = np.nan
+        self.X[ids] = X
+
     # ---- the sequence
     def run(self) -> dict | None:
         """Poses of all frames, or None when no initial pair was found (the caller falls back)."""
@@ -463,8 +513,8 @@ class MonocularVO:
                     self.method[f - 1] = "skip_pair"
                 if self.needs_keyframe(f):
                     self.add_keyframe(f)
-        if self.c["global_ba_iterations"] > 0 and len(self.keyframes) > 2:
-            self.bundle_adjust(self.keyframes, self.c["global_ba_iterations"])
+        if len(self.keyframes) > 2:
+            self.calibrate_radial()
         # the frames that are not keyframes, once more on the final points (later keyframes triangulated many
         # of the tracks they see)
         kfs = set(self.keyframes)
@@ -496,4 +546,6 @@ class MonocularVO:
             ba_iterations=self.ba_iterations,
             initial_pair=(f0, k),
             search_found=self.found,
+            radial_k1=self.radial_k1,
+            radial_costs=self.calibration,
         )

@@ -1,0 +1,32 @@
+"""One-coefficient radial distortion of a pinhole camera (OpenCV's k1, COLMAP's SIMPLE_RADIAL), for the mono VO's
+self-calibration: images that are meant to be rectified or undistorted can keep a residual radial distortion,
+and a monocular trajectory's scale drifts with it (the KITTI sample, README "Weak poses").
+
+Model, in normalized coordinates x = K^-1 (u, v, 1): x_distorted = x (1 + k1 |x|^2); pixels in and out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _normalized(uv, K):
+    return (np.asarray(uv, np.float64) - K[:2, 2]) / K[[0, 1], [0, 1]]
+
+
+def distort(uv: np.ndarray, K: np.ndarray, k1: float) -> np.ndarray:
+    """Pixels (..., 2) of an ideal pinhole camera K -> the pixels the distorted camera records."""
+    x = _normalized(uv, K)
+    return x * (1.0 + k1 * (x * x).sum(-1, keepdims=True)) * K[[0, 1], [0, 1]] + K[:2, 2]
+
+
+def undistort(uv: np.ndarray, K: np.ndarray, k1: float, iterations: int = 20) -> np.ndarray:
+    """Recorded pixels (..., 2) -> the ideal pinhole pixels (the inverse of ``distort``, by fixed-point
+    iteration: a contraction while |3 k1 r^2| < 1, i.e. far beyond any residual distortion)."""
+    xd = _normalized(uv, K)
+    x = xd.copy()
+    if k1 == 0.0:
+        return np.asarray(uv, np.float64).copy()
+    for _ in range(iterations):
+        x = xd / (1.0 + k1 * (x * x).sum(-1, keepdims=True))
+    return x * K[[0, 1], [0, 1]] + K[:2, 2]
