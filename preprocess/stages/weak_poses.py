@@ -429,7 +429,7 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
             ba_iterations=r["ba_iterations"],
             search_found=r["search_found"],
             radial_k1=r["radial_k1"],
-            radial_costs=r["radial_costs"],
+            radial_calibration=r["radial_calibration"],
         ),
     )
 

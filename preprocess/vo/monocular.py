@@ -467,7 +467,8 @@ class MonocularVO:
             )
             if chi2 > c["radial_min_chi2"]:
                 self.radial_k1 = float(info["k1"])
-                self.kp = [radial.undistort(k, self.K, self.radial_k1).astype(np.float32) for k in self.kp]
+                flat = radial.undistort(np.concatenate(self.kp), self.K, self.radial_k1).astype(np.float32)
+                self.kp = np.split(flat, np.cumsum([len(k) for k in self.kp])[:-1])
                 self._finish_global(kfs, ids, T, X, radial.undistort(obs, self.K, self.radial_k1), mask)
                 return
         if c["global_ba_iterations"] > 0:
@@ -547,5 +548,5 @@ class MonocularVO:
             initial_pair=(f0, k),
             search_found=self.found,
             radial_k1=self.radial_k1,
-            radial_costs=self.calibration,
+            radial_calibration=self.calibration,
         )

@@ -20,13 +20,18 @@ def distort(uv: np.ndarray, K: np.ndarray, k1: float) -> np.ndarray:
     return x * (1.0 + k1 * (x * x).sum(-1, keepdims=True)) * K[[0, 1], [0, 1]] + K[:2, 2]
 
 
-def undistort(uv: np.ndarray, K: np.ndarray, k1: float, iterations: int = 20) -> np.ndarray:
+def undistort(uv: np.ndarray, K: np.ndarray, k1: float, iterations: int = 30) -> np.ndarray:
     """Recorded pixels (..., 2) -> the ideal pinhole pixels (the inverse of ``distort``, by fixed-point
-    iteration: a contraction while |3 k1 r^2| < 1, i.e. far beyond any residual distortion)."""
-    xd = _normalized(uv, K)
-    x = xd.copy()
+    iteration, a contraction while |3 k1 r^2| < 1, i.e. far beyond any residual distortion; it stops once no
+    point moves by 1e-12 in normalized coordinates, or after ``iterations``)."""
     if k1 == 0.0:
         return np.asarray(uv, np.float64).copy()
+    xd = _normalized(uv, K)
+    x = xd
     for _ in range(iterations):
-        x = xd / (1.0 + k1 * (x * x).sum(-1, keepdims=True))
+        x_new = xd / (1.0 + k1 * (x * x).sum(-1, keepdims=True))
+        done = np.abs(x_new - x).max(initial=0.0) < 1e-12
+        x = x_new
+        if done:
+            break
     return x * K[[0, 1], [0, 1]] + K[:2, 2]
