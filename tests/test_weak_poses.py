@@ -228,6 +228,53 @@ def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
     )
     ev = out["evaluation"]
     print("KITTI 07 mono weak poses:", ev["ate_sim3"]["rmse"], ev["ate_sim3"]["median"], ev["fallbacks"])
-    assert out["result"]["counts"]["constant_velocity"] == 0 and out["result"]["vo"]["used"]
-    # 90 m of driving; recorded in the README: RMSE 0.51 m (the pairwise chaining before the VO: 0.57 m)
-    assert ev["ate_sim3"]["rmse"] < 0.6 and ev["relative_rotation_error_deg"]["median"] < 0.05
+    vo = out["result"]["vo"]
+    assert out["result"]["counts"]["constant_velocity"] == 0 and vo["used"]
+    # 90 m of driving; recorded in the README: RMSE 0.119 m with the radial distortion the VO finds (k1 0.0190),
+    # 0.527 m with the pinhole model (the pairwise chaining before the VO: 0.57 m)
+    assert 0.012 < vo["radial_k1"] < 0.03 and vo["radial_calibration"]["chi2"] > 100, vo["radial_calibration"]
+    assert ev["ate_sim3"]["rmse"] < 0.2 and ev["relative_rotation_error_deg"]["median"] < 0.05
+    pinhole = weak_poses.main(
+        dict(radial_iterations=0),
+        man,
+        "k",
+        "07",
+        tmp_path / "features.h5",
+        tmp_path / "matches.h5",
+        tmp_path / "p.h5",
+        tmp_path / "p.txt",
+    )
+    assert pinhole["result"]["vo"]["radial_k1"] == 0.0
+    assert pinhole["evaluation"]["ate_sim3"]["rmse"] > 2 * ev["ate_sim3"]["rmse"]
+
+
+def test_mono_vo_self_calibrates_a_distorted_camera(tmp_path):
+    """A 30-frame render's keypoints as a camera with radial distortion k1 = 0.03 records them (the matches
+    kept): the mono VO's final adjustment finds k1 within 0.005 and significant, and the trajectory stays within
+    1.5x of the undistorted run's ATE; on the undistorted keypoints it keeps the pinhole model."""
+    import shutil
+
+    import h5py
+
+    from preprocess.vo import radial
+
+    root, man = synthetic_pipeline(
+        tmp_path / "render", dict(seed=5, width=832, height=256, num_frames=30), until="matches"
+    )
+    seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"] | {"root": str(root / "data")}, "s", "00")
+    shutil.copy(root / "features.h5", tmp_path / "features.h5")
+    with h5py.File(tmp_path / "features.h5", "r+") as f:
+        for g in f.values():
+            if isinstance(g, h5py.Group) and "keypoints" in g:
+                kp = g["keypoints"][()].astype(np.float64)
+                g["keypoints"][...] = radial.distort(kp, seq.K, 0.03).astype(np.float32)
+    out = {}
+    for name, feats in (("pinhole", root / "features.h5"), ("distorted", tmp_path / "features.h5")):
+        r = weak_poses.main(
+            dict(source="mono"), man, "s", "00", feats, root / "matches.h5", tmp_path / "w.h5", tmp_path / "w.txt"
+        )
+        out[name] = (r["result"]["vo"], r["evaluation"]["ate_sim3"]["rmse"])
+    (vo_p, ate_p), (vo_d, ate_d) = out["pinhole"], out["distorted"]
+    assert vo_p["radial_k1"] == 0.0 and vo_p["radial_calibration"]["chi2"] < 100, vo_p["radial_calibration"]
+    assert abs(vo_d["radial_k1"] - 0.03) < 0.005 and vo_d["radial_calibration"]["chi2"] > 100, vo_d
+    assert ate_d < 1.5 * ate_p + 0.01, (ate_d, ate_p)
