@@ -9,7 +9,9 @@ matrix product over the camera's stacked Jacobian rows) and, for the reduced cam
 camera) pairs that share points (one product per pair), so the cost grows with the observations, not with
 points x cameras. Pose update: left perturbation,
 R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
-keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window.
+keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window. Optionally
+the camera's radial distortion k1 (``radial.py``) is one more unknown, shared by all cameras (self-calibration:
+the mono VO's final adjustment), with its standard deviation from the reduced system.
 """
 
 from __future__ import annotations
@@ -154,8 +156,8 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     the observations are the recorded pixels, the projections are distorted by k1, and k1 is one more unknown
     of the reduced system, shared by all cameras). Returns (T_cw, X, info) with info = iterations, initial and
     final cost (sum of Huber-robustified squared pixel errors), the number of observations, and k1 (None
-    without it) with ``k1_sigma_per_px``, its standard deviation for a residual noise of 1 px (from the last
-    reduced system: the marginal of k1 over the poses and points)."""
+    without it) with ``k1_sigma_per_px``, its standard deviation for a residual noise of 1 px (from the undamped
+    reduced system of the last linearisation: the marginal of k1 over the poses and points)."""
     c = dict(DEFAULT_CONF, **(conf or {}))
     T = np.array(T_cw, np.float64)
     X = np.array(X, np.float64)
