@@ -256,14 +256,14 @@ def test_ba_self_calibrates_a_radial_distortion(seed):
     err = np.abs(centre(T1) - centre(T)).max()
     assert max(ang) < 0.05 and err < 0.01, (ang, centre(T1) - centre(T))
     # the Wald statistic of the stage's test: k1 over its standard deviation, far beyond 10.8
-    chi2, sigma = k1_wald_statistic(T1, X1, obs, mask, K, fixed, info)
+    chi2, sigma = k1_wald_statistic(T1, X1, radial.undistort(obs, K, info["k1"]), mask, K, fixed, info)
     assert 0 < sigma < 0.004 and chi2 > 100, (chi2, sigma)
     T2, _, info2 = bundle_adjust(T0, X, obs, mask, K, fixed, conf)
     assert info2["k1"] is None and np.abs(centre(T2) - centre(T)).max() > 5 * err
     # a pinhole camera's observations: the estimate is not significant
     pin = radial.undistort(obs, K, 0.03)
     T3, X3, info3 = bundle_adjust(T0, X, pin, mask, K, fixed, conf, k1=0.0)
-    chi2, _ = k1_wald_statistic(T3, X3, pin, mask, K, fixed, info3)
+    chi2, _ = k1_wald_statistic(T3, X3, radial.undistort(pin, K, info3["k1"]), mask, K, fixed, info3)
     assert chi2 < 10.8, (chi2, info3["k1"])
 
 

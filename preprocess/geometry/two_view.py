@@ -93,8 +93,8 @@ def pose_from_essential(E, x_i, x_j, K_i, K_j=None, far=50.0):
     cameras, nearer than ``far`` baselines (the cheirality vote of cv2.recoverPose, its decomposition, order of
     candidates and distance threshold; each point's two depths by least squares on z_j b_j = z_i R b_i + t)."""
     K_j = K_i if K_j is None else K_j
-    b_i = np.c_[np.asarray(x_i, np.float64).reshape(-1, 2), np.ones(len(x_i))] @ np.linalg.inv(K_i).T
-    b_j = np.c_[np.asarray(x_j, np.float64).reshape(-1, 2), np.ones(len(x_j))] @ np.linalg.inv(K_j).T
+    b_i = homogeneous(np.reshape(x_i, (-1, 2))) @ np.linalg.inv(K_i).T
+    b_j = homogeneous(np.reshape(x_j, (-1, 2))) @ np.linalg.inv(K_j).T
     U, _, Vt = np.linalg.svd(np.asarray(E, np.float64))
     U = -U if np.linalg.det(U) < 0 else U
     Vt = -Vt if np.linalg.det(Vt) < 0 else Vt

@@ -309,13 +309,13 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     return T, X, info
 
 
-def k1_wald_statistic(T_cw, X, obs, mask, K, fixed, info: dict) -> tuple[float, float]:
-    """(k1 / sigma_k1)^2 and sigma_k1 of a self-calibrating adjustment's result (``bundle_adjust(..., k1=)``):
-    the residual noise per axis estimated robustly from the median observation error (a 2D Gaussian's is
+def k1_wald_statistic(T_cw, X, obs_undistorted, mask, K, fixed, info: dict) -> tuple[float, float]:
+    """(k1 / sigma_k1)^2 and sigma_k1 of a self-calibrating adjustment's result (``bundle_adjust(..., k1=)``;
+    ``obs_undistorted``: its observations undistorted by the k1 it found): the residual noise per axis estimated robustly from the median observation error (a 2D Gaussian's is
     1.177 sigma; gross outliers do not inflate it) and corrected for the degrees of freedom the fit takes (3 a
     point, 6 a free camera), times ``k1_sigma_per_px``. Compare the statistic with a chi-square of one degree
     of freedom (10.8: p = 0.001)."""
-    e = reprojection_errors(T_cw, X, radial_model.undistort(obs, K, info["k1"]), mask, K)[mask]
+    e = reprojection_errors(T_cw, X, obs_undistorted, mask, K)[mask]
     e = e[np.isfinite(e)]
     dof = 2 * len(e) - 3 * len(X) - 6 * int((~np.asarray(fixed, bool)).sum())
     if len(e) == 0 or dof <= 0:

@@ -131,7 +131,7 @@ class MonocularVO:
         self.ba_iterations = 0
         self.ba_runs = 0
         self.radial_k1 = 0.0  # the radial distortion found by the final self-calibrating adjustment
-        self.calibration: dict[str, float] = {}  # the final adjustment's costs without and with k1, its test
+        self.calibration: dict[str, float] = {}  # the self-calibration's k1, its sigma and statistic, iterations
 
     # ---- observations
     def observed(self, f: int):
@@ -433,10 +433,14 @@ class MonocularVO:
         )
         self.ba_iterations += info["iterations"]
         self.ba_runs += 1
-        self.T[window] = T
+        self._store_adjusted(window, ids, T, X, obs, mask)
+
+    def _store_adjusted(self, frames, ids, T, X, obs, mask) -> None:
+        """An adjustment's poses of ``frames`` and points ``ids`` into the map, the points with an observation
+        farther off than ``outlier_px`` dropped (obs: the pixels the adjustment fitted)."""
+        self.T[frames] = T
         err = reprojection_errors(T, X, obs, mask, self.K)
-        bad = np.any(mask & (err > c["outlier_px"]), 1)
-        X[bad] = np.nan
+        X[np.any(mask & (err > self.c["outlier_px"]), 1)] = np.nan
         self.X[ids] = X
 
     def calibrate_radial(self) -> None:
@@ -454,14 +458,15 @@ class MonocularVO:
         if len(ids) == 0:
             return
         fixed = np.arange(len(kfs)) < 2
-        T0, X0 = self.T[kfs], self.X[ids]
         self.calibration = {}
         if c["radial_iterations"] > 0:
             conf = dict(huber_px=c["huber_px"], max_iterations=c["radial_iterations"])
-            T, X, info = bundle_adjust(T0, X0, obs, mask, self.K, fixed, conf, k1=0.0)
+            T, X, info = bundle_adjust(self.T[kfs], self.X[ids], obs, mask, self.K, fixed, conf, k1=0.0)
             self.ba_iterations += info["iterations"]
             self.ba_runs += 1
-            chi2, sigma = k1_wald_statistic(T, X, obs, mask, self.K, fixed, info)
+            obs_u = obs.copy()
+            obs_u[mask] = radial.undistort(obs[mask], self.K, info["k1"])
+            chi2, sigma = k1_wald_statistic(T, X, obs_u, mask, self.K, fixed, info)
             self.calibration = dict(
                 k1=info["k1"], k1_sigma=float(sigma), chi2=round(float(chi2), 1), iterations=info["iterations"]
             )
@@ -469,21 +474,10 @@ class MonocularVO:
                 self.radial_k1 = float(info["k1"])
                 flat = radial.undistort(np.concatenate(self.kp), self.K, self.radial_k1).astype(np.float32)
                 self.kp = np.split(flat, np.cumsum([len(k) for k in self.kp])[:-1])
-                self._finish_global(kfs, ids, T, X, radial.undistort(obs, self.K, self.radial_k1), mask)
+                self._store_adjusted(kfs, ids, T, X, obs_u, mask)
                 return
         if c["global_ba_iterations"] > 0:
-            conf = dict(huber_px=c["huber_px"], max_iterations=c["global_ba_iterations"])
-            T, X, info = bundle_adjust(T0, X0, obs, mask, self.K, fixed, conf)
-            self.ba_iterations += info["iterations"]
-            self.ba_runs += 1
-            self._finish_global(kfs, ids, T, X, obs, mask)
-
-    def _finish_global(self, kfs, ids, T, X, obs, mask) -> None:
-        """The global adjustment's poses and points into the map, the points far off (``outlier_px``) dropped."""
-        self.T[kfs] = T
-        err = reprojection_errors(T, X, obs, mask, self.K)
-        X[np.any(mask & (err > self.c["outlier_px"]), 1)] = np.nan
-        self.X[ids] = X
+            self.bundle_adjust(kfs, c["global_ba_iterations"])
 
     # ---- the sequence
     def run(self) -> dict | None:
