@@ -267,6 +267,37 @@ def test_ba_self_calibrates_a_radial_distortion(seed):
     assert chi2 < 10.8, (chi2, info3["k1"])
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_embedded_point_iterations_reach_the_same_optimum_in_fewer_iterations(seed):
+    """The self-calibrating adjustment of a distorted window with far, weakly triangulated points (100-300 m
+    from cameras 1 m apart) and points started 10 % off in depth: with one point step after every trial step
+    (``point_iterations=1``) it stops at the same cost and k1 as without, in fewer iterations; a point step that
+    accepted a point's rise in cost, or one behind a camera, would end above the plain optimum."""
+    T, X, obs, mask, rng = window_problem(seed, N=8, m=1500, noise=0.3)
+    far = np.c_[rng.uniform(-60, 60, 300), rng.uniform(-5, 5, 300), rng.uniform(100, 300, 300)]
+    uv_far, z_far, _ = project(T, far, K)
+    X = np.r_[X, far]
+    obs = radial.distort(np.r_[obs, uv_far + rng.normal(0, 0.3, uv_far.shape)], K, 0.03)
+    mask = np.r_[mask, (z_far > 0) & (rng.random(z_far.shape) < 0.8)]
+    mask &= np.all((obs >= 0) & (obs < [1226, 370]), -1)
+    keep = mask.sum(1) >= 2
+    X, obs, mask = X[keep], obs[keep], mask[keep]
+    fixed = np.arange(len(T)) < 2
+    step = np.zeros((len(T), 6))
+    step[2:, :3] = rng.normal(0, np.radians(0.3), (len(T) - 2, 3))
+    step[2:, 3:] = rng.normal(0, 0.1, (len(T) - 2, 3))
+    T0, X0 = perturb(T, step), X * rng.uniform(0.9, 1.1, (len(X), 1))
+    runs = [
+        bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=40, point_iterations=p), k1=0.0) for p in (0, 1)
+    ]
+    (T1, _, plain), (T2, _, embedded) = runs
+    assert embedded["iterations"] < plain["iterations"] < 40, (embedded["iterations"], plain["iterations"])
+    assert embedded["cost"] <= plain["cost"] * (1 + 1e-5), (embedded["cost"], plain["cost"])
+    assert abs(embedded["k1"] - plain["k1"]) < 1e-5 and abs(embedded["k1"] - 0.03) < 0.003
+    np.testing.assert_allclose(T2, T1, atol=1e-4)
+    assert embedded["cost"] < 0.2 * embedded["initial_cost"]
+
+
 def test_radial_distortion_equals_opencvs_model_and_inverts():
     """Independent reference: cv2.projectPoints with distCoeffs (k1, 0, 0, 0) gives the pixels of ``distort``;
     ``undistort`` inverts it to 1e-9 px over a KITTI-sized image, k1 in +-0.1."""
@@ -279,18 +310,19 @@ def test_radial_distortion_equals_opencvs_model_and_inverts():
         np.testing.assert_allclose(radial.undistort(radial.distort(ideal, K, k1), K, k1), ideal, atol=1e-9)
 
 
-@pytest.mark.parametrize("seed", [3, 4])
-def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed):
+@pytest.mark.parametrize("seed,point_iterations", [(3, 0), (4, 0), (3, 1)])
+def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iterations):
     """Independent reference: pycolmap's bundle adjuster (Ceres, the same Huber loss, the same fixed cameras)
     from the same noisy start, both run to convergence, ends at the same poses, points and cost; 5 % of the
-    observations are 4-8 px outliers, so the robust loss matters."""
+    observations are 4-8 px outliers, so the robust loss matters. With embedded point iterations too."""
     T, X, obs, mask, rng = window_problem(seed, N=6, m=300)
     out = rng.random(mask.shape) < 0.05
     obs = obs + np.where(out[..., None], rng.uniform(4, 8, obs.shape) * rng.choice([-1, 1], obs.shape), 0.0)
     fixed = np.arange(len(T)) < 2
     T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (4, 6))])
     X0 = X + rng.normal(0, 0.3, X.shape)
-    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=100, min_relative_decrease=1e-12))
+    conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=point_iterations)
+    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
     T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
     cost_colmap = bundle_adjust(T2, X2, obs, mask, K, fixed, dict(max_iterations=0))[2]["cost"]
     assert info["cost"] < 0.5 * info["initial_cost"]

@@ -11,7 +11,13 @@ points x cameras. Pose update: left perturbation,
 R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
 keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window. Optionally
 the camera's radial distortion k1 (``radial.py``) is one more unknown, shared by all cameras (self-calibration:
-the mono VO's final adjustment), with its standard deviation from the reduced system.
+the mono VO's final adjustment), with its standard deviation from the reduced system. Optionally
+(``point_iterations``) every trial step is followed by Gauss-Newton steps of the points alone, the cameras held
+at the trial (embedded point iterations): each point's step is kept only where it lowers that point's cost and
+keeps it in front of its cameras. Without
+them, a joint step moves the weakly triangulated points along their depths by its linearisation and overshoots,
+and the damping that saves those points holds back the whole system (the self-calibrating adjustment of the
+KITTI sample needed 31 iterations and 54 solves; with one point step each, 11 and 11).
 """
 
 from __future__ import annotations
@@ -21,7 +27,9 @@ import numpy as np
 
 from preprocess.vo import radial as radial_model
 
-DEFAULT_CONF = dict(huber_px=1.0, max_iterations=10, min_relative_decrease=1e-6, initial_lambda=1e-4)
+DEFAULT_CONF = dict(
+    huber_px=1.0, max_iterations=10, min_relative_decrease=1e-6, initial_lambda=1e-4, point_iterations=0
+)
 
 
 def project(T_cw: np.ndarray, X: np.ndarray, K: np.ndarray):
@@ -190,29 +198,55 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         r = np.where(ok[:, None], (radial_model.distort(uv, K, k1) if calibrate else uv) - uv_obs, 0.0)
         return r, ok, Xc, uv, _huber_cost((r**2).sum(-1), ok, delta)
 
-    r, ok, Xc, uv, cost = evaluate(T, X, k1)
-    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
-    if m == 0 or len(point) == 0:
-        return T, X, info
-    lam = float(c["initial_lambda"])
-    for it in range(int(c["max_iterations"])):
+    def linearise(T, r, ok, Xc, uv, k1):
+        """IRLS weights (k,), d residual / d pose step (k, 2, 6), / d point (k, 2, 3), / d k1 (k, 2) or None."""
         e = np.sqrt((r**2).sum(-1))
         w = np.where(ok, np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)), 0.0)  # IRLS weights of Huber
         Jc = pose_jacobians(Xc, ok, K)
         Jp = np.empty((len(point), 2, 3))
         for n, g in enumerate(by_view):  # d pixel / d X = (d pixel / d Xc) R, one product per camera
             Jp[g] = (Jc[g, :, 3:].reshape(-1, 3) @ T[n, :3, :3]).reshape(-1, 2, 3)
-        if calibrate:  # through the distortion: D = d distorted / d pinhole pixel, and d distorted / d k1
-            xn = (uv - K[:2, 2]) / focal
-            r2n = (xn * xn).sum(-1)
-            D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
-            D *= focal[None, :, None] / focal[None, None, :]
-            Jc, Jp = D @ Jc, D @ Jp
-            Jk = np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)  # (k, 2)
-        wJc = Jc * w[:, None, None]
+        if not calibrate:
+            return w, Jc, Jp, None
+        # through the distortion: D = d distorted / d pinhole pixel, and d distorted / d k1
+        xn = (uv - K[:2, 2]) / focal
+        r2n = (xn * xn).sum(-1)
+        D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
+        D *= focal[None, :, None] / focal[None, None, :]
+        return w, D @ Jc, D @ Jp, np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
+
+    def point_normal_equations(w, Jp, r):
         wJpT = (Jp * w[:, None, None]).swapaxes(1, 2)  # (k, 3, 2)
-        Hpp = _sum_by(point, wJpT @ Jp, m)  # (m, 3, 3)
-        gp = _sum_by(point, (wJpT @ r[..., None])[..., 0], m)  # (m, 3)
+        return wJpT, _sum_by(point, wJpT @ Jp, m), _sum_by(point, (wJpT @ r[..., None])[..., 0], m)
+
+    def point_costs(r, ok):
+        r2 = (r**2).sum(-1)
+        rho = np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
+        return np.bincount(point, np.where(ok, rho, 0.0), m), np.bincount(point, ok, m)
+
+    def point_step(T, X, k1, state):
+        """One Gauss-Newton step of every point alone (cameras and k1 held), kept point by point where it lowers
+        the point's Huber cost and leaves none of its observations behind a camera: (X, evaluate's state)."""
+        r, ok, Xc, uv, _ = state
+        w, _, Jp, _ = linearise(T, r, ok, Xc, uv, k1)
+        _, H, g = point_normal_equations(w, Jp, r)
+        X_try = X - (inverse_3x3(H + 1e-9 * np.eye(3)) @ g[..., None])[..., 0]
+        trial = evaluate(T, X_try, k1)
+        (cost0, front0), (cost1, front1) = point_costs(r, ok), point_costs(trial[0], trial[1])
+        better = (cost1 < cost0) & (front1 >= front0)
+        keep = better[point]  # by observation
+        merged = [np.where(keep.reshape(-1, *([1] * (a.ndim - 1))), a, b) for a, b in zip(trial[:4], state[:4])]
+        return np.where(better[:, None], X_try, X), (*merged, float(np.where(better, cost1, cost0).sum()))
+
+    r, ok, Xc, uv, cost = evaluate(T, X, k1)
+    info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
+    if m == 0 or len(point) == 0:
+        return T, X, info
+    lam = float(c["initial_lambda"])
+    for it in range(int(c["max_iterations"])):
+        w, Jc, Jp, Jk = linearise(T, r, ok, Xc, uv, k1)
+        wJc = Jc * w[:, None, None]
+        wJpT, Hpp, gp = point_normal_equations(w, Jp, r)  # (k, 3, 2), (m, 3, 3), (m, 3)
         # the free cameras' blocks, each one product over its observations' stacked rows
         Jcf, wJcf, rf, Jpf = Jc[of], wJc[of], r[of], Jp[of]
         if held.any():  # no translation step for the held centres: their v columns are zero, so v solves to 0
@@ -280,7 +314,10 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
             dp = -(Hpp_inv @ back[..., None])[..., 0]
             T_new = perturb(T, dc)
             X_new = X + dp
-            r_new, ok_new, Xc_new, uv_new, cost_new = evaluate(T_new, X_new, k1 + dk)
+            state = evaluate(T_new, X_new, k1 + dk)
+            for _ in range(int(c["point_iterations"])):
+                X_new, state = point_step(T_new, X_new, k1 + dk, state)
+            r_new, ok_new, Xc_new, uv_new, cost_new = state
             if cost_new < cost:
                 gain = (cost - cost_new) / max(cost, 1e-300)
                 T, X, r, ok, Xc, uv, cost = T_new, X_new, r_new, ok_new, Xc_new, uv_new, cost_new

@@ -460,7 +460,9 @@ class MonocularVO:
         fixed = np.arange(len(kfs)) < 2
         self.calibration = {}
         if c["radial_iterations"] > 0:
-            conf = dict(huber_px=c["huber_px"], max_iterations=c["radial_iterations"])
+            # embedded point iterations: 11 iterations instead of 31 on the KITTI sample, the same optimum (the
+            # windowed adjustments run without: there they cost more time than they save)
+            conf = dict(huber_px=c["huber_px"], max_iterations=c["radial_iterations"], point_iterations=1)
             T, X, info = bundle_adjust(self.T[kfs], self.X[ids], obs, mask, self.K, fixed, conf, k1=0.0)
             self.ba_iterations += info["iterations"]
             self.ba_runs += 1
