@@ -78,3 +78,23 @@ def test_unfinished_truncated_and_wrong_schema_are_refused(tmp_path):
     p.write_bytes(data[: len(data) // 3])
     with pytest.raises(DataError, match="truncated or corrupt"):
         h5io.open_cache(p, "matches")
+
+
+def test_read_array_equals_h5pys_high_level_read(tmp_path):
+    """The low-level whole-dataset read gives the same values and dtype as ``f[path][()]``: booleans (the
+    inlier masks), empty arrays (a pair without matches), scalars and float64 matrices."""
+    values = dict(
+        b=np.array([True, False, True]),
+        e=np.zeros((0, 2), np.int32),
+        s=np.float64(3.5),
+        F=np.random.default_rng(0).normal(size=(3, 3)),
+        u=np.arange(256, dtype=np.uint8).reshape(2, 128),
+    )
+    with h5py.File(tmp_path / "a.h5", "w") as f:
+        for k, v in values.items():
+            f[f"g/{k}"] = v
+    with h5py.File(tmp_path / "a.h5", "r") as f:
+        for k, v in values.items():
+            a = h5io.read_array(f, f"g/{k}")
+            assert a.dtype == f[f"g/{k}"].dtype and a.shape == np.shape(v)
+            np.testing.assert_array_equal(a, v)

@@ -10,6 +10,7 @@ from helpers import KITTI_SAMPLE, needs_kitti_sample, synthetic_pipeline
 from test_ransac import K, rotation
 
 from preprocess.data.datasets import load_sequence, read_image
+from preprocess.geometry import stereo
 from preprocess.geometry.stereo import stereo_points
 from preprocess.geometry.two_view import rotation_angle_deg
 from preprocess.stages import features, match_pairs, weak_poses
@@ -78,6 +79,52 @@ def test_stereo_depth_agrees_with_ground_truth(synth):
     expected = np.isin(idx, half).sum()
     assert len(both) == expected and len(idx_h) <= 1.05 * expected
     np.testing.assert_array_equal(Xh[both], np.array([full[i] for i in idx_h[both].tolist()]))
+
+
+def brute_force_rectified_matches(kp_l, desc_l, kp_r, desc_r, row_tolerance, min_disparity, ratio):
+    """Reference for ``match_rectified``: every left keypoint against every right one (float64 distances),
+    the row and disparity constraints, the ratio test, then one left keypoint per right keypoint (the nearer)."""
+    D = ((desc_l[:, None, :].astype(np.float64) - desc_r[None, :, :]) ** 2).sum(-1)
+    allowed = np.abs(kp_l[:, None, 1] - kp_r[None, :, 1]) <= row_tolerance
+    allowed &= kp_l[:, None, 0] - kp_r[None, :, 0] >= min_disparity
+    D = np.where(allowed, D, np.inf)
+    best = {}
+    for i in range(len(kp_l)):
+        order = np.argsort(D[i], kind="stable")
+        d1, d2 = D[i, order[0]], D[i, order[1]]
+        if np.isfinite(d1) and np.sqrt(d1) < ratio * np.sqrt(d2):
+            j = int(order[0])
+            if j not in best or d1 < best[j][1]:
+                best[j] = (i, d1)
+    return {(i, j) for j, (i, _) in best.items()}
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rectified_matching_equals_brute_force(seed):
+    """The row-banded matcher (both sides sorted by row, one product per band) gives the same matches as the
+    dense brute force, on keypoints spread over 256 rows with rows on the bands' edges (multiples of 16 and
+    +-1 px of them), near-copies of left descriptors among the right ones, and bands with no candidates."""
+    rng = np.random.default_rng(seed)
+    n_l, n_r = 600, 700
+    y_l = np.r_[rng.uniform(0, 256, n_l - 60), rng.choice(np.arange(0, 257, 16), 60) + rng.choice([-1, 0, 1], 60)]
+    kp_l = np.c_[rng.uniform(0, 832, n_l), y_l].astype(np.float32)
+    desc_l = rng.integers(0, 120, (n_l, 128)).astype(np.uint8)
+    src = rng.choice(n_l, 400, replace=False)  # right keypoints that are the left ones moved along their row
+    kp_r = np.r_[
+        np.c_[kp_l[src, 0] - rng.uniform(-5, 60, 400), kp_l[src, 1] + rng.uniform(-1.2, 1.2, 400)],
+        np.c_[rng.uniform(0, 832, n_r - 400), rng.uniform(0, 256, n_r - 400)],
+    ].astype(np.float32)
+    desc_r = np.r_[
+        np.clip(desc_l[src].astype(int) + rng.integers(-6, 7, (400, 128)), 0, 255),
+        rng.integers(0, 120, (n_r - 400, 128)),
+    ].astype(np.uint8)
+    perm = rng.permutation(n_r)
+    kp_r, desc_r = kp_r[perm], desc_r[perm]
+    m = stereo.match_rectified(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8, 16)
+    ref = brute_force_rectified_matches(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8)
+    assert len(ref) > 200
+    assert {tuple(x) for x in m.tolist()} == ref
+    assert len(np.unique(m[:, 1])) == len(m)
 
 
 @pytest.mark.parametrize("source", ["stereo", "depth", "mono"])

@@ -16,46 +16,53 @@ DEFAULT_CONF = dict(row_tolerance=1.0, min_disparity=1.0, ratio=0.8, max_depth=8
 def match_rectified(
     kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity=1.0, ratio=0.8, band_rows=16
 ) -> np.ndarray:
-    """Matches (M, 2) left index, right index between rectified images (row constraint, positive disparity)."""
+    """Matches (M, 2) left index, right index between rectified images (row constraint, positive disparity).
+
+    Both sides are sorted by row once, so every band of ``band_rows`` left rows is a contiguous block of left
+    keypoints against the contiguous block of right keypoints within ``row_tolerance`` of it: one product of
+    the two blocks' descriptors, then the masks of the exact constraints."""
     kp_l, kp_r = np.asarray(kp_l, np.float64), np.asarray(kp_r, np.float64)
     if len(kp_l) == 0 or len(kp_r) < 2:
         return np.zeros((0, 2), np.int64)
-    dl = np.asarray(desc_l, np.float32)
-    dr = np.asarray(desc_r, np.float32)
+    order_l = np.argsort(kp_l[:, 1], kind="stable")
     order_r = np.argsort(kp_r[:, 1], kind="stable")
-    yr = kp_r[order_r, 1]
-    sq_r = (dr * dr).sum(1)
-    sq_l = (dl * dl).sum(1)
-    xl, yl = kp_l[:, 0].astype(np.float32), kp_l[:, 1].astype(np.float32)
-    xr32, yr32 = kp_r[:, 0].astype(np.float32), yr.astype(np.float32)
-    out = []
-    y0 = np.floor(kp_l[:, 1].min())
-    y_end = kp_l[:, 1].max()
-    while y0 <= y_end:
-        rows_l = np.nonzero((kp_l[:, 1] >= y0) & (kp_l[:, 1] < y0 + band_rows))[0]
-        if len(rows_l):
-            lo = np.searchsorted(yr, y0 - row_tolerance, "left")
-            hi = np.searchsorted(yr, y0 + band_rows + row_tolerance, "right")
-            cand = order_r[lo:hi]
-            if len(cand) >= 2:
-                D = sq_r[cand][None, :] - 2.0 * dl[rows_l] @ dr[cand].T  # + |l|^2, constant per row
-                bad = np.abs(yl[rows_l][:, None] - yr32[lo:hi][None, :]) > row_tolerance
-                bad |= (xl[rows_l][:, None] - xr32[cand][None, :]) < min_disparity
-                np.putmask(D, bad, np.inf)
-                # nearest and second nearest: two passes (cheaper than argpartition on these small blocks)
-                k1 = D.argmin(1)
-                ar = np.arange(len(rows_l))
-                d1 = D[ar, k1] + sq_l[rows_l]
-                D[ar, k1] = np.inf
-                d2 = D.min(1) + sq_l[rows_l]
-                ok = np.isfinite(d1) & (np.sqrt(np.maximum(d1, 0)) < ratio * np.sqrt(np.maximum(d2, 0)))
-                out.append(np.stack([rows_l[ok], cand[k1[ok]]], 1))
+    yl64, yr64 = kp_l[order_l, 1], kp_r[order_r, 1]
+    desc_l, desc_r = np.asarray(desc_l), np.asarray(desc_r)
+    dl = desc_l[order_l].astype(np.float32)
+    dr = desc_r[order_r].astype(np.float32)
+    sq_l = np.einsum("ij,ij->i", dl, dl)  # squared norms (einsum: no (N, 128) temporary)
+    sq_r = np.einsum("ij,ij->i", dr, dr)
+    dl *= -2.0  # a power of two: the products below are exactly -2 l.r
+    xl, yl = kp_l[order_l, 0].astype(np.float32), yl64.astype(np.float32)
+    xr, yr = kp_r[order_r, 0].astype(np.float32), yr64.astype(np.float32)
+    out_l, out_r = [], []
+    y0 = np.floor(yl64[0])
+    while y0 <= yl64[-1]:
+        a, b = np.searchsorted(yl64, [y0, y0 + band_rows], "left")
+        lo = np.searchsorted(yr64, y0 - row_tolerance, "left")
+        hi = np.searchsorted(yr64, y0 + band_rows + row_tolerance, "right")
+        if b > a and hi - lo >= 2:
+            D = dl[a:b] @ dr[lo:hi].T + sq_r[lo:hi]  # + |l|^2, constant per row
+            bad = np.abs(yl[a:b, None] - yr[None, lo:hi]) > row_tolerance
+            bad |= (xl[a:b, None] - xr[None, lo:hi]) < min_disparity
+            np.putmask(D, bad, np.inf)
+            # nearest and second nearest: two passes (cheaper than argpartition on these small blocks)
+            k1 = D.argmin(1)
+            ar = np.arange(b - a)
+            d1 = D[ar, k1] + sq_l[a:b]
+            D[ar, k1] = np.inf
+            d2 = D.min(1) + sq_l[a:b]
+            ok = np.isfinite(d1) & (np.sqrt(np.maximum(d1, 0)) < ratio * np.sqrt(np.maximum(d2, 0)))
+            out_l.append(order_l[a:b][ok])
+            out_r.append(order_r[lo + k1[ok]])
         y0 += band_rows
-    if not out:
+    if not out_l:
         return np.zeros((0, 2), np.int64)
-    m = np.concatenate(out)
+    m = np.stack([np.concatenate(out_l), np.concatenate(out_r)], 1)
+    m = m[np.argsort(m[:, 0], kind="stable")]
     # one left keypoint per right keypoint: keep the pair with the smaller descriptor distance
-    dist = ((dl[m[:, 0]] - dr[m[:, 1]]) ** 2).sum(1)
+    diff = desc_l[m[:, 0]].astype(np.float32) - desc_r[m[:, 1]]
+    dist = np.einsum("ij,ij->i", diff, diff)
     order = np.lexsort((dist, m[:, 1]))
     m = m[order]
     first = np.r_[True, m[1:, 1] != m[:-1, 1]]

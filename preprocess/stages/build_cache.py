@@ -124,7 +124,9 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
                     m = pr["matches"][pr["inliers"]]
                     for fid in (lo, hi):  # each frame is in several pairs: read its keypoints once
                         if fid not in keypoints:
-                            keypoints[fid] = h5io.read_frame_features(ff, fid, ("keypoints",))["keypoints"]
+                            keypoints[fid] = h5io.read_frame_features(ff, fid, ("keypoints",), image_size=False)[
+                                "keypoints"
+                            ]
                     ka, kb = keypoints[lo][m[:, 0]], keypoints[hi][m[:, 1]]
                     rows.append(np.c_[resize_points(ka, seq.image_size, size), resize_points(kb, seq.image_size, size)])
                     pairs.append((index[lo], index[hi]))

@@ -46,7 +46,9 @@ def main(conf: dict, features_h5, out_h5, threads: int = 1) -> list[dict]:
             for i, j in tqdm(pairs, desc="match", disable=None, mininterval=2.0):
                 for fid in (i, j):
                     if fid not in cache:
-                        cache[fid] = h5io.read_frame_features(feats, fid, ("keypoints", "descriptors"))
+                        cache[fid] = h5io.read_frame_features(
+                            feats, fid, ("keypoints", "descriptors"), image_size=False
+                        )
                 key = h5io.pair_key(i, j)
                 res = matching.match_pair(cache[i], cache[j], key, conf)
                 h5io.write_pair(out, i, j, res)

@@ -88,16 +88,29 @@ class WeakPoseEstimator:
         self.mono_map: dict[int, np.ndarray] = {}  # mono: frame-i keypoint index -> 3D point in camera i
         self.mono_scale = 1.0
         self._feats: dict[tuple[str, str], dict] = {}  # the last few frames' features (each read once)
+        self._keypoints: dict[str, np.ndarray] = {}  # every frame's keypoints (pixels), read once
 
     def features(self, fid: str, stereo_partner: bool = False) -> dict:
+        """Keypoints and descriptors of a frame (of its stereo partner), the last few kept."""
         key = (fid, "stereo" if stereo_partner else "mono")
         if key not in self._feats:
             if len(self._feats) > 8:
                 self._feats.pop(next(iter(self._feats)))
             self._feats[key] = h5io.read_frame_features(
-                self.stereo_feats if stereo_partner else self.feats, fid, ("keypoints", "descriptors")
+                self.stereo_feats if stereo_partner else self.feats, fid, ("keypoints", "descriptors"), image_size=False
             )
+            if not stereo_partner:
+                self._keypoints[fid] = self._feats[key]["keypoints"]
         return self._feats[key]
+
+    def keypoints(self, fid: str) -> np.ndarray:
+        """A frame's keypoints (N, 2) pixels, without its descriptors (all frames' kept: 22 KB a frame); the
+        stereo source reads them with the descriptors, which its stereo matching of the frame needs next."""
+        if self.source == "stereo":
+            return self.features(fid)["keypoints"]
+        if fid not in self._keypoints:
+            self._keypoints[fid] = h5io.read_frame_features(self.feats, fid, ("keypoints",), False)["keypoints"]
+        return self._keypoints[fid]
 
     def pair(self, i: int, j: int) -> dict:
         """Verified matches of frames i, j (indices into the sequence) from matches.h5, or matched now."""
@@ -112,9 +125,8 @@ class WeakPoseEstimator:
         """Metric 3D points of frame i (camera i, metres) for the keypoints ``wanted`` (indices; those a match
         to the next frame needs) and the keypoint indices they belong to."""
         fid = self.seq.frame_ids[i]
-        f = self.features(fid)
         if self.source == "stereo":
-            r = self.features(fid, stereo_partner=True)
+            f, r = self.features(fid), self.features(fid, stereo_partner=True)
             return stereo.stereo_points(
                 f["keypoints"],
                 f["descriptors"],
@@ -127,7 +139,7 @@ class WeakPoseEstimator:
             )
         D = self.seq.depth(i)
         wanted = np.unique(wanted)
-        kp = f["keypoints"][wanted]
+        kp = self.keypoints(fid)[wanted]
         u = np.clip(np.round(kp[:, 0]).astype(int), 0, D.shape[1] - 1)
         v = np.clip(np.round(kp[:, 1]).astype(int), 0, D.shape[0] - 1)
         z = D[v, u].astype(np.float64)
@@ -137,8 +149,8 @@ class WeakPoseEstimator:
         return X, idx
 
     def _f_rotation(self, p, i, j):
-        fa = self.features(self.seq.frame_ids[i])["keypoints"]
-        fb = self.features(self.seq.frame_ids[j])["keypoints"]
+        fa = self.keypoints(self.seq.frame_ids[i])
+        fb = self.keypoints(self.seq.frame_ids[j])
         m = p["matches"][p["inliers"]]
         E = two_view.essential_from_fundamental(p["F"], self.K)
         vote = m[:: max(1, len(m) // CHEIRALITY_POINTS)]  # which of E's four poses: a vote, not a fit
@@ -330,8 +342,8 @@ def track_edges(est: WeakPoseEstimator, log=None):
         if p["verified"]:
             edges.append((i, j, p["matches"][p["inliers"]]))
         elif "no camera motion" in p["reason"]:
-            fa = est.features(seq.frame_ids[i])["keypoints"]
-            fb = est.features(seq.frame_ids[j])["keypoints"]
+            fa = est.keypoints(seq.frame_ids[i])
+            fb = est.keypoints(seq.frame_ids[j])
             m = p["matches"]
             still = np.linalg.norm(fa[m[:, 0]] - fb[m[:, 1]], axis=1) <= conf["static_match_px"]
             edges.append((i, j, m[still]))
@@ -382,12 +394,8 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
     log = log or get_logger()
     seq = est.seq
     search = est.conf["search_radius_px"] > 0  # the map-point search needs every frame's descriptors
-    kps, desc = [], [] if search else None
-    for fid in seq.frame_ids:  # one read of each frame
-        f = est.features(fid)
-        kps.append(f["keypoints"])
-        if search:
-            desc.append(f["descriptors"])
+    kps = [est.keypoints(fid) for fid in seq.frame_ids]
+    desc = [est.features(fid)["descriptors"] for fid in seq.frame_ids] if search else None
     edges, motion = track_edges(est, log)
     trk = tracks.build_tracks([len(k) for k in kps], edges)
     vo_conf = {k: est.conf[k] for k in (*monocular.DEFAULT_CONF, *VO_STAGE_KEYS)}

@@ -119,13 +119,24 @@ def write_frame_features(f: h5py.File, frame_id: str, feats: dict, image_size) -
 FEATURE_FIELDS = ("keypoints", "scales", "orientations", "responses", "descriptors")
 
 
-def read_frame_features(f: h5py.File, frame_id: str, fields=FEATURE_FIELDS) -> dict:
-    """One frame's features (the datasets named in ``fields``, each a read of its own) and its image size."""
+def read_array(f: h5py.File, path: str) -> np.ndarray:
+    """The whole dataset at ``path`` (numeric), by h5py's low-level API: half the time of ``f[path][()]``, whose
+    per-call overhead dominates the small datasets of a frame or a pair."""
+    d = h5py.h5d.open(f.id, path.encode())
+    out = np.empty(d.shape, d.dtype)
+    if out.size:
+        d.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+    return out
+
+
+def read_frame_features(f: h5py.File, frame_id: str, fields=FEATURE_FIELDS, image_size: bool = True) -> dict:
+    """One frame's features (the datasets named in ``fields``, each a read of its own) and, with
+    ``image_size``, its image size."""
     if frame_id not in f:
         raise DataError(f.filename, f"no features for frame {frame_id}")
-    g = f[frame_id]
-    out = {k: g[k][()] for k in fields}
-    out["image_size"] = tuple(int(v) for v in g.attrs["image_size"])
+    out = {k: read_array(f, f"{frame_id}/{k}") for k in fields}
+    if image_size:
+        out["image_size"] = tuple(int(v) for v in f[frame_id].attrs["image_size"])
     return out
 
 
@@ -165,11 +176,12 @@ def read_pair(f: h5py.File, i: str, j: str, fields=PAIR_FIELDS, attrs=PAIR_ATTRS
     key = pair_key(i, j)
     if key not in f:
         raise DataError(f.filename, f"no pair {key} (was it matched with another snippet length?)")
-    g = f[key]
-    out = {k: g[k][()] for k in fields}
-    for k in attrs:
-        v = g.attrs[k]
-        out[k] = v.item() if hasattr(v, "item") else v
+    out = {k: read_array(f, f"{key}/{k}") for k in fields}
+    if attrs:
+        g = f[key].attrs
+        for k in attrs:
+            v = g[k]
+            out[k] = v.item() if hasattr(v, "item") else v
     if key != f"{i}/{j}":
         if "matches" in out:
             out["matches"] = out["matches"][:, ::-1].copy()

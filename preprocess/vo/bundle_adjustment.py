@@ -185,7 +185,8 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     by_camera = _groups(cf, F)  # positions in ``of`` of each free camera's observations
     a, b = _point_pairs(pf, m)  # positions in ``of``
     block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
-    blocks = [(q // F, q % F, a[g], b[g]) for q, g in enumerate(_groups(block, F * F)) if len(g)]
+    # the upper triangle's blocks (the reduced system is symmetric: the lower ones are their transposes)
+    blocks = [(q // F, q % F, a[g], b[g]) for q, g in enumerate(_groups(block, F * F)) if len(g) and q // F <= q % F]
 
     by_view = _groups(cam, N)  # each camera's observations (all cameras)
     calibrate = k1 is not None
@@ -198,8 +199,9 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         r = np.where(ok[:, None], (radial_model.distort(uv, K, k1) if calibrate else uv) - uv_obs, 0.0)
         return r, ok, Xc, uv, _huber_cost((r**2).sum(-1), ok, delta)
 
-    def linearise(T, r, ok, Xc, uv, k1):
-        """IRLS weights (k,), d residual / d pose step (k, 2, 6), / d point (k, 2, 3), / d k1 (k, 2) or None."""
+    def linearise(T, r, ok, Xc, uv, k1, points_only=False):
+        """IRLS weights (k,), d residual / d pose step (k, 2, 6), / d point (k, 2, 3), / d k1 (k, 2) or None
+        (with ``points_only``, only the weights and d residual / d point)."""
         e = np.sqrt((r**2).sum(-1))
         w = np.where(ok, np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)), 0.0)  # IRLS weights of Huber
         Jc = pose_jacobians(Xc, ok, K)
@@ -213,6 +215,8 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         r2n = (xn * xn).sum(-1)
         D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
         D *= focal[None, :, None] / focal[None, None, :]
+        if points_only:
+            return w, None, D @ Jp, None
         return w, D @ Jc, D @ Jp, np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
 
     def point_normal_equations(w, Jp, r):
@@ -228,7 +232,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         """One Gauss-Newton step of every point alone (cameras and k1 held), kept point by point where it lowers
         the point's Huber cost and leaves none of its observations behind a camera: (X, evaluate's state)."""
         r, ok, Xc, uv, _ = state
-        w, _, Jp, _ = linearise(T, r, ok, Xc, uv, k1)
+        w, _, Jp, _ = linearise(T, r, ok, Xc, uv, k1, points_only=True)
         _, H, g = point_normal_equations(w, Jp, r)
         X_try = X - (inverse_3x3(H + 1e-9 * np.eye(3)) @ g[..., None])[..., 0]
         trial = evaluate(T, X_try, k1)
@@ -282,6 +286,8 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
                 Scc = np.zeros((F, 6, F, 6))
                 for i, j, ga, gb in blocks:  # sum over the points the two cameras share of W_a B_b^T
                     Scc[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
+                    if i != j:
+                        Scc[j, :, i, :] = Scc[i, :, j, :].T
                 Hf_d = Hf + (lam * np.einsum("nii->ni", Hf) + 1e-9)[..., None] * np.eye(6)
                 Scc[np.arange(F), :, np.arange(F), :] += Hf_d
                 S[: 6 * F, : 6 * F] = Scc.reshape(6 * F, 6 * F)

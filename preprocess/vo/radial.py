@@ -20,18 +20,20 @@ def distort(uv: np.ndarray, K: np.ndarray, k1: float) -> np.ndarray:
     return x * (1.0 + k1 * (x * x).sum(-1, keepdims=True)) * K[[0, 1], [0, 1]] + K[:2, 2]
 
 
-def undistort(uv: np.ndarray, K: np.ndarray, k1: float, iterations: int = 30) -> np.ndarray:
-    """Recorded pixels (..., 2) -> the ideal pinhole pixels (the inverse of ``distort``, by fixed-point
-    iteration, a contraction while |3 k1 r^2| < 1, i.e. far beyond any residual distortion; it stops once no
-    point moves by 1e-12 in normalized coordinates, or after ``iterations``)."""
+def undistort(uv: np.ndarray, K: np.ndarray, k1: float, iterations: int = 20) -> np.ndarray:
+    """Recorded pixels (..., 2) -> the ideal pinhole pixels (the inverse of ``distort``): the ideal radius r of
+    each point solves r (1 + k1 r^2) = r_d, its distorted radius (normalized coordinates), by Newton's method
+    from r = r_d (monotonic, so one root, while 1 + 3 k1 r^2 > 0: far beyond any residual distortion); it stops
+    once no radius moves by 1e-15, or after ``iterations``."""
     if k1 == 0.0:
         return np.asarray(uv, np.float64).copy()
     xd = _normalized(uv, K)
-    x = xd
+    rd = np.sqrt((xd * xd).sum(-1))
+    r = rd.copy()
     for _ in range(iterations):
-        x_new = xd / (1.0 + k1 * (x * x).sum(-1, keepdims=True))
-        done = np.abs(x_new - x).max(initial=0.0) < 1e-12
-        x = x_new
-        if done:
+        step = (r * (1.0 + k1 * r * r) - rd) / (1.0 + 3.0 * k1 * r * r)
+        r -= step
+        if np.abs(step).max(initial=0.0) < 1e-15:
             break
-    return x * K[[0, 1], [0, 1]] + K[:2, 2]
+    scale = np.where(rd > 0, r / np.where(rd > 0, rd, 1.0), 1.0)
+    return xd * scale[..., None] * K[[0, 1], [0, 1]] + K[:2, 2]
