@@ -27,15 +27,14 @@ def match_rectified(
     order_l = np.argsort(kp_l[:, 1], kind="stable")
     order_r = np.argsort(kp_r[:, 1], kind="stable")
     yl64, yr64 = kp_l[order_l, 1], kp_r[order_r, 1]
-    desc_l, desc_r = np.asarray(desc_l), np.asarray(desc_r)
-    dl = desc_l[order_l].astype(np.float32)
-    dr = desc_r[order_r].astype(np.float32)
+    dl = np.asarray(desc_l)[order_l].astype(np.float32)
+    dr = np.asarray(desc_r)[order_r].astype(np.float32)
     sq_l = np.einsum("ij,ij->i", dl, dl)  # squared norms (einsum: no (N, 128) temporary)
     sq_r = np.einsum("ij,ij->i", dr, dr)
     dl *= -2.0  # a power of two: the products below are exactly -2 l.r
     xl, yl = kp_l[order_l, 0].astype(np.float32), yl64.astype(np.float32)
     xr, yr = kp_r[order_r, 0].astype(np.float32), yr64.astype(np.float32)
-    out_l, out_r = [], []
+    out_l, out_r, out_d = [], [], []
     y0 = np.floor(yl64[0])
     while y0 <= yl64[-1]:
         a, b = np.searchsorted(yl64, [y0, y0 + band_rows], "left")
@@ -55,16 +54,16 @@ def match_rectified(
             ok = np.isfinite(d1) & (np.sqrt(np.maximum(d1, 0)) < ratio * np.sqrt(np.maximum(d2, 0)))
             out_l.append(order_l[a:b][ok])
             out_r.append(order_r[lo + k1[ok]])
+            out_d.append(d1[ok])
         y0 += band_rows
     if not out_l:
         return np.zeros((0, 2), np.int64)
     m = np.stack([np.concatenate(out_l), np.concatenate(out_r)], 1)
-    m = m[np.argsort(m[:, 0], kind="stable")]
+    dist = np.concatenate(out_d)  # squared descriptor distances (exact integers for SIFT's uint8 descriptors)
+    by_left = np.argsort(m[:, 0], kind="stable")
+    m, dist = m[by_left], dist[by_left]
     # one left keypoint per right keypoint: keep the pair with the smaller descriptor distance
-    diff = desc_l[m[:, 0]].astype(np.float32) - desc_r[m[:, 1]]
-    dist = np.einsum("ij,ij->i", diff, diff)
-    order = np.lexsort((dist, m[:, 1]))
-    m = m[order]
+    m = m[np.lexsort((dist, m[:, 1]))]
     first = np.r_[True, m[1:, 1] != m[:-1, 1]]
     return m[first]
 
