@@ -310,29 +310,53 @@ def test_radial_distortion_equals_opencvs_model_and_inverts():
         np.testing.assert_allclose(radial.undistort(radial.distort(ideal, K, k1), K, k1), ideal, atol=1e-9)
 
 
-@pytest.mark.parametrize("seed,point_iterations", [(3, 0), (4, 0), (3, 1)])
-def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iterations):
-    """Independent reference: pycolmap's bundle adjuster (Ceres, the same Huber loss, the same fixed cameras)
-    from the same noisy start, both run to convergence, ends at the same poses, points and cost; 5 % of the
-    observations are 4-8 px outliers, so the robust loss matters. With embedded point iterations too."""
+def colmap_problem(seed):
+    """A window with 5 % of its observations 4-8 px outliers, the free poses and the points started off."""
     T, X, obs, mask, rng = window_problem(seed, N=6, m=300)
     out = rng.random(mask.shape) < 0.05
     obs = obs + np.where(out[..., None], rng.uniform(4, 8, obs.shape) * rng.choice([-1, 1], obs.shape), 0.0)
     fixed = np.arange(len(T)) < 2
     T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (4, 6))])
     X0 = X + rng.normal(0, 0.3, X.shape)
+    return T0, X0, obs, mask, fixed
+
+
+def in_front(T, X, obs, mask):
+    return np.isfinite(np.where(mask, reprojection_errors(T, X, obs, mask, K), 0)).all(1)
+
+
+@pytest.mark.parametrize("seed,point_iterations", [(4, 0), (9, 0), (4, 1), (10, 1)])
+def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iterations):
+    """Independent reference: pycolmap's bundle adjuster (Ceres, the same Huber loss, the same fixed cameras)
+    from the same noisy start, both run to convergence, ends at the same poses, points and cost; 5 % of the
+    observations are 4-8 px outliers, so the robust loss matters. With embedded point iterations too. (On
+    these seeds Ceres keeps every point in front of its cameras; where it does not, below.)"""
+    T0, X0, obs, mask, fixed = colmap_problem(seed)
     conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=point_iterations)
     T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
     T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
+    assert in_front(T2, X2, obs, mask).all()
     cost_colmap = bundle_adjust(T2, X2, obs, mask, K, fixed, dict(max_iterations=0))[2]["cost"]
     assert info["cost"] < 0.5 * info["initial_cost"]
     assert abs(info["cost"] - cost_colmap) <= 1e-6 * cost_colmap
-    np.testing.assert_allclose(T1, T2, atol=1e-5)
-    # a far point that a large early step threw behind its cameras has no residual in either solver: left out
-    seen = np.isfinite(np.where(mask, reprojection_errors(T1, X1, obs, mask, K), 0)).all(1)
-    assert seen.mean() > 0.98
-    np.testing.assert_allclose(X1[seen], X2[seen], atol=1e-3)  # start 0.3 m off; Ceres stops at its tolerance
+    np.testing.assert_allclose(T1, T2, atol=1e-6)
+    np.testing.assert_allclose(X1, X2, atol=1e-3)  # start 0.3 m off; Ceres stops at its tolerance
     assert np.abs(T0 - T2).max() > 1e-2  # the start was not the optimum
+
+
+@pytest.mark.parametrize("seed,point_iterations", [(3, 0), (5, 0), (3, 1), (5, 1)])
+def test_ba_keeps_every_observation_in_front_of_its_camera(seed, point_iterations):
+    """The same problems where Ceres moves an outlier-held point behind a camera (its observation then has no
+    residual there): ours keeps every observation that starts in front of its camera in front (a step that
+    crosses a camera's plane is no descent), and still brings the cost below half of the start's."""
+    T0, X0, obs, mask, fixed = colmap_problem(seed)
+    assert in_front(T0, X0, obs, mask).all()
+    T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
+    assert not in_front(T2, X2, obs, mask).all()  # the reference does cross
+    conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=point_iterations)
+    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
+    assert in_front(T1, X1, obs, mask).all()
+    assert np.isfinite(info["cost"]) and info["cost"] < 0.5 * info["initial_cost"]
 
 
 def test_ba_without_fixed_cameras_and_empty_windows():

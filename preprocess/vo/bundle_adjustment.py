@@ -193,11 +193,17 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     k1 = float(k1) if calibrate else 0.0
     focal = K[[0, 1], [0, 1]]
 
+    active = np.ones(len(point), bool)  # the cost's terms: the observations in front of their cameras at the start
+
     def evaluate(T, X, k1):
+        """Residuals (k, 2), the active observations in front (k,), camera-frame points, pinhole pixels, and the
+        Huber cost: infinite where an active observation went behind its camera (a step that crosses a camera's
+        plane is no descent, and one that brings an inactive observation back does not add it)."""
         Xc, uv = _project_by_camera(T, X, point, by_view, K)
-        ok = Xc[:, 2] > 1e-6
+        ok = active & (Xc[:, 2] > 1e-6)
         r = np.where(ok[:, None], (radial_model.distort(uv, K, k1) if calibrate else uv) - uv_obs, 0.0)
-        return r, ok, Xc, uv, _huber_cost((r**2).sum(-1), ok, delta)
+        cost = _huber_cost((r**2).sum(-1), ok, delta) if np.array_equal(ok, active) else np.inf
+        return r, ok, Xc, uv, cost
 
     def linearise(T, r, ok, Xc, uv, k1, points_only=False):
         """IRLS weights (k,), d residual / d pose step (k, 2, 6), / d point (k, 2, 3), / d k1 (k, 2) or None
@@ -224,25 +230,28 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         return wJpT, _sum_by(point, wJpT @ Jp, m), _sum_by(point, (wJpT @ r[..., None])[..., 0], m)
 
     def point_costs(r, ok):
+        """Every point's Huber cost (m,), infinite where one of its active observations is behind its camera."""
         r2 = (r**2).sum(-1)
         rho = np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
-        return np.bincount(point, np.where(ok, rho, 0.0), m), np.bincount(point, ok, m)
+        lost = np.bincount(point, active & ~ok, m) > 0
+        return np.where(lost, np.inf, np.bincount(point, np.where(ok, rho, 0.0), m))
 
     def point_step(T, X, k1, state):
         """One Gauss-Newton step of every point alone (cameras and k1 held), kept point by point where it lowers
-        the point's Huber cost and leaves none of its observations behind a camera: (X, evaluate's state)."""
+        the point's Huber cost (so none of its observations goes behind a camera): (X, evaluate's state)."""
         r, ok, Xc, uv, _ = state
         w, _, Jp, _ = linearise(T, r, ok, Xc, uv, k1, points_only=True)
         _, H, g = point_normal_equations(w, Jp, r)
         X_try = X - (inverse_3x3(H + 1e-9 * np.eye(3)) @ g[..., None])[..., 0]
         trial = evaluate(T, X_try, k1)
-        (cost0, front0), (cost1, front1) = point_costs(r, ok), point_costs(trial[0], trial[1])
-        better = (cost1 < cost0) & (front1 >= front0)
+        cost0, cost1 = point_costs(r, ok), point_costs(trial[0], trial[1])
+        better = cost1 < cost0
         keep = better[point]  # by observation
         merged = [np.where(keep.reshape(-1, *([1] * (a.ndim - 1))), a, b) for a, b in zip(trial[:4], state[:4])]
         return np.where(better[:, None], X_try, X), (*merged, float(np.where(better, cost1, cost0).sum()))
 
     r, ok, Xc, uv, cost = evaluate(T, X, k1)
+    active = ok.copy()
     info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
     if m == 0 or len(point) == 0:
         return T, X, info
@@ -321,6 +330,12 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
             T_new = perturb(T, dc)
             X_new = X + dp
             state = evaluate(T_new, X_new, k1 + dk)
+            if c["point_iterations"] > 0:
+                # a point the joint step threw behind a camera starts its point steps from where it was
+                thrown = np.bincount(point, active & ~state[1], m) > 0
+                if thrown.any():
+                    X_new = np.where(thrown[:, None], X, X_new)
+                    state = evaluate(T_new, X_new, k1 + dk)
             for _ in range(int(c["point_iterations"])):
                 X_new, state = point_step(T_new, X_new, k1 + dk, state)
             r_new, ok_new, Xc_new, uv_new, cost_new = state

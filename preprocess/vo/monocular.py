@@ -55,7 +55,7 @@ DEFAULT_CONF = dict(
     keyframe_track_ratio=0.3,
     keyframe_max_gap=8,
     ba_iterations=8,
-    global_ba_iterations=5,
+    global_ba_iterations=20,
     radial_iterations=40,
     radial_min_chi2=100.0,
     huber_px=1.0,
@@ -429,7 +429,12 @@ class MonocularVO:
             mask,
             self.K,
             fixed,
-            dict(huber_px=c["huber_px"], max_iterations=c["ba_iterations"] if iterations is None else iterations),
+            # the final adjustment of all keyframes with embedded point iterations (as the self-calibrating one)
+            dict(
+                huber_px=c["huber_px"],
+                max_iterations=c["ba_iterations"] if iterations is None else iterations,
+                point_iterations=0 if frames is None else 1,
+            ),
         )
         self.ba_iterations += info["iterations"]
         self.ba_runs += 1
