@@ -189,8 +189,10 @@ def test_sampson_jacobian_matches_finite_differences():
     S = np.diag([1e-3, 1e-3, 1.0])  # points in kilo-pixels, so that F's entries have similar magnitudes
     F = np.linalg.inv(S).T @ fundamental_from_pose(R, t, K) @ np.linalg.inv(S)
     F = F / np.abs(F).max() + rng.normal(0, 1e-3, (3, 3))
-    hi, hj = np.c_[xi * 1e-3, np.ones(50)], np.c_[xj * 1e-3, np.ones(50)]
-    _, J = _signed_sampson(F, hi, hj, dF=np.eye(9).reshape(9, 3, 3))
+    hi, hj = np.c_[xi * 1e-3, np.ones(50)].T, np.c_[xj * 1e-3, np.ones(50)].T  # coordinate rows (3, N)
+    r, J = _signed_sampson(F, hi, hj, dF=np.eye(9).reshape(9, 3, 3))
+    # the residuals: the signed square root of the two-view module's Sampson distance
+    np.testing.assert_allclose(np.abs(r), sampson_distance(F, hi[:2].T, hj[:2].T), rtol=1e-9)
     num = np.empty_like(J)
     for k in range(9):
         dF = np.zeros(9)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 
+import cv2
 import numpy as np
 
 from preprocess.geometry.two_view import sampson_squared
@@ -148,6 +149,7 @@ def ransac_fundamental(
     preview_keep: int = 4,
     refit_iterations: int = 2,
     lm_iterations: int = 10,
+    lm_first_matches: int = 400,
     min_inliers: int = 30,
     min_inlier_ratio: float = 0.15,
     min_parallax_px: float = 0.5,
@@ -205,10 +207,15 @@ def ransac_fundamental(
     F = _unit(best_F)
     d2 = sampson_squared(F, x_i, x_j)
     score, inl = np.minimum(d2, thr2).sum(), d2 < thr2
-    for _ in range(refit_iterations if lm_iterations > 0 else 0):
+    for round_ in range(refit_iterations if lm_iterations > 0 else 0):
         if inl.sum() < 8:
             break
-        F_new = refine_sampson(F, x_i[inl], x_j[inl], lm_iterations)
+        use = np.nonzero(inl)[0]
+        if round_ == 0 and refit_iterations > 1 and 0 < lm_first_matches < len(use):
+            # the first round, from the minimal model, takes the most iterations: on an even subset of the
+            # inliers (the next round refines on all of them from its result)
+            use = use[np.linspace(0, len(use) - 1, lm_first_matches).round().astype(int)]
+        F_new = refine_sampson(F, x_i[use], x_j[use], lm_iterations)
         d2_new = sampson_squared(F_new, x_i, x_j)
         score_new = np.minimum(d2_new, thr2).sum()
         if not score_new < score:
@@ -248,45 +255,39 @@ DEFAULT_CONF = {
 
 
 def _rodrigues(w):
-    a = np.linalg.norm(w)
-    if a < 1e-15:
-        return np.eye(3)
-    k = w / a
-    S = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(a) * S + (1 - np.cos(a)) * S @ S
+    return cv2.Rodrigues(np.asarray(w, np.float64).reshape(3, 1))[0]
 
 
 def _sampson_terms(F, xi, xj):
-    """For homogeneous pixels xi, xj (N, 3): the algebraic error a = x_j^T F x_i, the Sampson denominator
-    b = (F xi)_1^2 + (F xi)_2^2 + (F^T xj)_1^2 + (F^T xj)_2^2, and F xi, F^T xj."""
-    Fx = xi @ F.T
-    Ftx = xj @ F
-    a = np.sum(xj * Fx, 1)
-    b = Fx[:, 0] ** 2 + Fx[:, 1] ** 2 + Ftx[:, 0] ** 2 + Ftx[:, 1] ** 2
+    """For pixels xi, xj given as coordinate rows (3, N) (the third row ones): the algebraic error
+    a = x_j^T F x_i, the Sampson denominator b = (F xi)_1^2 + (F xi)_2^2 + (F^T xj)_1^2 + (F^T xj)_2^2, and
+    F xi, F^T xj as rows (3, N), written out row by row (numpy's small-axis reductions are the slow part)."""
+    Fx = F @ xi
+    Ftx = F.T @ xj
+    a = xj[0] * Fx[0] + xj[1] * Fx[1] + Fx[2]
+    b = Fx[0] * Fx[0] + Fx[1] * Fx[1] + Ftx[0] * Ftx[0] + Ftx[1] * Ftx[1]
     return a, b, Fx, Ftx
 
 
 def _signed_sampson(F, xi, xj, dF=None):
-    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) of homogeneous pixels xi, xj (N, 3), and
-    with ``dF`` (P, 3, 3) also their derivatives (N, P) along the directions F + e dF_p."""
+    """Signed Sampson residuals r = x_j^T F x_i / sqrt(b) (pixels) of pixels given as rows (3, N) (the third
+    row ones), and with ``dF`` (P, 3, 3) also their derivatives (N, P) along the directions F + e dF_p."""
     a, b, Fx, Ftx = _sampson_terms(F, xi, xj)
     b = b + 1e-300
-    sb = np.sqrt(b)
-    r = a / sb
+    p = 1.0 / np.sqrt(b)
+    r = a * p
     if dF is None:
         return r
-    # dr/dF (9, N), F row-major: d a / d F_kl = xj_k xi_l; d b / d F_kl = 2 (F xi)_k xi_l [k < 2]
-    # + 2 xj_k (F^T xj)_l [l < 2]; then along each direction: dr/dp = dF_p . dr/dF (one 9 x N GEMM)
-    xi_t, xj_t = np.ascontiguousarray(xi.T), np.ascontiguousarray(xj.T)
-    Fx0, Fx1, Ft0, Ft1 = (2 * np.ascontiguousarray(v) for v in (Fx[:, 0], Fx[:, 1], Ftx[:, 0], Ftx[:, 1]))
-    da = (xj_t[:, None, :] * xi_t[None, :, :]).reshape(9, -1)
-    db = np.empty((3, 3, len(a)))
-    db[0] = Fx0 * xi_t
-    db[1] = Fx1 * xi_t
-    db[2] = 0.0
-    db[:, 0] += xj_t * Ft0
-    db[:, 1] += xj_t * Ft1
-    JF = da / sb - (a / (2 * b * sb)) * db.reshape(9, -1)
+    # dr/dF_kl = (d a / d F_kl) p - c (d b / d F_kl), c = a p / (2 b), with d a / d F_kl = xj_k xi_l and
+    # d b / d F_kl = 2 (F xi)_k xi_l [k < 2] + 2 xj_k (F^T xj)_l [l < 2]: dr/dF_kl = A_k xi_l + xj_k B_l with
+    # A_k = xj_k p - 2 c (F xi)_k [k < 2], B_l = -2 c (F^T xj)_l [l < 2]; then along each direction
+    # dr/dp = dF_p . dr/dF (one (P, 9) x (9, N) product)
+    c2 = a * p / b  # 2 c
+    A = xj * p
+    A[:2] -= c2 * Fx[:2]
+    B = np.zeros_like(Ftx)
+    B[:2] = -c2 * Ftx[:2]
+    JF = (A[:, None, :] * xi[None, :, :] + xj[:, None, :] * B[None, :, :]).reshape(9, -1)
     return r, (np.asarray(dF).reshape(-1, 9) @ JF).T
 
 
@@ -316,8 +317,8 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
     less than ``LM_RELATIVE_GAIN``. Returns the refined F (unit norm); the input if no step lowered the cost.
     """
     Ti, Tj = hartley_normalization(x_i), hartley_normalization(x_j)
-    xi = np.c_[x_i, np.ones(len(x_i))]
-    xj = np.c_[x_j, np.ones(len(x_j))]
+    xi = np.vstack([np.asarray(x_i, np.float64).T, np.ones(len(x_i))])  # coordinate rows (3, N)
+    xj = np.vstack([np.asarray(x_j, np.float64).T, np.ones(len(x_j))])
     U, S, Vt = np.linalg.svd(np.linalg.inv(Tj).T @ F @ np.linalg.inv(Ti))
     V = Vt.T
     if np.linalg.det(U) < 0:
