@@ -357,6 +357,10 @@ def test_ba_keeps_every_observation_in_front_of_its_camera(seed, point_iteration
     T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
     assert in_front(T1, X1, obs, mask).all()
     assert np.isfinite(info["cost"]) and info["cost"] < 0.5 * info["initial_cost"]
+    # from Ceres' result, its observations behind a camera are no terms of the cost: a finite start, no rise
+    T3, X3, info3 = bundle_adjust(T2, X2, obs, mask, K, fixed, conf)
+    assert np.isfinite(info3["initial_cost"]) and info3["cost"] <= info3["initial_cost"]
+    assert (in_front(T3, X3, obs, mask) | ~in_front(T2, X2, obs, mask)).all()
 
 
 def test_ba_without_fixed_cameras_and_empty_windows():

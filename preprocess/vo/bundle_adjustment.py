@@ -11,13 +11,14 @@ points x cameras. Pose update: left perturbation,
 R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
 keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window. Optionally
 the camera's radial distortion k1 (``radial.py``) is one more unknown, shared by all cameras (self-calibration:
-the mono VO's final adjustment), with its standard deviation from the reduced system. Optionally
-(``point_iterations``) every trial step is followed by Gauss-Newton steps of the points alone, the cameras held
-at the trial (embedded point iterations): each point's step is kept only where it lowers that point's cost and
-keeps it in front of its cameras. Without
-them, a joint step moves the weakly triangulated points along their depths by its linearisation and overshoots,
-and the damping that saves those points holds back the whole system (the self-calibrating adjustment of the
-KITTI sample needed 31 iterations and 54 solves; with one point step each, 11 and 11).
+the mono VO's final adjustment), with its standard deviation from the reduced system. The cost's terms are the
+observations in front of their cameras at the start; a step that moves one of them behind its camera is
+rejected. Optionally (``point_iterations``) every trial step is followed by Gauss-Newton steps of the points
+alone, the cameras held at the trial (embedded point iterations): each point's step is kept only where it
+lowers that point's cost. Without them, a joint step moves the weakly triangulated points along their depths
+by its linearisation and overshoots, and the damping that saves those points holds back the whole system (the
+self-calibrating adjustment of the KITTI sample needed 31 iterations and 54 solves; with one point step each,
+11 and 11, on the caches of the first session of 2026-12-18).
 """
 
 from __future__ import annotations
@@ -250,8 +251,9 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         merged = [np.where(keep.reshape(-1, *([1] * (a.ndim - 1))), a, b) for a, b in zip(trial[:4], state[:4])]
         return np.where(better[:, None], X_try, X), (*merged, float(np.where(better, cost1, cost0).sum()))
 
-    r, ok, Xc, uv, cost = evaluate(T, X, k1)
+    r, ok, Xc, uv, _ = evaluate(T, X, k1)
     active = ok.copy()
+    cost = _huber_cost((r**2).sum(-1), ok, delta)
     info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
     if m == 0 or len(point) == 0:
         return T, X, info
