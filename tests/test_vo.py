@@ -325,14 +325,22 @@ def in_front(T, X, obs, mask):
     return np.isfinite(np.where(mask, reprojection_errors(T, X, obs, mask, K), 0)).all(1)
 
 
-@pytest.mark.parametrize("seed,point_iterations", [(4, 0), (9, 0), (4, 1), (10, 1)])
-def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iterations):
+@pytest.mark.parametrize(
+    "seed,point_iterations,gain_ratio", [(4, 0, False), (9, 0, False), (4, 1, False), (10, 1, True), (9, 0, True)]
+)
+def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iterations, gain_ratio):
     """Independent reference: pycolmap's bundle adjuster (Ceres, the same Huber loss, the same fixed cameras)
     from the same noisy start, both run to convergence, ends at the same poses, points and cost; 5 % of the
-    observations are 4-8 px outliers, so the robust loss matters. With embedded point iterations too. (On
-    these seeds Ceres keeps every point in front of its cameras; where it does not, below.)"""
+    observations are 4-8 px outliers, so the robust loss matters. With embedded point iterations and the
+    gain-ratio damping too. (On these seeds Ceres keeps every point in front of its cameras; where it does
+    not, below.)"""
     T0, X0, obs, mask, fixed = colmap_problem(seed)
-    conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=point_iterations)
+    conf = dict(
+        max_iterations=100,
+        min_relative_decrease=1e-12,
+        point_iterations=point_iterations,
+        gain_ratio_damping=gain_ratio,
+    )
     T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
     T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
     assert in_front(T2, X2, obs, mask).all()

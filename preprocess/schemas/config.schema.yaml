@@ -36,6 +36,7 @@ properties:
       preview_keep: {type: integer, minimum: 1, description: the best hypotheses of each batch on the preview that are scored on all matches}
       refit_iterations: {type: integer, minimum: 0, description: "local-optimisation rounds: LM on the inliers, then the inliers again"}
       lm_iterations: {type: integer, minimum: 0, description: Levenberg-Marquardt steps per round on the Sampson error of the inliers}
+      lm_first_matches: {type: integer, minimum: 0, description: "the first LM round runs on an even subset of at most this many of the minimal model's inliers, the next on all (0 = all)"}
       min_inliers: {type: integer, minimum: 8}
       min_inlier_ratio: {type: number, minimum: 0, maximum: 1, description: fewer inliers than this fraction of the matches - unverified}
       min_parallax_px: {type: number, minimum: 0, description: below this median displacement the pair is static}

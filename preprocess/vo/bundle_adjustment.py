@@ -18,7 +18,10 @@ alone, the cameras held at the trial (embedded point iterations): each point's s
 lowers that point's cost. Without them, a joint step moves the weakly triangulated points along their depths
 by its linearisation and overshoots, and the damping that saves those points holds back the whole system (the
 self-calibrating adjustment of the KITTI sample needed 31 iterations and 54 solves; with one point step each,
-11 and 11, on the caches of the first session of 2026-12-18).
+11 and 11, on the caches of the first session of 2026-12-18). The damping is divided by 10 after a step that
+lowers the cost and multiplied by 10 after one that does not, or (``gain_ratio_damping``) set by the ratio of
+the decrease to the one the damped model predicts (Nielsen's rule: times max(1/3, 1 - (2 rho - 1)^3), or
+times 2, 4, 8, ... after failures), which spares the failed trials of a step that keeps overshooting.
 """
 
 from __future__ import annotations
@@ -29,7 +32,12 @@ import numpy as np
 from preprocess.vo import radial as radial_model
 
 DEFAULT_CONF = dict(
-    huber_px=1.0, max_iterations=10, min_relative_decrease=1e-6, initial_lambda=1e-4, point_iterations=0
+    huber_px=1.0,
+    max_iterations=10,
+    min_relative_decrease=1e-6,
+    initial_lambda=1e-4,
+    point_iterations=0,
+    gain_ratio_damping=False,
 )
 
 
@@ -257,7 +265,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
     if m == 0 or len(point) == 0:
         return T, X, info
-    lam = float(c["initial_lambda"])
+    lam, nu = float(c["initial_lambda"]), 2.0
     for it in range(int(c["max_iterations"])):
         w, Jc, Jp, Jk = linearise(T, r, ok, Xc, uv, k1)
         wJc = Jc * w[:, None, None]
@@ -313,6 +321,16 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
                     S[: 6 * F, -1] = S[-1, : 6 * F] = Sck.reshape(-1)
             return Hpp_inv, S, rhs
 
+        def predicted_decrease(lam, dc, dp, dk):
+            """The cost's decrease (sum of squares) the damped linear model predicts for the step: -2 g.h - h.H h
+            = h.D h - g.h with (H + D) h = -g, D the damping."""
+            gh = float((gf * dc[free]).sum() + (gp * dp).sum()) + (gk * dk if calibrate else 0.0)
+            hDh = float(((lam * np.einsum("nii->ni", Hf) + 1e-9) * dc[free] ** 2).sum())
+            hDh += float(((lam * np.einsum("mii->mi", Hpp) + 1e-9) * dp**2).sum())
+            if calibrate:
+                hDh += (lam * Hkk + 1e-9) * dk * dk
+            return hDh - gh
+
         while True:
             Hpp_inv, S, rhs = reduced_system(lam)
             dc = np.zeros((N, 6))
@@ -343,11 +361,19 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
             r_new, ok_new, Xc_new, uv_new, cost_new = state
             if cost_new < cost:
                 gain = (cost - cost_new) / max(cost, 1e-300)
+                if c["gain_ratio_damping"]:  # the decrease over the one the damped model predicts
+                    rho = (cost - cost_new) / max(predicted_decrease(lam, dc, dp, dk), 1e-300)
+                    lam = max(lam * max(1 / 3, 1 - (2 * min(rho, 1.0) - 1) ** 3), 1e-9)
+                    nu = 2.0
+                else:
+                    lam = max(lam / 10, 1e-9)
                 T, X, r, ok, Xc, uv, cost = T_new, X_new, r_new, ok_new, Xc_new, uv_new, cost_new
                 k1 += dk
-                lam = max(lam / 10, 1e-9)
                 break
-            lam *= 10
+            if c["gain_ratio_damping"]:
+                lam, nu = lam * nu, 2 * nu
+            else:
+                lam *= 10
             if lam > 1e8:
                 gain = 0.0
                 break

@@ -429,11 +429,12 @@ class MonocularVO:
             mask,
             self.K,
             fixed,
-            # the final adjustment of all keyframes with embedded point iterations (as the self-calibrating one)
+            # the final adjustment of all keyframes as the self-calibrating one: point steps, gain-ratio damping
             dict(
                 huber_px=c["huber_px"],
                 max_iterations=c["ba_iterations"] if iterations is None else iterations,
                 point_iterations=0 if frames is None else 1,
+                gain_ratio_damping=frames is not None,
             ),
         )
         self.ba_iterations += info["iterations"]
@@ -465,9 +466,15 @@ class MonocularVO:
         fixed = np.arange(len(kfs)) < 2
         self.calibration = {}
         if c["radial_iterations"] > 0:
-            # embedded point iterations: 11 iterations instead of 31 on the KITTI sample, the same optimum (the
-            # windowed adjustments run without: there they cost more time than they save)
-            conf = dict(huber_px=c["huber_px"], max_iterations=c["radial_iterations"], point_iterations=1)
+            # embedded point iterations (11 iterations instead of 31 on the KITTI sample, the same optimum) and
+            # the gain-ratio damping (16 trials instead of 38 on the sample's later caches); the windowed
+            # adjustments run without either: there they cost more time than they save
+            conf = dict(
+                huber_px=c["huber_px"],
+                max_iterations=c["radial_iterations"],
+                point_iterations=1,
+                gain_ratio_damping=True,
+            )
             T, X, info = bundle_adjust(self.T[kfs], self.X[ids], obs, mask, self.K, fixed, conf, k1=0.0)
             self.ba_iterations += info["iterations"]
             self.ba_runs += 1
