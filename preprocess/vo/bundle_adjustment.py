@@ -87,9 +87,13 @@ def _project_by_camera(T_cw, X, point, by_camera, K):
     return Xc, uv
 
 
+def _huber_rho(r2: np.ndarray, delta: float) -> np.ndarray:
+    """Huber's robustified squared errors of squared pixel errors r2, threshold ``delta`` pixels."""
+    return np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
+
+
 def _huber_cost(r2: np.ndarray, ok: np.ndarray, delta: float) -> float:
-    rho = np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
-    return float(np.sum(rho[ok]))
+    return float(np.sum(_huber_rho(r2, delta)[ok]))
 
 
 def reprojection_errors(T_cw, X, obs, mask, K) -> np.ndarray:
@@ -240,8 +244,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
 
     def point_costs(r, ok):
         """Every point's Huber cost (m,), infinite where one of its active observations is behind its camera."""
-        r2 = (r**2).sum(-1)
-        rho = np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
+        rho = _huber_rho((r**2).sum(-1), delta)
         lost = np.bincount(point, active & ~ok, m) > 0
         return np.where(lost, np.inf, np.bincount(point, np.where(ok, rho, 0.0), m))
 
@@ -292,10 +295,17 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
                 np.stack([wJcf[g].reshape(-1, 6).T @ Jkf[g].reshape(-1) for g in by_camera]) if F else np.zeros((0, 6))
             )
 
+        diag_p, diag_f = np.einsum("mii->mi", Hpp), np.einsum("nii->ni", Hf)
+
+        def damping(lam):
+            """The Marquardt damping of the points' and the free cameras' diagonals: (m, 3), (F, 6)."""
+            return lam * diag_p + 1e-9, lam * diag_f + 1e-9
+
         def reduced_system(lam):
             """The damped point blocks' inverses and the reduced system over the free cameras' steps (and k1's,
             last) at this linearisation: (Hpp_inv, S, rhs)."""
-            Hpp_inv = inverse_3x3(Hpp + (lam * np.einsum("mii->mi", Hpp) + 1e-9)[..., None] * np.eye(3))
+            damp_p, damp_f = damping(lam)
+            Hpp_inv = inverse_3x3(Hpp + damp_p[..., None] * np.eye(3))
             nk = int(calibrate)
             S = np.zeros((6 * F + nk, 6 * F + nk))
             rhs = np.zeros(6 * F + nk)
@@ -307,7 +317,7 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
                     Scc[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
                     if i != j:
                         Scc[j, :, i, :] = Scc[i, :, j, :].T
-                Hf_d = Hf + (lam * np.einsum("nii->ni", Hf) + 1e-9)[..., None] * np.eye(6)
+                Hf_d = Hf + damp_f[..., None] * np.eye(6)
                 Scc[np.arange(F), :, np.arange(F), :] += Hf_d
                 S[: 6 * F, : 6 * F] = Scc.reshape(6 * F, 6 * F)
                 gW = np.stack([Wt[:, g].reshape(6, -1) @ gp[pf[g]].reshape(-1) for g in by_camera])
@@ -324,9 +334,9 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         def predicted_decrease(lam, dc, dp, dk):
             """The cost's decrease (sum of squares) the damped linear model predicts for the step: -2 g.h - h.H h
             = h.D h - g.h with (H + D) h = -g, D the damping."""
+            damp_p, damp_f = damping(lam)
             gh = float((gf * dc[free]).sum() + (gp * dp).sum()) + (gk * dk if calibrate else 0.0)
-            hDh = float(((lam * np.einsum("nii->ni", Hf) + 1e-9) * dc[free] ** 2).sum())
-            hDh += float(((lam * np.einsum("mii->mi", Hpp) + 1e-9) * dp**2).sum())
+            hDh = float((damp_f * dc[free] ** 2).sum()) + float((damp_p * dp**2).sum())
             if calibrate:
                 hDh += (lam * Hkk + 1e-9) * dk * dk
             return hDh - gh
