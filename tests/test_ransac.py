@@ -292,3 +292,17 @@ def test_pose_from_essential_equals_opencvs_recover_pose():
         np.testing.assert_allclose(R_est, R_cv, atol=1e-9)
         np.testing.assert_allclose(t_est, t_cv.ravel(), atol=1e-9)
         assert rotation_angle_deg(R_est @ R.T) < 0.5 and t_est @ t > 0.99
+
+
+def test_singular_values_of_centred_points_equal_the_svd():
+    from preprocess.geometry.ransac import _singular_values_centred
+
+    rng = np.random.default_rng(11)
+    for n, spread in ((8, 1.0), (300, 1.0), (2000, 1e-4), (500, 0.0)):
+        s = rng.uniform(0, 1, n)
+        # a line through the image plus a perpendicular scatter of ``spread`` px (0: exactly collinear)
+        x = np.c_[100 + 900 * s, 50 + 200 * s] + spread * rng.normal(size=(n, 1)) * np.array([[-0.2169, 0.9762]])
+        ref = np.linalg.svd(x - x.mean(0), compute_uv=False)
+        got = _singular_values_centred(x)
+        np.testing.assert_allclose(got[0], ref[0], rtol=1e-12)
+        np.testing.assert_allclose(got[1], ref[1], rtol=1e-6, atol=1e-9 * ref[0])

@@ -24,8 +24,9 @@ from preprocess.geometry.two_view import sampson_squared
 
 def hartley_normalization(x: np.ndarray) -> np.ndarray:
     """T (3x3) that moves the centroid of x (N, 2) to the origin and scales the mean distance to sqrt(2)."""
-    c = x.mean(0)
-    d = np.sqrt(((x - c) ** 2).sum(1)).mean()
+    u, v = x[:, 0], x[:, 1]
+    c = (u.mean(), v.mean())
+    d = np.hypot(u - c[0], v - c[1]).mean()  # per coordinate: numpy's reductions over a length-2 axis are slow
     s = np.sqrt(2.0) / max(d, 1e-12)
     return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
 
@@ -123,16 +124,25 @@ def _unverified(n: int, reason: str, iterations: int = 0) -> dict:
     )
 
 
+def _singular_values_centred(x: np.ndarray) -> tuple[float, float]:
+    """Singular values s0 >= s1 of the centred points x (N, 2): the square roots of the eigenvalues of their
+    2 x 2 scatter matrix, in closed form (an SVD of the N x 2 array costs 40x more)."""
+    u, v = x[:, 0] - x[:, 0].mean(), x[:, 1] - x[:, 1].mean()
+    a, b, c = u @ u, u @ v, v @ v
+    mid, half = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+    return float(np.sqrt(mid + half)), float(np.sqrt(max(mid - half, 0.0)))
+
+
 def degeneracy(x_i: np.ndarray, x_j: np.ndarray, min_parallax_px: float = 0.5) -> str | None:
     """Why these correspondences cannot give a fundamental matrix, or None."""
     n = len(x_i)
     if n < 8:
         return f"fewer than 8 matches ({n})"
     for name, x in (("first", x_i), ("second", x_j)):
-        s = np.linalg.svd(x - x.mean(0), compute_uv=False)
-        if s[0] < 1e-9 or s[1] / s[0] < 1e-3:
+        s0, s1 = _singular_values_centred(x)
+        if s0 < 1e-9 or s1 / s0 < 1e-3:
             return f"matched points of the {name} image are (nearly) collinear"
-    disp = np.median(np.linalg.norm(x_j - x_i, axis=1))
+    disp = np.median(np.hypot(x_j[:, 0] - x_i[:, 0], x_j[:, 1] - x_i[:, 1]))
     if disp < min_parallax_px:
         return f"no camera motion: median displacement {disp:.2f} px < {min_parallax_px} px"
     return None
@@ -293,6 +303,11 @@ def _signed_sampson(F, xi, xj, dF=None):
 
 # Levenberg-Marquardt stops once a step lowers the summed squared Sampson distance by less than this fraction
 LM_RELATIVE_GAIN = 1e-6
+# Marquardt's damping (times the diagonal of J^T J) of the first trial step: nearly Gauss-Newton. The Sampson
+# cost is ill-conditioned along F's weakly observed directions (forward motion), where a damping of 1e-3 times
+# the diagonal already dominates the curvature and each step gained little: on the KITTI sample 14 iterations a
+# pair against 8 from 1e-9, to the same optimum (2026-12-18). A step that raises the cost is retried 10x damped.
+LM_INITIAL_DAMPING = 1e-9
 
 
 def _cross_basis() -> np.ndarray:
@@ -336,7 +351,7 @@ def refine_sampson(F, x_i, x_j, iterations: int = 10) -> np.ndarray:
     F_cur = build(U, V, s)
     r = _signed_sampson(F_cur, xi, xj)
     cost = r @ r
-    lam = 1e-3
+    lam = LM_INITIAL_DAMPING
     for _ in range(iterations):
         # dFn/da_k = U [e_k]x D V^T, dFn/db_k = U D [e_k]x^T V^T, dFn/dc = U diag(0, 1, 0) V^T; F = Tj^T Fn Ti
         D = np.diag([1.0, s, 0.0])
