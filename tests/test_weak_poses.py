@@ -33,6 +33,28 @@ def test_epnp_with_outliers_recovers_pose(seed):
     assert np.linalg.norm(res["T"][:3, 3] - t) < 0.01 * np.linalg.norm(t)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_pose_refinement_reaches_opencvs_optimum(seed):
+    """``refine_pose`` (our Levenberg-Marquardt on the reprojection error) ends where OpenCV's
+    ``solvePnPRefineLM`` ends, from the same perturbed start, on noisy random scenes of 40 to 2000 points."""
+
+    from preprocess.geometry.pnp import refine_pose
+
+    rng = np.random.default_rng(seed)
+    n = (40, 300, 1000, 2000)[seed]
+    X = np.c_[rng.uniform(-10, 10, n), rng.uniform(-3, 3, n), rng.uniform(4, 40, n)]
+    rv, tv = rng.normal(0, 0.05, 3), np.array([0.1, 0.0, -1.0]) + rng.normal(0, 0.1, 3)
+    x = cv2.projectPoints(X, rv, tv, K, None)[0].reshape(-1, 2) + rng.normal(0, 0.7, (n, 2))
+    r0, t0 = rv + rng.normal(0, 0.005, 3), tv + rng.normal(0, 0.05, 3)
+    rc, tc = cv2.solvePnPRefineLM(X, x, K, None, r0.reshape(3, 1).copy(), t0.reshape(3, 1).copy())
+    T0 = np.eye(4)
+    T0[:3, :3], T0[:3, 3] = cv2.Rodrigues(r0)[0], t0
+    T = refine_pose(X, x, K, T0)
+    np.testing.assert_allclose(T[:3, :3], cv2.Rodrigues(rc)[0], atol=1e-7)
+    np.testing.assert_allclose(T[:3, 3], tc.ravel(), atol=1e-6)
+    assert np.abs(T0[:3, 3] - tc.ravel()).max() > 1e-3  # the start was away from the optimum
+
+
 def test_pnp_too_few_points_fails_cleanly():
     res = weak_poses.solve_pnp(np.zeros((5, 3)), np.zeros((5, 2)), K, weak_poses.DEFAULT_CONF)
     assert not res["ok"] and "2D-3D" in res["reason"]
@@ -120,11 +142,14 @@ def test_rectified_matching_equals_brute_force(seed):
     ].astype(np.uint8)
     perm = rng.permutation(n_r)
     kp_r, desc_r = kp_r[perm], desc_r[perm]
-    m = stereo.match_rectified(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8, 16)
     ref = brute_force_rectified_matches(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8)
     assert len(ref) > 200
-    assert {tuple(x) for x in m.tolist()} == ref
-    assert len(np.unique(m[:, 1])) == len(m)
+    for band_rows in (1, 4, 16, 300):  # a speed setting: the same matches for any band height
+        m = stereo.match_rectified(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8, band_rows)
+        assert {tuple(x) for x in m.tolist()} == ref, band_rows
+        assert len(np.unique(m[:, 1])) == len(m)
+    # no candidate anywhere (every right keypoint far from every left row): no match, no error
+    assert len(stereo.match_rectified(kp_l[:5] * [1, 0], desc_l[:5], kp_r[:5] * [1, 0] + [0, 50], desc_r[:5])) == 0
 
 
 @pytest.mark.parametrize("source", ["stereo", "depth", "mono"])

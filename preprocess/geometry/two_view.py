@@ -93,18 +93,21 @@ def pose_from_essential(E, x_i, x_j, K_i, K_j=None, far=50.0):
     cameras, nearer than ``far`` baselines (the cheirality vote of cv2.recoverPose, its decomposition, order of
     candidates and distance threshold; each point's two depths by least squares on z_j b_j = z_i R b_i + t)."""
     K_j = K_i if K_j is None else K_j
-    b_i = homogeneous(np.reshape(x_i, (-1, 2))) @ np.linalg.inv(K_i).T
-    b_j = homogeneous(np.reshape(x_j, (-1, 2))) @ np.linalg.inv(K_j).T
+    # bearing vectors as coordinate rows (3, N): numpy's reductions over a length-3 axis are slow
+    b_i = np.linalg.inv(K_i) @ homogeneous(np.reshape(x_i, (-1, 2))).T
+    b_j = np.linalg.inv(K_j) @ homogeneous(np.reshape(x_j, (-1, 2))).T
     U, _, Vt = np.linalg.svd(np.asarray(E, np.float64))
     U = -U if np.linalg.det(U) < 0 else U
     Vt = -Vt if np.linalg.det(Vt) < 0 else Vt
     W = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     R1, R2, t = U @ W @ Vt, U @ W.T @ Vt, U[:, 2]
+    bb = b_j[0] * b_j[0] + b_j[1] * b_j[1] + b_j[2] * b_j[2]
     best, best_count = None, -1
     for R, tc in ((R1, t), (R2, t), (R1, -t), (R2, -t)):  # recoverPose's order; a tie keeps the earlier
-        a = b_i @ R.T  # z_i a + t = z_j b_j
-        aa, bb, ab = (a * a).sum(1), (b_j * b_j).sum(1), (a * b_j).sum(1)
-        at, bt = a @ tc, b_j @ tc
+        a = R @ b_i  # z_i a + t = z_j b_j
+        aa = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+        ab = a[0] * b_j[0] + a[1] * b_j[1] + a[2] * b_j[2]
+        at, bt = tc @ a, tc @ b_j
         det = aa * bb - ab * ab
         det = np.where(np.abs(det) < 1e-15, np.nan, det)
         z_i = (ab * bt - bb * at) / det

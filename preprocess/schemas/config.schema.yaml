@@ -91,7 +91,7 @@ properties:
           min_disparity: {type: number, exclusiveMinimum: 0, description: px}
           ratio: {type: number, exclusiveMinimum: 0, maximum: 1}
           max_depth: {type: number, exclusiveMinimum: 0, description: stereo points farther than this (metres) are dropped}
-          band_rows: {type: integer, minimum: 1, description: image rows matched per band (memory)}
+          band_rows: {type: integer, minimum: 1, description: left image rows per descriptor product (speed only; the matches are the same for any value)}
   cache:
     type: object
     additionalProperties: false

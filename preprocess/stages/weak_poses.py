@@ -89,6 +89,7 @@ class WeakPoseEstimator:
         self.mono_scale = 1.0
         self._feats: dict[tuple[str, str], dict] = {}  # the last few frames' features (each read once)
         self._keypoints: dict[str, np.ndarray] = {}  # every frame's keypoints (pixels), read once
+        self._stored_pairs = {h5io.pair_key(a, b) for a, b in h5io.pair_keys(matches)}
 
     def features(self, fid: str, stereo_partner: bool = False) -> dict:
         """Keypoints and descriptors of a frame (of its stereo partner), the last few kept."""
@@ -115,8 +116,10 @@ class WeakPoseEstimator:
     def pair(self, i: int, j: int) -> dict:
         """Verified matches of frames i, j (indices into the sequence) from matches.h5, or matched now."""
         a, b = self.seq.frame_ids[i], self.seq.frame_ids[j]
-        if h5io.pair_key(a, b) in self.matches:
-            p = h5io.read_pair(self.matches, a, b, ("matches", "inliers", "F"), ("verified", "reason"))
+        key = h5io.pair_key(a, b)
+        if key in self._stored_pairs:
+            p = h5io.read_pair(self.matches, a, b, ("matches", "inliers", "F"), ("verified",))
+            p["reason"] = "" if p["verified"] else str(self.matches[key].attrs["reason"])  # a verified pair has none
         else:
             p = matching.match_pair(self.features(a), self.features(b), h5io.pair_key(a, b), self.match_conf)
         return p

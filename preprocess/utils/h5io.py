@@ -119,14 +119,26 @@ def write_frame_features(f: h5py.File, frame_id: str, feats: dict, image_size) -
 FEATURE_FIELDS = ("keypoints", "scales", "orientations", "responses", "descriptors")
 
 
-def read_array(f: h5py.File, path: str) -> np.ndarray:
-    """The whole dataset at ``path`` (numeric), by h5py's low-level API: half the time of ``f[path][()]``, whose
-    per-call overhead dominates the small datasets of a frame or a pair."""
+def read_array(f: h5py.File | h5py.Group, path: str) -> np.ndarray:
+    """The whole dataset at ``path`` (numeric) under the file or group ``f``, by h5py's low-level API: half the
+    time of ``f[path][()]``, whose per-call overhead dominates the small datasets of a frame or a pair."""
     d = h5py.h5d.open(f.id, path.encode())
     out = np.empty(d.shape, d.dtype)
     if out.size:
         d.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
     return out
+
+
+def _read_attribute(g: h5py.Group, name: str):
+    """An attribute of ``g``: numbers and booleans by the low-level API (a third of the time of
+    ``g.attrs[name]``), strings through h5py's attribute manager."""
+    a = h5py.h5a.open(g.id, name.encode())
+    if a.dtype.kind in "biuf":
+        out = np.empty(a.shape, a.dtype)
+        a.read(out)
+        return out.item() if out.ndim == 0 else out
+    v = g.attrs[name]
+    return v.item() if hasattr(v, "item") else v
 
 
 def read_frame_features(f: h5py.File, frame_id: str, fields=FEATURE_FIELDS, image_size: bool = True) -> dict:
@@ -174,14 +186,13 @@ def read_pair(f: h5py.File, i: str, j: str, fields=PAIR_FIELDS, attrs=PAIR_ATTRS
     """Read a pair in the order asked: matches[:, 0] indexes frame i, and x_j^T F x_i = 0. ``fields`` and
     ``attrs``: the datasets and attributes to read (each is a read of its own; all by default)."""
     key = pair_key(i, j)
-    if key not in f:
-        raise DataError(f.filename, f"no pair {key} (was it matched with another snippet length?)")
-    out = {k: read_array(f, f"{key}/{k}") for k in fields}
-    if attrs:
-        g = f[key].attrs
-        for k in attrs:
-            v = g[k]
-            out[k] = v.item() if hasattr(v, "item") else v
+    try:
+        g = h5py.Group(h5py.h5o.open(f.id, key.encode()))
+    except KeyError:
+        raise DataError(f.filename, f"no pair {key} (was it matched with another snippet length?)") from None
+    out = {k: read_array(g, k) for k in fields}
+    for k in attrs:
+        out[k] = _read_attribute(g, k)
     if key != f"{i}/{j}":
         if "matches" in out:
             out["matches"] = out["matches"][:, ::-1].copy()
