@@ -50,7 +50,8 @@ def refine_pose(X, x, K, T, iterations: int = 20, min_gain: float = 1e-10) -> np
     ``solvePnPRefineLM`` with an analytic Jacobian (the same optimum, at a fraction of its time). Local update
     X_c -> exp([w]x) X_c + v of the camera-frame points; a step that raises the cost or puts a point behind
     the camera is retried 10x more damped; it stops after ``iterations``, or once a step gains (or the
-    linearised model promises) less than ``min_gain`` of the cost. Returns the refined T (the input if no step lowered the cost)."""
+    linearised model promises) less than ``min_gain`` of the cost. Returns the refined T (the input if no step
+    lowered the cost)."""
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     R, t = T[:3, :3].copy(), T[:3, 3].copy()
     Xt = np.ascontiguousarray(np.asarray(X, np.float64).T)  # coordinate rows (3, N)

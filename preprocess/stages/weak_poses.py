@@ -121,7 +121,7 @@ class WeakPoseEstimator:
             p = h5io.read_pair(self.matches, a, b, ("matches", "inliers", "F"), ("verified",))
             p["reason"] = "" if p["verified"] else str(self.matches[key].attrs["reason"])  # a verified pair has none
         else:
-            p = matching.match_pair(self.features(a), self.features(b), h5io.pair_key(a, b), self.match_conf)
+            p = matching.match_pair(self.features(a), self.features(b), key, self.match_conf)
         return p
 
     def points3d(self, i: int, wanted: np.ndarray):
