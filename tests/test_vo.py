@@ -538,3 +538,13 @@ def test_global_bundle_adjustment_moves_all_but_the_first_two_keyframes():
     local.bundle_adjust()  # the window: keyframes 5-8, of which 7 and 8 move
     np.testing.assert_array_equal(local.T[:7], T0[:7])
     assert np.abs(local.T[7:] - T0[7:]).max() > 1e-4
+
+
+def test_written_out_2x2_products_equal_numpys():
+    from preprocess.vo.bundle_adjustment import _times_2x2
+
+    rng = np.random.default_rng(3)
+    D = rng.normal(size=(500, 2, 2))
+    for n in (3, 6):
+        J = rng.normal(size=(500, 2, n))
+        np.testing.assert_allclose(_times_2x2(D, J), D @ J, rtol=1e-13, atol=1e-14)

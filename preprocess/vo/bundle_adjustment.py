@@ -87,6 +87,14 @@ def _project_by_camera(T_cw, X, point, by_camera, K):
     return Xc, uv
 
 
+def _times_2x2(D: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """D @ J for (k, 2, 2) and (k, 2, n), written out (numpy's stacked 2 x 2 products are 2x slower)."""
+    out = np.empty(np.broadcast_shapes(D.shape[:-2], J.shape[:-2]) + J.shape[-2:])
+    out[:, 0] = D[:, 0, 0, None] * J[:, 0] + D[:, 0, 1, None] * J[:, 1]
+    out[:, 1] = D[:, 1, 0, None] * J[:, 0] + D[:, 1, 1, None] * J[:, 1]
+    return out
+
+
 def _huber_rho(r2: np.ndarray, delta: float) -> np.ndarray:
     """Huber's robustified squared errors of squared pixel errors r2, threshold ``delta`` pixels."""
     return np.where(r2 <= delta**2, r2, 2 * delta * np.sqrt(r2) - delta**2)
@@ -235,12 +243,22 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
         D *= focal[None, :, None] / focal[None, None, :]
         if points_only:
-            return w, None, D @ Jp, None
-        return w, D @ Jc, D @ Jp, np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
+            return w, None, _times_2x2(D, Jp), None
+        return w, _times_2x2(D, Jc), _times_2x2(D, Jp), np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
 
     def point_normal_equations(w, Jp, r):
-        wJpT = (Jp * w[:, None, None]).swapaxes(1, 2)  # (k, 3, 2)
-        return wJpT, _sum_by(point, wJpT @ Jp, m), _sum_by(point, (wJpT @ r[..., None])[..., 0], m)
+        """w J^T (k, 3, 2) of every observation, and every point's J^T W J (m, 3, 3) and J^T W r (m, 3): the
+        six distinct entries of the symmetric block and the three of the gradient, each summed by point (one
+        bincount over k values instead of (k, 3, 3) small products)."""
+        wJp = Jp * w[:, None, None]
+        a0, a1 = wJp[:, 0].T, wJp[:, 1].T  # rows of w J (3, k)
+        b0, b1 = Jp[:, 0].T, Jp[:, 1].T
+        H = np.empty((m, 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                H[:, i, j] = H[:, j, i] = np.bincount(point, a0[i] * b0[j] + a1[i] * b1[j], m)
+        g = np.stack([np.bincount(point, a0[i] * r[:, 0] + a1[i] * r[:, 1], m) for i in range(3)], 1)
+        return wJp.swapaxes(1, 2), H, g
 
     def point_costs(r, ok):
         """Every point's Huber cost (m,), infinite where one of its active observations is behind its camera."""
