@@ -37,7 +37,6 @@ def test_epnp_with_outliers_recovers_pose(seed):
 def test_pose_refinement_reaches_opencvs_optimum(seed):
     """``refine_pose`` (our Levenberg-Marquardt on the reprojection error) ends where OpenCV's
     ``solvePnPRefineLM`` ends, from the same perturbed start, on noisy random scenes of 40 to 2000 points."""
-
     from preprocess.geometry.pnp import refine_pose
 
     rng = np.random.default_rng(seed)

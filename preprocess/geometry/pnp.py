@@ -48,7 +48,9 @@ def refine_pose(X, x, K, T, iterations: int = 20, min_gain: float = 1e-10) -> np
     """Levenberg-Marquardt on the summed squared reprojection error (pixels) of points X (N, 3) seen at pixels
     x (N, 2) by a pinhole camera K, over the pose T (4x4, X's frame -> camera), the objective of OpenCV's
     ``solvePnPRefineLM`` with an analytic Jacobian (the same optimum, at a fraction of its time). Local update
-    X_c -> exp([w]x) X_c + v of the camera-frame points; a step that raises the cost or puts a point behind
+    X_c -> exp([w]x) X_c + v of the camera-frame points: the bundle adjuster's left perturbation, and the
+    derivative of ``vo.bundle_adjustment.pose_jacobians`` written into coordinate rows (6, 2N), a third of that
+    function's time on 1000 points (this runs for every frame of every weak-pose source); a step that raises the cost or puts a point behind
     the camera is retried 10x more damped; it stops after ``iterations``, or once a step gains (or the
     linearised model promises) less than ``min_gain`` of the cost. Returns the refined T (the input if no step
     lowered the cost)."""
@@ -88,13 +90,14 @@ def refine_pose(X, x, K, T, iterations: int = 20, min_gain: float = 1e-10) -> np
             dR = cv2.Rodrigues(step[:3].reshape(3, 1))[0]
             R_new, t_new = dR @ R, dR @ t + step[3:]
             r_new, proj_new = residuals(R_new, t_new)
-            if r_new is not None and r_new @ r_new < cost:
+            cost_new = np.inf if r_new is None else r_new @ r_new
+            if cost_new < cost:
                 break
             lam *= 10
         else:
             break  # no step lowered the cost: converged
-        gain = cost - r_new @ r_new
-        R, t, r, proj, cost = R_new, t_new, r_new, proj_new, r_new @ r_new
+        gain = cost - cost_new
+        R, t, r, proj, cost = R_new, t_new, r_new, proj_new, cost_new
         lam = max(lam / 10, 1e-12)
         if gain <= min_gain * cost:
             break

@@ -89,7 +89,7 @@ def _project_by_camera(T_cw, X, point, by_camera, K):
 
 def _times_2x2(D: np.ndarray, J: np.ndarray) -> np.ndarray:
     """D @ J for (k, 2, 2) and (k, 2, n), written out (numpy's stacked 2 x 2 products are 2x slower)."""
-    out = np.empty(np.broadcast_shapes(D.shape[:-2], J.shape[:-2]) + J.shape[-2:])
+    out = np.empty(J.shape)
     out[:, 0] = D[:, 0, 0, None] * J[:, 0] + D[:, 0, 1, None] * J[:, 1]
     out[:, 1] = D[:, 1, 0, None] * J[:, 0] + D[:, 1, 1, None] * J[:, 1]
     return out
