@@ -54,9 +54,45 @@ def test_interrupted_write_leaves_previous_file(tmp_path):
         with h5io.atomic_h5(path, {}, "v2", "features") as f:
             f.attrs["marker"] = "new"
             raise RuntimeError("killed")
-    assert not (tmp_path / "f.h5.tmp").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.h5"]  # the temporary file is gone
     with h5io.open_cache(path, "features") as f:
         assert f.attrs["marker"] == "old"
+
+
+def test_two_writers_of_one_output_do_not_clobber_each_other(tmp_path):
+    """Two runs writing the same cache at once (after ``snakemake --unlock``) each write a temporary file of
+    their own: the one that fails removes only its own, the finished file of the other stays."""
+    path = tmp_path / "f.h5"
+    with pytest.raises(RuntimeError):
+        with h5io.atomic_h5(path, {}, "a", "features") as fa:
+            with h5io.atomic_h5(path, {}, "b", "features") as fb:
+                fb.attrs["marker"] = "b"
+                names = {fa.filename, fb.filename}
+            assert len(names) == 2
+            raise RuntimeError("the first run is killed after the second finished")
+    with h5io.open_cache(path, "features") as f:
+        assert f.attrs["marker"] == "b"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.h5"]
+
+
+def test_a_locked_cache_is_reported_as_locked_not_as_corrupt(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "f.h5"
+    with h5io.atomic_h5(path, {}, "a", "features"):
+        pass
+    # another process holds the file open for writing (HDF5's file lock), as a concurrent run would
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"import h5py, time; f = h5py.File({str(path)!r}, 'a'); print('x', flush=True); time.sleep(30)"],
+        stdout=subprocess.PIPE,
+    )
+    try:
+        holder.stdout.readline()
+        with pytest.raises(DataError, match="locked by another process"):
+            h5io.open_cache(path, "features")
+    finally:
+        holder.kill()
 
 
 def test_unfinished_truncated_and_wrong_schema_are_refused(tmp_path):

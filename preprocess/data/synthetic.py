@@ -32,7 +32,9 @@ import numpy as np
 
 from preprocess.data.datasets import write_depth_png
 from preprocess.data.kitti import write_poses_file
-from preprocess.utils.errors import DataError, cli_entry, get_logger
+from preprocess.utils.conf import parse_conf_json
+from preprocess.utils.errors import cli_entry, get_logger
+from preprocess.utils.outputs import check_output_paths
 
 CAMERA_HEIGHT = 1.65  # metres above the ground (ground plane y = +CAMERA_HEIGHT in the road frame)
 BASELINE = 0.54  # metres, KITTI-like stereo baseline
@@ -685,10 +687,8 @@ def main(argv=None):
     p.add_argument("--conf", required=True, help="generator settings as JSON (the manifest's synthetic block)")
     p.add_argument("--preview", type=Path, help="also write this preview PNG of the first frames")
     args = p.parse_args(argv)
-    try:
-        conf = json.loads(args.conf)
-    except json.JSONDecodeError as err:
-        raise DataError("--conf", f"not valid JSON: {err}") from None
+    check_output_paths(args.root, args.preview)
+    conf = parse_conf_json(args.conf)
     generate_sequence(args.root, args.sequence, conf)
     if args.preview:
         write_preview(args.preview, args.root, args.sequence)

@@ -21,7 +21,6 @@ scaled the same way.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -30,8 +29,9 @@ import numpy as np
 from preprocess.data.datasets import read_image, resolve_sequence
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version
-from preprocess.utils.conf import merge_conf
+from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
+from preprocess.utils.outputs import check_output_paths
 
 DEFAULT_CONF = dict(height=128, width=416, snippet_length=h5io.SNIPPET_LENGTH)
 
@@ -182,9 +182,10 @@ def cli(argv=None):
     p.add_argument("--out", type=Path, required=True, help="train_cache.h5 to write")
     p.add_argument("--conf", default="{}", help="settings as JSON: height, width, snippet_length")
     a = p.parse_args(argv)
+    check_output_paths(a.out)
     cv2.setNumThreads(1)
     main(
-        json.loads(a.conf),
+        parse_conf_json(a.conf),
         manifest_path=a.manifest,
         dataset=a.dataset,
         sequence=a.sequence,

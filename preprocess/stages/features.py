@@ -7,7 +7,6 @@ contrast threshold of 0.01; OpenCV's SIFT reaches the 8000 cap on richly texture
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import cv2
@@ -16,8 +15,9 @@ import numpy as np
 from preprocess.data.datasets import read_image, resolve_sequence
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version
-from preprocess.utils.conf import merge_conf
+from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
+from preprocess.utils.outputs import check_output_paths
 
 DEFAULT_CONF = dict(nfeatures=8000, contrast_threshold=0.01, edge_threshold=10.0, n_octave_layers=3, sigma=1.6)
 
@@ -107,9 +107,10 @@ def cli(argv=None):
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads")
     p.add_argument("--stereo", action="store_true", help="extract on the stereo partner's images instead")
     a = p.parse_args(argv)
+    check_output_paths(a.out)
     cv2.setNumThreads(a.threads)
     main(
-        json.loads(a.conf),
+        parse_conf_json(a.conf),
         manifest_path=a.manifest,
         dataset=a.dataset,
         sequence=a.sequence,

@@ -15,7 +15,6 @@ import os
 os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -24,7 +23,9 @@ import torch  # noqa: E402
 from preprocess.geometry import matching  # noqa: E402
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
+from preprocess.utils.conf import parse_conf_json
 from preprocess.utils.errors import cli_entry, get_logger  # noqa: E402
+from preprocess.utils.outputs import check_output_paths
 
 DEFAULT_CONF = matching.PAIR_CONF
 
@@ -91,7 +92,8 @@ def cli(argv=None):
     p.add_argument("--conf", default="{}", help="settings as JSON: snippet_length, matching{...}, ransac{...}")
     p.add_argument("--threads", type=int, default=1, help="torch threads for the descriptor GEMM")
     a = p.parse_args(argv)
-    main(json.loads(a.conf), features_h5=a.features, out_h5=a.out, threads=a.threads)
+    check_output_paths(a.out)
+    main(parse_conf_json(a.conf), features_h5=a.features, out_h5=a.out, threads=a.threads)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,6 @@ matches of a few pairs and the inlier count along the sequence."""
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -11,8 +10,9 @@ import numpy as np
 
 from preprocess.data.datasets import read_image, resolve_sequence
 from preprocess.utils import h5io
-from preprocess.utils.conf import merge_conf
+from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import cli_entry, get_logger, sequence_parser
+from preprocess.utils.outputs import check_output_paths
 
 
 def summary_rows(matches_h5) -> list[dict]:
@@ -124,8 +124,9 @@ def cli(argv=None):
     p.add_argument("--png", type=Path, required=True, help="summary figure to write")
     p.add_argument("--conf", default="{}", help="settings as JSON (keys of DEFAULT_CONF: pairs_to_draw)")
     a = p.parse_args(argv)
+    check_output_paths(a.tsv, a.png)
     main(
-        json.loads(a.conf),
+        parse_conf_json(a.conf),
         manifest_path=a.manifest,
         dataset=a.dataset,
         sequence=a.sequence,

@@ -18,6 +18,7 @@ from preprocess.data.datasets import Sequence, resolve_sequence
 from preprocess.data.image_folder import undistort_sequence
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
+from preprocess.utils.outputs import check_output_paths
 
 
 def check_images(paths, expected_size, what="image") -> None:
@@ -102,6 +103,7 @@ def cli(argv=None):
     p = sequence_parser(__doc__)
     p.add_argument("--out", type=Path, required=True, help="sequence.json to write")
     a = p.parse_args(argv)
+    check_output_paths(a.out)
     cv2.setNumThreads(1)
     main({}, manifest_path=a.manifest, dataset=a.dataset, sequence=a.sequence, out_json=a.out)
 

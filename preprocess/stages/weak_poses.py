@@ -40,8 +40,9 @@ from preprocess.geometry.pnp import solve_pnp  # noqa: E402
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view  # noqa: E402
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
-from preprocess.utils.conf import merge_conf
+from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
+from preprocess.utils.outputs import check_output_paths
 from preprocess.vo import monocular, tracks  # noqa: E402
 
 # inliers (evenly strided) whose cheirality picks the pose of a verified F for the guards: the pose is E's,
@@ -601,9 +602,10 @@ def cli(argv=None):
     p.add_argument("--eval-png", type=Path, help="trajectory figure (top view)")
     p.add_argument("--conf", default="{}", help="settings as JSON (keys of DEFAULT_CONF)")
     a = p.parse_args(argv)
+    check_output_paths(a.out, a.txt, a.eval_json, a.eval_png)
     cv2.setNumThreads(1)
     main(
-        json.loads(a.conf),
+        parse_conf_json(a.conf),
         manifest_path=a.manifest,
         dataset=a.dataset,
         sequence=a.sequence,

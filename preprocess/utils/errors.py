@@ -16,8 +16,22 @@ class DataError(Exception):
         super().__init__(f"{self.path}: {problem}")
 
 
+def os_error_line(err: OSError) -> str:
+    """``FILE: cause`` for an operating-system error (h5py's name the file inside their message)."""
+    import re
+
+    from preprocess.utils.outputs import describe_os_error
+
+    name = err.filename
+    if name is None:
+        m = re.search(r"name = '([^']*)'", str(err))
+        name = m.group(1) if m else "(unknown file)"
+    return f"{name}: {describe_os_error(err)}"
+
+
 def cli_entry(func):
-    """Run ``func`` (a CLI main); a DataError becomes one line on stderr and exit status 2."""
+    """Run ``func`` (a CLI main): a DataError, or an operating-system error (read-only, disk full, locked file),
+    becomes one line on stderr naming the file, and exit status 2."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
@@ -25,6 +39,9 @@ def cli_entry(func):
             return func(*args, **kwargs)
         except DataError as err:
             print(f"error: {err}", file=sys.stderr)
+            sys.exit(2)
+        except OSError as err:
+            print(f"error: {os_error_line(err)}", file=sys.stderr)
             sys.exit(2)
 
     return wrapper

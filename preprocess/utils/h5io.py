@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from preprocess.utils.errors import DataError
+from preprocess.utils.outputs import atomic_output, describe_os_error
 
 SCHEMA_VERSION = 1
 
@@ -57,14 +57,10 @@ def snippet_pairs(frame_ids, snippet_length: int) -> list[tuple[str, str]]:
 
 @contextlib.contextmanager
 def atomic_h5(path, settings: dict, code: str, kind: str):
-    """Open ``path`` + ``.tmp`` for writing; on success mark it complete and rename it to ``path``.
-    On any error the temporary file is removed and an existing ``path`` is left as it was."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    if tmp.exists():
-        tmp.unlink()
-    try:
+    """Open a temporary file beside ``path`` for writing (``outputs.atomic_output``: a name of its own per run);
+    on success mark it complete and rename it to ``path``. On any error the temporary file is removed and an
+    existing ``path`` is left as it was."""
+    with atomic_output(path) as tmp:
         with h5py.File(tmp, "w", libver="latest") as f:
             f.attrs["kind"] = kind
             f.attrs["schema_version"] = SCHEMA_VERSION
@@ -73,11 +69,6 @@ def atomic_h5(path, settings: dict, code: str, kind: str):
             f.attrs["complete"] = False
             yield f
             f.attrs["complete"] = True
-        os.replace(tmp, path)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
 
 
 def open_cache(path, kind: str) -> h5py.File:
@@ -88,6 +79,8 @@ def open_cache(path, kind: str) -> h5py.File:
     try:
         f = h5py.File(path, "r")
     except OSError as err:
+        if "unable to lock file" in str(err):
+            raise DataError(path, describe_os_error(err)) from None
         raise DataError(path, f"not a readable HDF5 file (truncated or corrupt?): {err}") from None
     problem = None
     if f.attrs.get("kind") != kind:
