@@ -17,7 +17,7 @@ include: "workflow/rules/common.smk"
 
 wildcard_constraints:
     dataset="|".join(re.escape(d) for d in DATASETS),
-    sequence="[A-Za-z0-9_.-]+",
+    sequence="[A-Za-z0-9][A-Za-z0-9_.-]*",
     run=f"({VARIANT_NAMES})(@[a-z_]+=[0-9.eE+-]+)*",
 
 

@@ -49,7 +49,7 @@ def workdir(tmp_path_factory):
         "datasets": {
             "tiny": {
                 "format": "synthetic",
-                "root": "data/tiny",
+                "root": "resources/tiny",
                 "sequences": ["00", "01"],
                 "camera": "image_2",
                 "stereo_camera": "image_3",
@@ -89,8 +89,8 @@ def test_all_produces_caches(workdir):
         rows = (d / "matches_summary.tsv").read_text().splitlines()
         assert rows[0].startswith("pair\tputative\tinliers") and len(rows) == 6
         assert (d / "matches_summary.png").stat().st_size > 10000
-    assert (workdir / "data" / "tiny" / "preview.png").is_file()
-    assert not list((workdir / "results").rglob("*.tmp"))
+    assert (workdir / "resources" / "tiny" / "preview.png").is_file()
+    assert not list((workdir / "results").rglob("*.tmp*"))
     for seq in ("00", "01"):
         d = workdir / "results" / "tiny" / seq
         assert len((d / "weak_poses.txt").read_text().splitlines()) == 6
@@ -368,3 +368,42 @@ def test_eigen_split_target_on_a_raw_fixture(workdir, tmp_path_factory):
     (wd / "static.txt").write_text(f"2011_09_26 {train_drive} 0000000004\n")
     code, out = snakemake(wd, "-n", "all", *args)
     assert code == 0 and planned(out).get("build_cache") == 2, out[-2000:]
+
+
+# a space, quotes, a command substitution and non-ASCII letters: each must reach the stages as one argument
+ODD = "dir ü 'q' \"d\" $(touch INJECTED)"
+
+
+def test_odd_characters_in_every_path_reach_no_shell(workdir, tmp_path_factory):
+    """The clone's folder, the manifest's folder and file name, and the dataset root all hold a space, quotes,
+    ``$(...)`` and non-ASCII letters: the stages run to the training cache, and no command ran."""
+    from preprocess.data.synthetic import generate_sequence
+
+    base = tmp_path_factory.mktemp("odd")
+    wd = base / f"clone {ODD}"
+    wd.mkdir()
+    copy_workdir(workdir, wd)
+    root = base / f"data {ODD}" / "odom"
+    generate_sequence(root, "00", dict(seed=3, width=416, height=128, num_frames=4))
+    man = wd / f"manifests {ODD}" / f"m {ODD}.yaml"
+    man.parent.mkdir()
+    entry = dict(format="kitti_odometry", root=str(root), sequences=["00"], camera="image_2", stereo_camera="image_3")
+    man.write_text(yaml.safe_dump({"datasets": {"odd": dict(entry, splits={"train": ["00"]})}}, allow_unicode=True))
+    targets = [f"results/odd/00/{f}" for f in ("train_cache.h5", "matches_summary.tsv", "weak_poses.txt")]
+    code, out = snakemake(wd, "--cores", "2", *targets, "--configfile", "tiny.yaml", "--config", f"manifest={man}")
+    assert code == 0, out[-3000:]
+    assert not list(base.rglob("INJECTED")) and not list(REPO.glob("INJECTED"))
+    with h5io.open_cache(wd / "results" / "odd" / "00" / "train_cache.h5", "train_cache") as f:
+        assert f["images"].shape == (4, 64, 208, 3)
+    assert len((wd / "results" / "odd" / "00" / "weak_poses.txt").read_text().splitlines()) == 4
+
+
+def test_a_rendered_root_outside_the_workflow_folders_is_refused(workdir, tmp_path):
+    """The workflow renders a synthetic root itself: one outside results/, resources/ ... is refused before any
+    job runs, naming the manifest and the key."""
+    man = tmp_path / "m.yaml"
+    entry = yaml.safe_load((workdir / "manifest.yaml").read_text())["datasets"]["tiny"]
+    man.write_text(yaml.safe_dump({"datasets": {"tiny": dict(entry, root=str(tmp_path / "elsewhere"))}}))
+    code, out = snakemake(workdir, "-n", "all", "--configfile", "tiny.yaml", "--config", f"manifest={man}")
+    assert code != 0 and "datasets.tiny.root" in out and "must lie" in out, out[-2000:]
+    assert not (tmp_path / "elsewhere").exists()

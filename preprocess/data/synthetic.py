@@ -33,8 +33,8 @@ import numpy as np
 from preprocess.data.datasets import write_depth_png
 from preprocess.data.kitti import write_poses_file
 from preprocess.utils.conf import parse_conf_json
-from preprocess.utils.errors import cli_entry, get_logger
-from preprocess.utils.outputs import check_output_paths
+from preprocess.utils.errors import DataError, cli_entry, get_logger
+from preprocess.utils.outputs import atomic_output, check_output_paths, remove_quietly, temporary_path
 
 CAMERA_HEIGHT = 1.65  # metres above the ground (ground plane y = +CAMERA_HEIGHT in the road frame)
 BASELINE = 0.54  # metres, KITTI-like stereo baseline
@@ -621,41 +621,46 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
     vig = vignette(W, H, K) if conf.get("vignetting", True) else None
     noise_rng = np.random.default_rng(sequence_seed(int(conf.get("seed", 0)) + 1, sequence))
     seq_dir = out_root / "sequences" / sequence
-    tmp = out_root / "sequences" / f".{sequence}.partial"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    for sub in ("image_2", "image_3", "depth_2"):
-        (tmp / sub).mkdir(parents=True)
-    world_from_road = np.linalg.inv(poses[0])
-    stereo_offset = np.eye(4)
-    stereo_offset[0, 3] = BASELINE
-    for t in tqdm(range(N), desc=f"render {sequence}", disable=None, mininterval=2.0):
-        scene = rects + mover_rects(road, movers, t, speed)
-        left, depth, _ = render(scene, poses[t], K, W, H, conf)
-        right, _, _ = render(scene, poses[t] @ stereo_offset, K, W, H, conf)
-        name = f"{t:06d}.png"
-        for sub, rad in (("image_2", left), ("image_3", right)):
-            img = to_uint8(rad, gains[t], vig, float(conf.get("noise_std", 0.0)), noise_rng)
-            cv2.imwrite(str(tmp / sub / name), img[..., ::-1])
-        write_depth_png(tmp / "depth_2" / name, depth)
-        if t % 20 == 0:
-            log.info("sequence %s: rendered frame %d/%d", sequence, t + 1, N)
-    P0 = np.hstack([K, np.zeros((3, 1))])
-    P1 = np.hstack([K, K @ np.array([[-BASELINE], [0.0], [0.0]])])
-    with open(tmp / "calib.txt", "w") as f:
-        for name, P in (("P0", P0), ("P1", P1), ("P2", P0), ("P3", P1)):
-            f.write(f"{name}: " + " ".join(f"{v:.12e}" for v in P.reshape(-1)) + "\n")
-    np.savetxt(tmp / "times.txt", np.arange(N) * 0.1, fmt="%.6e")
-    (tmp / "generator.json").write_text(
-        json.dumps(dict(conf=conf, sequence=sequence, gains=gains.tolist(), num_moving_objects=len(movers)), indent=1)
-    )
-    (out_root / "poses").mkdir(parents=True, exist_ok=True)
-    pose_tmp = out_root / "poses" / f".{sequence}.txt.partial"
-    write_poses_file(pose_tmp, world_from_road @ poses)
-    if seq_dir.exists():
-        shutil.rmtree(seq_dir)
-    os.replace(tmp, seq_dir)
-    os.replace(pose_tmp, out_root / "poses" / f"{sequence}.txt")
+    tmp = temporary_path(out_root / "sequences" / f".{sequence}")  # a folder of its own per run
+    pose_tmp = temporary_path(out_root / "poses" / f".{sequence}.txt")
+    try:
+        for sub in ("image_2", "image_3", "depth_2"):
+            (tmp / sub).mkdir(parents=True)
+        world_from_road = np.linalg.inv(poses[0])
+        stereo_offset = np.eye(4)
+        stereo_offset[0, 3] = BASELINE
+        for t in tqdm(range(N), desc=f"render {sequence}", disable=None, mininterval=2.0):
+            scene = rects + mover_rects(road, movers, t, speed)
+            left, depth, _ = render(scene, poses[t], K, W, H, conf)
+            right, _, _ = render(scene, poses[t] @ stereo_offset, K, W, H, conf)
+            name = f"{t:06d}.png"
+            for sub, rad in (("image_2", left), ("image_3", right)):
+                img = to_uint8(rad, gains[t], vig, float(conf.get("noise_std", 0.0)), noise_rng)
+                cv2.imwrite(str(tmp / sub / name), img[..., ::-1])
+            write_depth_png(tmp / "depth_2" / name, depth)
+            if t % 20 == 0:
+                log.info("sequence %s: rendered frame %d/%d", sequence, t + 1, N)
+        P0 = np.hstack([K, np.zeros((3, 1))])
+        P1 = np.hstack([K, K @ np.array([[-BASELINE], [0.0], [0.0]])])
+        with open(tmp / "calib.txt", "w") as f:
+            for name, P in (("P0", P0), ("P1", P1), ("P2", P0), ("P3", P1)):
+                f.write(f"{name}: " + " ".join(f"{v:.12e}" for v in P.reshape(-1)) + "\n")
+        np.savetxt(tmp / "times.txt", np.arange(N) * 0.1, fmt="%.6e")
+        (tmp / "generator.json").write_text(
+            json.dumps(
+                dict(conf=conf, sequence=sequence, gains=gains.tolist(), num_moving_objects=len(movers)), indent=1
+            )
+        )
+        (out_root / "poses").mkdir(parents=True, exist_ok=True)
+        write_poses_file(pose_tmp, world_from_road @ poses)
+        if seq_dir.exists():
+            shutil.rmtree(seq_dir)
+        os.replace(tmp, seq_dir)
+        os.replace(pose_tmp, out_root / "poses" / f"{sequence}.txt")
+    except BaseException:
+        remove_quietly(tmp)
+        remove_quietly(pose_tmp)
+        raise
     log.info("sequence %s: %d frames of %dx%d written to %s", sequence, N, W, H, seq_dir)
 
 
@@ -674,9 +679,9 @@ def write_preview(out_png, root, sequence: str, frames=(0, 1, 2)) -> None:
         vis[d == 0] = 0
         rows.append(np.hstack([img, vis]))
     out = np.vstack(rows)
-    tmp = Path(str(out_png) + ".partial.png")
-    cv2.imwrite(str(tmp), out)
-    os.replace(tmp, out_png)
+    with atomic_output(out_png, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), out):
+            raise DataError(out_png, "could not write the preview image")
 
 
 @cli_entry
@@ -684,12 +689,17 @@ def main(argv=None):
     p = argparse.ArgumentParser(description="Render embedded KITTI-like sequences (synthetic format).")
     p.add_argument("--root", type=Path, required=True, help="dataset root to write (KITTI odometry layout)")
     p.add_argument("--sequence", required=True, help="sequence name, e.g. 00")
-    p.add_argument("--conf", required=True, help="generator settings as JSON (the manifest's synthetic block)")
+    p.add_argument("--conf", help="generator settings as JSON (the manifest's synthetic block); needed to render")
     p.add_argument("--preview", type=Path, help="also write this preview PNG of the first frames")
+    p.add_argument("--preview-only", action="store_true", help="only write --preview of a rendered sequence")
     args = p.parse_args(argv)
+    if args.preview_only and not args.preview:
+        p.error("--preview-only needs --preview")
+    if not args.preview_only and args.conf is None:
+        p.error("--conf is required to render a sequence")
     check_output_paths(args.root, args.preview)
-    conf = parse_conf_json(args.conf)
-    generate_sequence(args.root, args.sequence, conf)
+    if not args.preview_only:
+        generate_sequence(args.root, args.sequence, parse_conf_json(args.conf))
     if args.preview:
         write_preview(args.preview, args.root, args.sequence)
 

@@ -1,6 +1,8 @@
 # Shared helpers of the workflow (config and manifest validation, sequence lists, code versions) and the
 # input / parameter functions of the data, geometry, weak-pose and training rules (in that order).
+import hashlib
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -10,10 +12,15 @@ from snakemake.utils import validate
 
 from preprocess.data.manifest import load_manifest
 from preprocess.utils.code_version import code_version as module_code_version
+from preprocess.utils.conf import non_finite_keys
 from preprocess.utils.errors import DataError
+from preprocess.utils.outputs import WRITABLE_FOLDERS, check_output_path
 from train.options import VARIANTS, Options
 
 validate(config, schema="../../preprocess/schemas/config.schema.yaml")  # package data, beside the manifest schema
+_non_finite = non_finite_keys(config)  # the schema's number type lets NaN and infinity through
+if _non_finite:
+    raise WorkflowError(f"config: {', '.join(_non_finite)}: not a finite number")
 
 try:
     MANIFEST = load_manifest(config["manifest"])
@@ -29,6 +36,14 @@ if _unknown:
 DATASETS = config.get("datasets") or list(MANIFEST["datasets"])
 SEQUENCES = [(d, s) for d in DATASETS for s in MANIFEST["datasets"][d]["sequences"]]
 SYNTHETIC = {d: MANIFEST["datasets"][d] for d in DATASETS if MANIFEST["datasets"][d]["format"] == "synthetic"}
+for _name, _ds in SYNTHETIC.items():  # the workflow renders these roots: they must lie in its own folders
+    try:
+        check_output_path(_ds["root"])
+    except DataError:
+        raise WorkflowError(
+            f"{config['manifest']}: datasets.{_name}.root: {_ds['root']} is rendered by the workflow, so it must lie "
+            f"inside {', '.join(f + '/' for f in WRITABLE_FOLDERS)} of {Path.cwd()}"
+        ) from None
 
 
 
@@ -45,7 +60,7 @@ def code_version(*modules):
 def logged(command):
     """Shell command writing stdout and stderr to the rule's log; on failure the log's tail (the error line that
     names the file and the problem) is also printed to the terminal."""
-    return f"({command}) > {{log}} 2>&1 || {{{{ tail -n 5 {{log}} >&2; exit 1; }}}}"
+    return f"({command}) > {{log:q}} 2>&1 || {{{{ tail -n 5 {{log:q}} >&2; exit 1; }}}}"
 
 
 def as_json(obj):
@@ -79,6 +94,38 @@ def sequence_sources(wildcards):
     if ds["format"] == "synthetic":
         return [f"{ds['root']}/sequences/{wildcards.sequence}", f"{ds['root']}/poses/{wildcards.sequence}.txt"]
     return []
+
+
+def _file_stamps(folder, names=None):
+    """(name, bytes, mtime_ns) of the files in ``folder`` (only ``names`` where given); none where it is not there."""
+    try:
+        with os.scandir(folder) as entries:
+            stats = [(e.name, e.stat()) for e in entries if e.is_file() and (names is None or e.name in names)]
+    except OSError:
+        return []
+    return sorted((name, st.st_size, st.st_mtime_ns) for name, st in stats)
+
+
+def input_stamp(wildcards):
+    """A digest of the name, size and modification time of every file the check of a real sequence reads in
+    place (its frames, calibration, poses and times): an edited, added or renamed frame changes it, so the
+    sequence is checked again and every stage after it reruns. Synthetic sequences are inputs of the rule."""
+    ds = MANIFEST["datasets"][wildcards.dataset]
+    root, seq = Path(ds["root"]), wildcards.sequence
+    cameras = [c for c in (ds.get("camera"), ds.get("stereo_camera")) if c]
+    if ds["format"] == "synthetic":
+        return ""
+    if ds["format"] == "kitti_odometry":
+        folders = [(root / "sequences" / seq, None), (root / "poses", {f"{seq}.txt"})]
+        folders += [(root / "sequences" / seq / c, None) for c in cameras]
+    elif ds["format"] == "kitti_raw":
+        date = root / seq[:10]
+        folders = [(date, None), (date / seq / "oxts" / "data", None)]
+        folders += [(date / seq / c / "data", None) for c in cameras] + [(date / seq / c, None) for c in cameras]
+    else:
+        folders = [(root / seq, None)]
+    stamps = [[str(folder), _file_stamps(folder, names)] for folder, names in folders]
+    return hashlib.sha256(json.dumps(stamps).encode()).hexdigest()
 
 
 # ---- geometry (geometry.smk)
@@ -124,7 +171,7 @@ def weak_pose_conf(wildcards):
 
 
 def stereo_features_arg(wildcards, input):
-    return f"--stereo-features {input.stereo}" if "stereo" in input.keys() else ""
+    return ["--stereo-features", input.stereo] if "stereo" in input.keys() else []
 
 
 def static_frames_file(wildcards):
@@ -149,7 +196,7 @@ def train_inputs(wildcards):
 
 
 def val_arg(wildcards, input):
-    return ("--val-caches " + " ".join(input.val)) if input.val else ""
+    return ["--val-caches", *input.val] if input.val else []
 
 
 def test_sequences(dataset):
@@ -188,10 +235,11 @@ def parse_run(run):
 
 
 def option_flag(key, value):
-    """One trainer flag: ``max_steps, 1000`` -> ``--max-steps 1000`` (booleans as true / false)."""
+    """One trainer flag and its value: ``max_steps, 1000`` -> ``["--max-steps", "1000"]`` (booleans as true /
+    false; the rule's shell command quotes each)."""
     if isinstance(value, bool):
         value = str(value).lower()
-    return f"--{key.replace('_', '-')} {value}"
+    return [f"--{key.replace('_', '-')}", str(value)]
 
 
 _OPTION_NAMES = set(Options().to_dict())
@@ -205,7 +253,7 @@ def run_flags(wildcards):
     file), then the run's own ``@key=value`` settings, which win."""
     variant, override = parse_run(wildcards.run)
     options = {**config["train"].get("options", {}), **override}
-    return " ".join([f"--variant {variant}"] + [option_flag(k, v) for k, v in options.items()])
+    return ["--variant", variant] + [word for k, v in options.items() for word in option_flag(k, v)]
 
 
 DEFAULT_SEED = Options().seed  # the seed of a run named without @seed=N
@@ -262,12 +310,12 @@ def report_inputs(runs):
 
 
 def run_dirs(runs):
-    return " ".join(f"results/train/{d}/{r}" for d in DATASETS if trainable(d) for r in runs)
+    return [f"results/train/{d}/{r}" for d in DATASETS if trainable(d) for r in runs]
 
 
 def external_args():
     ext = config.get("report", {}).get("external", {})
-    return ("--external " + " ".join(f"{k}={v}" for k, v in ext.items())) if ext else ""
+    return ["--external", *(f"{k}={v}" for k, v in ext.items())] if ext else []
 
 
 # the two reports: `all`'s (the default variant) and `ablation`'s (every run with every seed)

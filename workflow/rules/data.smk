@@ -22,8 +22,8 @@ rule generate_synthetic:
         runtime=60,
     shell:
         logged(
-            "{params.py} -m preprocess.data.synthetic --root {wildcards.synroot} --sequence {wildcards.sequence}"
-            " --conf '{params.conf}'"
+            "{params.py:q} -m preprocess.data.synthetic --root {wildcards.synroot:q} --sequence {wildcards.sequence:q}"
+            " --conf {params.conf:q}"
         )
 
 
@@ -47,8 +47,8 @@ rule synthetic_preview:
         runtime=5,
     shell:
         logged(
-            "{params.py} -c 'from preprocess.data.synthetic import write_preview; "
-            "write_preview(\"{output}\", \"{wildcards.synroot}\", \"{params.seq}\")'"
+            "{params.py:q} -m preprocess.data.synthetic --root {wildcards.synroot:q} --sequence {params.seq:q}"
+            " --preview {output:q} --preview-only"
         )
 
 
@@ -61,6 +61,7 @@ rule validate_sequence:
         py=PY,
         manifest=MANIFEST_PATH,
         entry=dataset_entry,
+        frames=input_stamp,
         code=code_version("preprocess.stages.validate"),
     log:
         "logs/{dataset}/{sequence}/validate_sequence.log",
@@ -72,6 +73,6 @@ rule validate_sequence:
         runtime=10,
     shell:
         logged(
-            "{params.py} -m preprocess.stages.validate --manifest {params.manifest} --dataset {wildcards.dataset}"
-            " --sequence {wildcards.sequence} --out {output}"
+            "{params.py:q} -m preprocess.stages.validate --manifest {params.manifest:q} --dataset {wildcards.dataset:q}"
+            " --sequence {wildcards.sequence:q} --out {output:q}"
         )

@@ -27,9 +27,9 @@ rule extract_features:
         runtime=120,
     shell:
         logged(
-            "{params.py} -m preprocess.stages.features --manifest {params.manifest} --dataset {wildcards.dataset}"
-            " --sequence {wildcards.sequence} --out {output} --conf '{params.conf}' --threads {threads}"
-            " {params.stereo}"
+            "{params.py:q} -m preprocess.stages.features --manifest {params.manifest:q} --dataset {wildcards.dataset:q}"
+            " --sequence {wildcards.sequence:q} --out {output:q} --conf {params.conf:q} --threads {threads}"
+            " {params.stereo:q}"
         )
 
 
@@ -54,7 +54,7 @@ rule match_pairs:
         runtime=120,
     shell:
         logged(
-            "{params.py} -m preprocess.stages.match_pairs --features {input} --out {output} --conf '{params.conf}'"
+            "{params.py:q} -m preprocess.stages.match_pairs --features {input:q} --out {output:q} --conf {params.conf:q}"
             " --threads {threads}"
         )
 
@@ -81,7 +81,7 @@ rule matches_summary:
         runtime=10,
     shell:
         logged(
-            "{params.py} -m preprocess.stages.summary --manifest {params.manifest} --dataset {wildcards.dataset}"
-            " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches}"
-            " --tsv {output.tsv} --png {output.png} --conf '{params.conf}'"
+            "{params.py:q} -m preprocess.stages.summary --manifest {params.manifest:q} --dataset {wildcards.dataset:q}"
+            " --sequence {wildcards.sequence:q} --features {input.features:q} --matches {input.matches:q}"
+            " --tsv {output.tsv:q} --png {output.png:q} --conf {params.conf:q}"
         )

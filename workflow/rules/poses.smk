@@ -28,10 +28,10 @@ rule weak_poses:
         runtime=60,
     shell:
         logged(
-            "{params.py} -m preprocess.stages.weak_poses --manifest {params.manifest} --dataset {wildcards.dataset}"
-            " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches} {params.stereo}"
-            " --out {output.h5} --txt {output.txt} --eval-json {output.json} --eval-png {output.png}"
-            " --conf '{params.conf}'"
+            "{params.py:q} -m preprocess.stages.weak_poses --manifest {params.manifest:q} --dataset {wildcards.dataset:q}"
+            " --sequence {wildcards.sequence:q} --features {input.features:q} --matches {input.matches:q} {params.stereo:q}"
+            " --out {output.h5:q} --txt {output.txt:q} --eval-json {output.json:q} --eval-png {output.png:q}"
+            " --conf {params.conf:q}"
         )
 
 
@@ -60,8 +60,8 @@ rule build_cache:
         runtime=30,
     shell:
         logged(
-            "{params.py} -m preprocess.stages.build_cache --manifest {params.manifest} --dataset {wildcards.dataset}"
-            " --sequence {wildcards.sequence} --features {input.features} --matches {input.matches}"
-            " --weak-poses {input.weak} --out {output}"
-            " --conf '{params.conf}'"
+            "{params.py:q} -m preprocess.stages.build_cache --manifest {params.manifest:q} --dataset {wildcards.dataset:q}"
+            " --sequence {wildcards.sequence:q} --features {input.features:q} --matches {input.matches:q}"
+            " --weak-poses {input.weak:q} --out {output:q}"
+            " --conf {params.conf:q}"
         )

@@ -14,6 +14,7 @@ rule train:
         py=PY,
         val=val_arg,
         flags=run_flags,
+        out_dir=lambda wildcards: f"results/train/{wildcards.dataset}/{wildcards.run}",
         code=TRAIN_CODE,
     log:
         "logs/train/{dataset}/{run}.log",
@@ -28,9 +29,9 @@ rule train:
         gpu=1 if config["train"]["gpu"] else 0,
     shell:
         logged(
-            "{params.py} -m train.trainer --config {input.setting} {params.flags}"
-            " --train-caches {input.train} {params.val} --threads {threads}"
-            " --out-dir results/train/{wildcards.dataset}/{wildcards.run}"
+            "{params.py:q} -m train.trainer --config {input.setting:q} {params.flags:q}"
+            " --train-caches {input.train:q} {params.val:q} --threads {threads}"
+            " --out-dir {params.out_dir:q}"
         )
 
 
@@ -54,8 +55,8 @@ rule predict:
         runtime=30,
     shell:
         logged(
-            "{params.py} -m train.evaluation.infer --weights {input.weights} --cache {input.cache} --out {output.trained} --threads {threads}"
-            " && {params.py} -m train.evaluation.infer --weights {input.weights} --cache {input.cache} --out {output.untrained}"
+            "{params.py:q} -m train.evaluation.infer --weights {input.weights:q} --cache {input.cache:q} --out {output.trained:q} --threads {threads}"
+            " && {params.py:q} -m train.evaluation.infer --weights {input.weights:q} --cache {input.cache:q} --out {output.untrained:q}"
             " --untrained --threads {threads}"
         )
 
@@ -81,8 +82,8 @@ rule evaluate:
         runtime=10,
     shell:
         logged(
-            "{params.py} -m train.evaluation.evaluate --cache {input.cache} --pred {input.trained} --pred-untrained {input.untrained}"
-            " --out {output} --manifest {params.manifest} --dataset {wildcards.dataset} --sequence {wildcards.sequence}"
+            "{params.py:q} -m train.evaluation.evaluate --cache {input.cache:q} --pred {input.trained:q} --pred-untrained {input.untrained:q}"
+            " --out {output:q} --manifest {params.manifest:q} --dataset {wildcards.dataset:q} --sequence {wildcards.sequence:q}"
         )
 
 
@@ -107,8 +108,8 @@ rule evaluate_split:
         runtime=30,
     shell:
         logged(
-            "{params.py} -m train.evaluation.evaluate_depth_split --weights {input.weights} --manifest {params.manifest}"
-            " --dataset {wildcards.dataset} --out {output} --threads {threads}"
+            "{params.py:q} -m train.evaluation.evaluate_depth_split --weights {input.weights:q} --manifest {params.manifest:q}"
+            " --dataset {wildcards.dataset:q} --out {output:q} --threads {threads}"
         )
 
 
@@ -139,9 +140,9 @@ rule report:
         runtime=10,
     shell:
         logged(
-            "{params.py} -m train.evaluation.report --out {output.md} --runs {params.runs} --caches {input.caches}"
-            " --weak {input.weak} {params.external} --title '{params.title}'"
-            " --default-run {params.default_run} {params.ablation}"
+            "{params.py:q} -m train.evaluation.report --out {output.md:q} --runs {params.runs:q} --caches {input.caches:q}"
+            " --weak {input.weak:q} {params.external:q} --title {params.title:q}"
+            " --default-run {params.default_run:q} {params.ablation:q}"
         )
 
 
