@@ -17,6 +17,8 @@ Both files carry root attributes ``schema_version``, ``code_version``, ``setting
 from __future__ import annotations
 
 import contextlib
+import errno
+import io
 import json
 from pathlib import Path
 
@@ -29,8 +31,40 @@ from preprocess.utils.outputs import atomic_output, describe_os_error
 SCHEMA_VERSION = 1
 
 
-def _frame_order(frame_id: str):
-    return (0, int(frame_id), frame_id) if frame_id.isdigit() else (1, 0, frame_id)
+def frame_order(frame_id: str):
+    """Sort key of frame ids: numeric ids (ASCII digits) in numeric order, then the others in string order. The
+    order of a sequence's frames, of features.h5's groups and of a pair's (lower, higher) frames."""
+    return (0, int(frame_id), frame_id) if frame_id.isascii() and frame_id.isdigit() else (1, 0, frame_id)
+
+
+_frame_order = frame_order
+
+
+def string_array(strings) -> np.ndarray:
+    """``strings`` (any shape of str) as fixed-length UTF-8 bytes that h5py stores as UTF-8 strings (a frame id
+    ``bild ä 0`` as well as ``000042``); read back with ``read_strings``. Fixed length, not h5py's
+    variable-length strings: reading gives a plain bytes array, which numpy saves without pickling."""
+    arr = np.asarray(strings, dtype=object)
+    encoded = np.vectorize(lambda s: str(s).encode("utf-8"), otypes=[object])(arr) if arr.size else arr
+    length = max([1, *(len(b) for b in encoded.ravel())])
+    return np.array(encoded.tolist(), dtype=h5py.string_dtype("utf-8", length)).reshape(arr.shape)
+
+
+def write_strings(f: h5py.File | h5py.Group, name: str, strings) -> h5py.Dataset:
+    """Create dataset ``name`` holding ``strings`` as UTF-8 (``string_array``)."""
+    return f.create_dataset(name, data=string_array(strings))
+
+
+def read_strings(dataset: h5py.Dataset) -> list:
+    """A string dataset as (nested) lists of str: UTF-8 (``write_strings``) or the ASCII bytes older files hold."""
+    raw = dataset[()]
+
+    def decode(v):
+        return v.decode("utf-8") if isinstance(v, bytes) else str(v)
+
+    if isinstance(raw, np.ndarray):
+        return np.vectorize(decode, otypes=[object])(raw).tolist() if raw.size else raw.astype(str).tolist()
+    return decode(raw)
 
 
 def pair_key(i: str, j: str) -> str:
@@ -55,20 +89,84 @@ def snippet_pairs(frame_ids, snippet_length: int) -> list[tuple[str, str]]:
     return [(ids[t], ids[t + d]) for t in range(len(ids)) for d in range(1, reach + 1) if t + d < len(ids)]
 
 
+class _GuardedFile(io.RawIOBase):
+    """An unbuffered file for h5py's ``fileobj`` driver that never reports a write error to HDF5: the first
+    OSError (a full disk, a quota) is kept in ``failed`` and later writes are skipped. HDF5 cannot recover
+    from a failed write (it crashes in its next flush), so the writer checks ``failed`` after closing."""
+
+    def __init__(self, path):
+        super().__init__()
+        self.raw = open(path, "w+b", buffering=0)
+        self.failed: OSError | None = None
+
+    def readable(self):
+        return True
+
+    def writable(self):
+        return True
+
+    def seekable(self):
+        return True
+
+    def seek(self, offset, whence=io.SEEK_SET):
+        return self.raw.seek(offset, whence)
+
+    def tell(self):
+        return self.raw.tell()
+
+    def readinto(self, buffer):
+        return self.raw.readinto(buffer)
+
+    def write(self, data):
+        n = len(memoryview(data).cast("B"))
+        if self.failed is None:
+            try:
+                written = self.raw.write(data)
+                if written == n:
+                    return n
+                self.raw.seek(n - (written or 0), io.SEEK_CUR)
+                raise OSError(errno.ENOSPC, "short write")
+            except OSError as err:
+                self.failed = err
+                return n
+        self.raw.seek(n, io.SEEK_CUR)
+        return n
+
+    def truncate(self, size=None):
+        try:
+            return self.raw.truncate(size)
+        except OSError as err:
+            self.failed = self.failed or err
+            return size
+
+    def close(self):
+        try:
+            self.raw.close()
+        except OSError as err:
+            self.failed = self.failed or err
+        super().close()
+
+
 @contextlib.contextmanager
 def atomic_h5(path, settings: dict, code: str, kind: str):
     """Open a temporary file beside ``path`` for writing (``outputs.atomic_output``: a name of its own per run);
-    on success mark it complete and rename it to ``path``. On any error the temporary file is removed and an
-    existing ``path`` is left as it was."""
+    on success mark it complete and rename it to ``path``. On any error, a full disk included (a DataError
+    naming the file), the temporary file is removed and an existing ``path`` is left as it was."""
     with atomic_output(path) as tmp:
-        with h5py.File(tmp, "w", libver="latest") as f:
-            f.attrs["kind"] = kind
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["code_version"] = code
-            f.attrs["settings"] = json.dumps(settings, sort_keys=True)
-            f.attrs["complete"] = False
-            yield f
-            f.attrs["complete"] = True
+        guarded = _GuardedFile(tmp)
+        try:
+            with h5py.File(guarded, "w", libver="latest") as f:
+                f.attrs["kind"] = kind
+                f.attrs["schema_version"] = SCHEMA_VERSION
+                f.attrs["code_version"] = code
+                f.attrs["settings"] = json.dumps(settings, sort_keys=True)
+                f.attrs["complete"] = False
+                yield f
+                f.attrs["complete"] = True
+        finally:
+            guarded.close()
+        if guarded.failed is not None:
+            raise DataError(path, f"could not be written: {describe_os_error(guarded.failed)}")
 
 
 def open_cache(path, kind: str) -> h5py.File:
