@@ -396,6 +396,16 @@ def test_odd_characters_in_every_path_reach_no_shell(workdir, tmp_path_factory):
     with h5io.open_cache(wd / "results" / "odd" / "00" / "train_cache.h5", "train_cache") as f:
         assert f["images"].shape == (4, 64, 208, 3)
     assert len((wd / "results" / "odd" / "00" / "weak_poses.txt").read_text().splitlines()) == 4
+    config = ("--configfile", "tiny.yaml", "--config", f"manifest={man}")
+    code, out = snakemake(wd, "-n", *targets, *config)
+    assert code == 0 and "Nothing to be done" in out, out[-2000:]
+    # a frame edited in place (the images are read where they are, not workflow inputs): every stage reruns
+    frame = root / "sequences" / "00" / "image_2" / "000002.png"
+    frame.write_bytes(frame.read_bytes())
+    code, out = snakemake(wd, "-n", *targets, *config)
+    jobs = planned(out)
+    assert code == 0 and jobs.get("validate_sequence") == 1 and jobs.get("match_pairs") == 1, out[-2000:]
+    assert jobs.get("build_cache") == 1, out[-2000:]
 
 
 def test_a_rendered_root_outside_the_workflow_folders_is_refused(workdir, tmp_path):

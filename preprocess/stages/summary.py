@@ -3,7 +3,6 @@ matches of a few pairs and the inlier count along the sequence."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,7 @@ from preprocess.data.datasets import read_image, resolve_sequence
 from preprocess.utils import h5io
 from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import cli_entry, get_logger, sequence_parser
-from preprocess.utils.outputs import check_output_paths
+from preprocess.utils.outputs import atomic_output, check_output_paths
 
 
 def summary_rows(matches_h5) -> list[dict]:
@@ -37,15 +36,13 @@ def summary_rows(matches_h5) -> list[dict]:
 
 
 def write_tsv(rows, path) -> None:
-    tmp = Path(str(path) + ".tmp")
-    with open(tmp, "w") as f:
+    with atomic_output(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
         f.write("pair\tputative\tinliers\tinlier_ratio\tmedian_sampson_px\tverified\treason\n")
         for r in rows:
             f.write(
                 f"{r['pair']}\t{r['putative']}\t{r['inliers']}\t{r['inlier_ratio']:.4f}\t"
                 f"{r['median_sampson_px']:.4f}\t{int(r['verified'])}\t{r['reason']}\n"
             )
-    os.replace(tmp, path)
 
 
 def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) -> None:
@@ -89,10 +86,9 @@ def write_png(rows, seq, features_h5, matches_h5, path, pairs_to_draw: int = 3) 
         ax.legend()
         ax.set_title(f"{seq.dataset}/{seq.name}: matches per pair")
     fig.tight_layout()
-    tmp = Path(str(path) + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
+    with atomic_output(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=80)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 DEFAULT_CONF = dict(pairs_to_draw=3)
