@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 import pytest
-from helpers import synthetic_pipeline
+from helpers import REPO, synthetic_pipeline
 
 from preprocess.utils import h5io
 
@@ -114,3 +114,31 @@ def test_a_symlinked_results_folder_leading_out_is_refused(features, tmp_path):
     code, err = match_stage(tmp_path, features[0], "results/x/m.h5")
     assert_one_error_line(code, err, "results/x/m.h5", "outside")
     assert list((tmp_path / "outside").iterdir()) == []
+
+
+@pytest.mark.parametrize("setting", ["ransac: {threshold: .nan}", "weak_poses: {pnp_threshold: .inf}"])
+def test_a_non_finite_config_number_is_refused_before_any_job(tmp_path, setting):
+    """The config schema's ``number`` lets NaN and infinity through; the workflow refuses them by key."""
+    over = tmp_path / "over.yaml"
+    over.write_text(setting + "\n")
+    r = subprocess.run(
+        [sys.executable, "-m", "snakemake", "-n", "all", "--configfile", str(over)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    key = setting.split(":")[0] + "." + setting.split("{")[1].split(":")[0]
+    assert r.returncode != 0 and f"{key}: not a finite number" in r.stdout + r.stderr, (r.stdout + r.stderr)[-2000:]
+
+
+@pytest.mark.parametrize("conf", ['{"ransac": {"threshold": NaN}}', '{"ransac": {"threshold": -Infinity}}', "[1]", "{"])
+def test_a_stage_refuses_a_bad_conf_json(features, tmp_path, conf):
+    r = subprocess.run(
+        [sys.executable, "-m", "preprocess.stages.match_pairs", "--features", str(features[0])]
+        + ["--out", "results/m.h5", "--conf", conf],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert_one_error_line(r.returncode, r.stderr, "--conf")
+    assert not (tmp_path / "results" / "m.h5").exists()
