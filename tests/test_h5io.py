@@ -84,7 +84,11 @@ def test_a_locked_cache_is_reported_as_locked_not_as_corrupt(tmp_path):
         pass
     # another process holds the file open for writing (HDF5's file lock), as a concurrent run would
     holder = subprocess.Popen(
-        [sys.executable, "-c", f"import h5py, time; f = h5py.File({str(path)!r}, 'a'); print('x', flush=True); time.sleep(30)"],
+        [
+            sys.executable,
+            "-c",
+            f"import h5py, time; f = h5py.File({str(path)!r}, 'a'); print('x', flush=True); time.sleep(30)",
+        ],
         stdout=subprocess.PIPE,
     )
     try:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import shutil
+from pathlib import Path
 
 import cv2
 import h5py
@@ -186,7 +187,7 @@ def distort_image(img: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarra
 
 
 @pytest.mark.slow
-def test_undistortion_recovers_the_epipolar_geometry(tmp_path):
+def test_undistortion_recovers_the_epipolar_geometry(tmp_path, monkeypatch):
     """Embedded frames distorted by a known OpenCV model (the coefficients of the manifest example): read back
     with ``distortion``, >= 95 % of the SIFT matches lie within 2 px of the ground-truth epipolar lines; read
     without it, fewer than 95 % do. The sequence alternates the left and right images (L0 R0 L1 R1), so that
@@ -199,6 +200,7 @@ def test_undistortion_recovers_the_epipolar_geometry(tmp_path):
     from preprocess.stages import features, match_pairs, validate
     from preprocess.utils import h5io
 
+    monkeypatch.chdir(tmp_path)  # the undistorted frames go to resources/undistorted/ of the working folder
     conf = dict(seed=3, width=832, height=256, num_frames=2, moving_objects=False, exposure_changes=False)
     synthetic.generate_sequence(tmp_path / "syn", "00", conf)
     syn = tmp_path / "syn" / "sequences" / "00"
@@ -258,3 +260,112 @@ def test_undistortion_recovers_the_epipolar_geometry(tmp_path):
     print("fraction of matches within 2 px of the ground-truth epipolar lines:", fractions)
     assert fractions["undistorted"] >= 0.95, fractions
     assert fractions["raw"] < 0.95, fractions
+
+
+DIST = [-0.2, 0.05, 0.0, 0.0]
+
+
+def tree(root) -> dict:
+    """{relative path: (kind, bytes, mtime_ns)} of everything under ``root``, symlinked folders followed."""
+    import os
+
+    out = {}
+    for folder, dirs, files in os.walk(root, followlinks=True):
+        for name in dirs + files:
+            p = Path(folder) / name
+            st = p.stat()
+            out[str(p.relative_to(root))] = (p.is_dir(), st.st_size, st.st_mtime_ns)
+    st = Path(root).stat()
+    out["."] = (True, st.st_size, st.st_mtime_ns)
+    return out
+
+
+def test_undistorted_frames_go_to_resources_keyed_by_dataset_sequence_and_lens(tmp_path, monkeypatch):
+    """The copies land in resources/undistorted/<dataset>/<sequence>/<hash>/ of the working folder; a rerun
+    writes nothing, a changed source frame is undistorted again, and nothing inside the dataset changes."""
+    import json
+    import os
+
+    from preprocess.data.image_folder import SOURCES_FILE, lens_hash, undistort_sequence
+    from preprocess.stages import validate
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    root = folder(tmp_path, n=3, color=True)
+    before = tree(root)
+    man = manifest(tmp_path, root, distortion=DIST)
+    summary = validate.main({}, man, "cam", "run1", work / "results" / "s.json")
+    _, seq = resolve_sequence(man, "cam", "run1")
+    K = np.array([[300.0, 0, 31.5], [0, 310.0, 15.5], [0, 0, 1]])
+    out = work / "resources" / "undistorted" / "cam" / "run1" / lens_hash(K, DIST, (64, 32))
+    assert summary["undistorted"]["folder"] == str(out)
+    assert [p.parent for p in seq.image_paths] == [out] * 3
+    assert sorted(p.name for p in out.iterdir()) == ["frame_000.png", "frame_001.png", "frame_002.png", SOURCES_FILE]
+    assert tree(root) == before
+    assert [row[0] for row in summary["frames"]] == ["frame_000.png", "frame_001.png", "frame_002.png"]
+    assert undistort_sequence(seq) == 0  # all current
+    src = root / "run1" / "frame_001.png"
+    write_image(src, color=True, seed=9)
+    os.utime(src, ns=(src.stat().st_atime_ns, src.stat().st_mtime_ns + 10**9))
+    _, seq = resolve_sequence(man, "cam", "run1")
+    assert undistort_sequence(seq) == 1
+    record = json.loads((out / SOURCES_FILE).read_text())["frames"]
+    assert record["frame_001.png"] == [src.name, src.stat().st_size, src.stat().st_mtime_ns]
+    assert [p.name for p in out.parent.iterdir()] == [out.name]  # no temporary folder left
+
+
+def test_a_read_only_or_symlinked_dataset_is_never_written_into(tmp_path, monkeypatch):
+    """The dataset folder read-only (0o555) and its sequence folder a symlink to another folder: validate
+    undistorts into resources/ and nothing under either folder is created or modified (the tests run as root,
+    which chmod does not stop, so the listing with its mtimes is compared). A resources/ link into the dataset
+    is refused."""
+    from preprocess.stages import validate
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    real = folder(tmp_path, n=3) / "run1"
+    root = tmp_path / "ro"
+    root.mkdir()
+    (root / "run1").symlink_to(real, target_is_directory=True)
+    before_real, before_root = tree(real), tree(root)
+    root.chmod(0o555)
+    real.chmod(0o555)
+    try:
+        validate.main({}, manifest(tmp_path, root, distortion=DIST), "cam", "run1", work / "results" / "s.json")
+        assert tree(real) == before_real and tree(root) == before_root
+        assert len(list((work / "resources" / "undistorted" / "cam" / "run1").glob("*/frame_000.png"))) == 1
+        # resources/undistorted/cam2 a link into the dataset: the write is refused, the dataset left alone
+        (work / "resources" / "undistorted" / "cam2").symlink_to(real, target_is_directory=True)
+        man = tmp_path / "m2.yaml"
+        entry = yaml.safe_load(manifest(tmp_path, root, distortion=DIST).read_text())["datasets"]["cam"]
+        man.write_text(yaml.safe_dump({"datasets": {"cam2": entry}}))
+        with pytest.raises(DataError, match="output outside"):
+            validate.main({}, man, "cam2", "run1", work / "results" / "s2.json")
+        assert tree(real) == before_real and tree(root) == before_root
+    finally:
+        root.chmod(0o755)
+        real.chmod(0o755)
+
+
+def test_a_failed_undistortion_leaves_no_partial_folder(tmp_path, monkeypatch):
+    """A source frame of another size (or grey among colour frames) fails with the frame named; the folder of
+    the copies written before is kept as it was and no temporary folder is left."""
+    from preprocess.data.image_folder import undistort_sequence
+
+    monkeypatch.chdir(tmp_path)
+    root = folder(tmp_path, n=3, color=True)
+    man = manifest(tmp_path, root, distortion=DIST)
+    _, seq = resolve_sequence(man, "cam", "run1")
+    assert undistort_sequence(seq) == 3
+    out = seq.image_paths[0].parent
+    before = tree(out)
+    write_image(root / "run1" / "frame_002.png", color=False, seed=5)
+    _, seq = resolve_sequence(man, "cam", "run1")
+    with pytest.raises(DataError, match="frame_002.png: image has 1 channels, the sequence's first frame has 3"):
+        undistort_sequence(seq)
+    write_image(root / "run1" / "frame_002.png", w=60, color=True, seed=5)
+    with pytest.raises(DataError, match="frame_002.png: image is 60x32, the sequence's first frame is 64x32"):
+        undistort_sequence(seq)
+    assert tree(out) == before and [p.name for p in out.parent.iterdir()] == [out.name]

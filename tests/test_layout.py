@@ -222,12 +222,12 @@ def test_every_stage_names_an_unknown_dataset_or_sequence(tmp_path, dataset, seq
         ("weak_poses", ["--features", "f", "--matches", "m", "--out", "w.h5", "--txt", "w.txt"]),
         ("summary", ["--features", "f", "--matches", "m", "--tsv", "s.tsv", "--png", "s.png"]),
     ]:
-        extra = [e if e.startswith("--") else str(tmp_path / e) for e in extra]
+        extra = [e if e.startswith("--") else f"results/{e}" for e in extra]  # stages write inside results/
         r = subprocess.run(
             [sys.executable, "-m", f"preprocess.stages.{stage}", *args, *extra],
             capture_output=True,
             text=True,
-            cwd=REPO,
+            cwd=tmp_path,
         )
         assert r.returncode == 2 and f"{man}: {message}" in r.stderr, (stage, r.stderr[-500:])
 

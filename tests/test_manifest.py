@@ -91,3 +91,62 @@ def test_workflow_selects_another_manifest(tmp_path, odometry_root):
     assert r.returncode == 0, r.stderr
     out = r.stdout + r.stderr
     assert "results/mine/00/matches.h5" in out and "generate_synthetic" not in out
+
+
+@pytest.mark.parametrize("name", ["..", ".", "-x", "a/b"])
+def test_dataset_and_sequence_names_that_are_no_folder_name_are_refused(tmp_path, odometry_root, name):
+    """Names become path components (results/NAME/SEQ/, ROOT/SEQ/): "..", ".", a leading "-" or a "/" would
+    lead outside the folders they name."""
+    p = write(tmp_path, {"datasets": {name: odom_entry(str(odometry_root))}})
+    with pytest.raises(DataError) as err:
+        load_manifest(p)
+    msg = str(err.value)
+    assert str(p) in msg and f"datasets: dataset name {name!r} refused" in msg, msg
+    entry = odom_entry(str(odometry_root), sequences=["00", name])
+    p = write(tmp_path, {"datasets": {"k": entry}})
+    with pytest.raises(DataError) as err:
+        load_manifest(p)
+    msg = str(err.value)
+    assert "datasets.k.sequences[1]" in msg and repr(name) in msg and "folder names" in msg, msg
+
+
+def test_names_that_are_folder_names_pass_and_the_schema_uses_one_pattern(tmp_path, odometry_root):
+    from preprocess.data.manifest import NAME_PATTERN, load_schema
+
+    schema = load_schema()
+    assert schema["properties"]["datasets"]["propertyNames"]["pattern"] == NAME_PATTERN
+    assert schema["$defs"]["seqlist"]["items"]["pattern"] == NAME_PATTERN
+    p = write(tmp_path, {"datasets": {"kitti.v2_a-1": odom_entry(str(odometry_root))}})
+    assert list(load_manifest(p)["datasets"]) == ["kitti.v2_a-1"]
+    p = write(tmp_path, "datasets:\n  7:\n    format: kitti_odometry\n")
+    with pytest.raises(DataError, match="dataset name 7 refused"):
+        load_manifest(p)
+
+
+@pytest.mark.parametrize(
+    "key, text, shown",
+    [
+        ("intrinsics.fx", ".nan", "nan"),
+        ("intrinsics.cx", ".inf", "inf"),
+        ("intrinsics.fy", "-.inf", "-inf"),
+        ("distortion[1]", ".NaN", "nan"),
+    ],
+)
+def test_non_finite_numbers_are_refused_with_the_key(tmp_path, key, text, shown):
+    """YAML's .nan and .inf are numbers to the schema (NaN is not <= 0, so even exclusiveMinimum passes it)."""
+    (tmp_path / "data").mkdir()
+    intr = dict(fx="300", fy="300", cx="31.5", cy="15.5")
+    dist = ["0.1", "0.01", "0", "0"]
+    if key.startswith("intrinsics"):
+        intr[key.split(".")[1]] = text
+    else:
+        dist[1] = text
+    p = write(
+        tmp_path,
+        "datasets:\n  x:\n    format: image_folder\n    root: data\n    sequences: [a]\n    splits: {train: [a]}\n"
+        f"    intrinsics: {{{', '.join(f'{k}: {v}' for k, v in intr.items())}}}\n"
+        f"    distortion: [{', '.join(dist)}]\n",
+    )
+    with pytest.raises(DataError) as err:
+        load_manifest(p)
+    assert str(err.value) == f"{p}: invalid manifest: datasets.x.{key}: not a finite number ({shown})"

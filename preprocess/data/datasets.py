@@ -56,18 +56,47 @@ class Sequence:
 
 
 def read_image(path, gray: bool = False) -> np.ndarray:
-    """Read an 8-bit image (grayscale or colour, BGR as OpenCV); a missing or unreadable file raises DataError."""
+    """Read an 8-bit image as stored: (H, W) grayscale or (H, W, 3) colour, BGR as OpenCV; an alpha channel is
+    dropped (BGRA -> BGR; OpenCV reads a grey + alpha PNG as BGRA) and an EXIF orientation is ignored, so that
+    every stage sees the same pixels and size. ``gray``: converted to (H, W). A missing or unreadable file
+    raises DataError."""
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "image file not found")
     if path.stat().st_size == 0:
         raise DataError(path, "image file is empty (0 bytes)")
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_UNCHANGED)
+    flags = cv2.IMREAD_GRAYSCALE | cv2.IMREAD_IGNORE_ORIENTATION if gray else cv2.IMREAD_UNCHANGED
+    img = cv2.imread(str(path), flags)
     if img is None:
         raise DataError(path, "image file is corrupt or not an image OpenCV can decode")
     if img.dtype != np.uint8:
         raise DataError(path, f"expected an 8-bit image, got {img.dtype}")
+    if img.ndim == 3 and img.shape[2] in (1, 2):
+        img = np.ascontiguousarray(img[:, :, 0])
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = np.ascontiguousarray(img[:, :, :3])
+    if img.ndim != 2 and not (img.ndim == 3 and img.shape[2] == 3):
+        raise DataError(path, f"image of shape {img.shape}: expected grey or colour (1 or 3 channels)")
     return img
+
+
+def image_channels(img: np.ndarray) -> int:
+    """1 (grey) or 3 (colour) for an image from ``read_image``."""
+    return 1 if img.ndim == 2 else int(img.shape[2])
+
+
+def check_frame(path, img: np.ndarray, first_size, first_channels: int, what: str = "image") -> None:
+    """A DataError naming ``path`` unless ``img`` has the size (width, height) and channel count of the
+    sequence's first frame: a mixed folder (grey and colour, two sizes) fails here, not in a later stage."""
+    size = (int(img.shape[1]), int(img.shape[0]))
+    if size != tuple(first_size):
+        raise DataError(
+            path, f"{what} is {size[0]}x{size[1]}, the sequence's first frame is {first_size[0]}x{first_size[1]}"
+        )
+    if image_channels(img) != first_channels:
+        raise DataError(
+            path, f"{what} has {image_channels(img)} channels, the sequence's first frame has {first_channels}"
+        )
 
 
 def read_depth_png(path) -> np.ndarray:
@@ -98,8 +127,8 @@ def _list_images(folder: Path) -> list[Path]:
 
 def _check_consecutive(folder: Path, files: list[Path]) -> None:
     stems = [p.stem for p in files]
-    if not all(s.isdigit() for s in stems):
-        bad = next(s for s in stems if not s.isdigit())
+    if not all(s.isascii() and s.isdigit() for s in stems):
+        bad = next(s for s in stems if not (s.isascii() and s.isdigit()))
         raise DataError(folder, f"image name {bad!r} is not a frame number")
     idx = np.array([int(s) for s in stems])
     gaps = np.nonzero(np.diff(idx) != 1)[0]
@@ -138,7 +167,7 @@ def load_odometry_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     if stereo:
         required[f"P{_camera_index(stereo)}"] = 12
     calib = kitti.read_calib_file(seq_dir / "calib.txt", required)
-    K, t_cam = kitti.split_projection(calib[f"P{cam}"])
+    K, t_cam = kitti.split_projection(calib[f"P{cam}"], f"{seq_dir / 'calib.txt'}: P{cam}")
     files_all = _list_images(seq_dir / ds["camera"])
     _check_consecutive(seq_dir / ds["camera"], files_all)
     n = len(files_all)
@@ -152,7 +181,9 @@ def load_odometry_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
         missing = [p for p in spaths if not p.is_file()]
         if missing:
             raise DataError(missing[0], "stereo image missing for this frame")
-        _, t_st = kitti.split_projection(calib[f"P{_camera_index(stereo)}"])
+        _, t_st = kitti.split_projection(
+            calib[f"P{_camera_index(stereo)}"], f"{seq_dir / 'calib.txt'}: P{_camera_index(stereo)}"
+        )
         out.stereo_paths = spaths
         out.baseline = float(t_cam[0] - t_st[0])
         if out.baseline <= 0:
@@ -207,7 +238,7 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
         req[f"P_rect_0{_camera_index(stereo)}"] = 12
     c2c = kitti.read_calib_file(date_dir / "calib_cam_to_cam.txt", req)
     P = c2c[f"P_rect_0{cam}"].reshape(3, 4)
-    K, t_cam = kitti.split_projection(P)
+    K, t_cam = kitti.split_projection(P, f"{date_dir / 'calib_cam_to_cam.txt'}: P_rect_0{cam}")
     img_dir = drive_dir / ds["camera"] / "data"
     files_all = _list_images(img_dir)
     _check_consecutive(img_dir, files_all)
@@ -224,7 +255,8 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
         missing = [p for p in spaths if not p.is_file()]
         if missing:
             raise DataError(missing[0], "stereo image missing for this frame")
-        _, t_st = kitti.split_projection(c2c[f"P_rect_0{_camera_index(stereo)}"])
+        key = f"P_rect_0{_camera_index(stereo)}"
+        _, t_st = kitti.split_projection(c2c[key], f"{date_dir / 'calib_cam_to_cam.txt'}: {key}")
         out.stereo_paths = spaths
         out.baseline = float(t_cam[0] - t_st[0])
     ts = drive_dir / ds["camera"] / "timestamps.txt"
@@ -254,12 +286,7 @@ def load_raw_sequence(ds: dict, dataset: str, drive: str) -> Sequence:
             oxts_files = sorted(oxts_dir.glob("*.txt"))
             if len(oxts_files) != n:
                 raise DataError(oxts_dir, f"{len(oxts_files)} OXTS files for {n} frames")
-            rows = []
-            for p in oxts_files:
-                vals = np.array(p.read_text().split(), dtype=np.float64)
-                if vals.size < 6:
-                    raise DataError(p, "OXTS line has fewer than 6 numbers")
-                rows.append(vals[:6])
+            rows = [kitti.read_oxts_file(p) for p in oxts_files]
             T_w_imu = kitti.oxts_to_imu_poses(np.array(rows))
             T_rect = np.eye(4)
             T_rect[:3, :3] = R_rect
@@ -288,7 +315,7 @@ def parse_static_frames(path) -> dict[str, set[str]]:
     if not path.is_file():
         raise DataError(path, "static-frame list not found")
     out: dict[str, set[str]] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(kitti.read_text_lines(path), 1):
         parts = line.split()
         if not parts:
             continue
@@ -308,7 +335,7 @@ def parse_split_file(path) -> list[tuple[str, str, str]]:
     if not path.is_file():
         raise DataError(path, "split file not found")
     out = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(kitti.read_text_lines(path), 1):
         line = line.strip()
         if not line:
             continue

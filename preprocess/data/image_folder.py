@@ -1,14 +1,19 @@
 """``format: image_folder``: any calibrated monocular video, one folder of images per sequence.
 
-Layout: ``ROOT/SEQ/*.png`` or ``*.jpg`` (frames in file-name order, frame ids = file stems), colour or grayscale;
+Layout: ``ROOT/SEQ/*.png`` or ``*.jpg`` (frame ids = file stems, any UTF-8 name; frames in ``h5io.frame_order``:
+all-digit names numerically, then the others in string order), colour or grayscale (every frame like the first);
 K from the manifest's ``intrinsics`` (pixels of the images as stored); optional ground truth
-``ROOT/SEQ/<poses>``: camera-to-world, one line per image in file order, KITTI (12 numbers) or TUM (8 columns,
+``ROOT/SEQ/<poses>``: camera-to-world, one line per image in frame order, KITTI (12 numbers) or TUM (8 columns,
 ``t tx ty tz qx qy qz qw``; the time stamps become the sequence's).
+
+The dataset folder is only read (a symlinked sequence folder too): nothing is ever written inside ROOT.
 
 With ``distortion`` (OpenCV coefficients), the sequence is the *undistorted* one: its K is OpenCV's optimal new
 camera matrix with no black border (``alpha = 0``, same image size), and its images are the undistorted copies in
-``ROOT/SEQ/undistorted_<hash>/`` (PNG, the hash names K, the coefficients and the size), written once by
-``undistort_sequence`` (the workflow's data stage, ``validate``) and read by every later stage.
+``resources/undistorted/<dataset>/<sequence>/<hash>/`` of the working folder (the workflow's, the repository; PNG,
+the hash names K, the coefficients and the size), written by ``undistort_sequence`` (the workflow's data stage,
+``validate``) and read by every later stage. The folder's ``sources.json`` records each copy's source (file name,
+bytes, mtime_ns): a changed source frame is undistorted again.
 """
 
 from __future__ import annotations
@@ -23,9 +28,22 @@ import cv2
 import numpy as np
 
 from preprocess.data import kitti
-from preprocess.data.datasets import IMAGE_EXTS, Sequence, _frame_range, _image_size, read_image
+from preprocess.data.datasets import (
+    IMAGE_EXTS,
+    Sequence,
+    _frame_range,
+    _image_size,
+    check_frame,
+    image_channels,
+    read_image,
+)
 from preprocess.data.tum import read_tum
 from preprocess.utils.errors import DataError
+from preprocess.utils.outputs import check_output_path, describe_os_error, make_parent, remove_quietly, temporary_path
+
+# where the undistorted frames go, relative to the working folder: resources/undistorted/<dataset>/<sequence>/<hash>
+UNDISTORTED_FOLDER = Path("resources") / "undistorted"
+SOURCES_FILE = "sources.json"
 
 
 def intrinsics_matrix(intr: dict) -> np.ndarray:
@@ -49,11 +67,23 @@ def undistort_image(img: np.ndarray, maps) -> np.ndarray:
 
 
 def _list_frames(folder: Path) -> list[Path]:
+    """The image files of a sequence folder in frame order; a name that cannot be a frame id (not UTF-8, ``.``)
+    or two images of one stem are a DataError."""
+    from preprocess.utils.h5io import frame_order
+
     if not folder.is_dir():
         raise DataError(folder, "sequence folder not found")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS)
+    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTS]
     if not files:
         raise DataError(folder, "no images (.png/.jpg) in the sequence folder")
+    for p in files:
+        try:
+            p.name.encode("utf-8")
+        except UnicodeEncodeError:
+            raise DataError(p, "file name is not valid UTF-8: rename the frame (frame ids are file names)") from None
+        if p.stem == ".":
+            raise DataError(p, "frame id '.' (the file name without extension) cannot name a frame: rename it")
+    files.sort(key=lambda p: (frame_order(p.stem), p.name))
     stems = [p.stem for p in files]
     if len(set(stems)) != len(stems):
         dup = next(s for s in stems if stems.count(s) > 1)
@@ -66,21 +96,28 @@ def read_pose_lines(path: Path, expected: int) -> tuple[np.ndarray, np.ndarray |
     stamps (None for KITTI). The line count must equal the image count."""
     if not path.is_file():
         raise DataError(path, "poses file not found")
-    first = next((ln for ln in path.read_text().splitlines() if ln.strip() and not ln.startswith("#")), "")
+    first = next((ln for ln in kitti.read_text_lines(path) if ln.strip() and not ln.startswith("#")), "")
     cols = len(first.replace(",", " ").split())
     if cols == 12:
         return kitti.read_poses_file(path, expected=expected), None
     if cols == 8:
         stamps, poses = read_tum(path)
         if len(poses) != expected:
-            raise DataError(path, f"{len(poses)} poses for {expected} images: one line per image, in file order")
+            raise DataError(path, f"{len(poses)} poses for {expected} images: one line per image, in frame order")
         return poses, stamps
     raise DataError(path, f"first pose line has {cols} columns: expected 12 (KITTI) or 8 (TUM t tx ty tz qx qy qz qw)")
 
 
-def undistortion_folder(seq_dir: Path, K: np.ndarray, dist, size) -> Path:
+def lens_hash(K: np.ndarray, dist, size) -> str:
+    """10 hex digits naming K (pixels), the distortion coefficients and the image size (width, height)."""
     key = json.dumps(dict(K=np.round(K, 9).tolist(), dist=[float(d) for d in dist], size=list(size)))
-    return seq_dir / f"undistorted_{hashlib.sha256(key.encode()).hexdigest()[:10]}"
+    return hashlib.sha256(key.encode()).hexdigest()[:10]
+
+
+def undistortion_folder(dataset: str, sequence: str, K: np.ndarray, dist, size, base=None) -> Path:
+    """The folder of a sequence's undistorted frames: ``base`` (default the working folder) /
+    ``resources/undistorted/<dataset>/<sequence>/<lens hash>``, absolute; never inside the dataset."""
+    return Path(base or Path.cwd()).absolute() / UNDISTORTED_FOLDER / dataset / sequence / lens_hash(K, dist, size)
 
 
 def load_image_folder_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
@@ -95,7 +132,7 @@ def load_image_folder_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     if ds.get("distortion"):
         dist = np.asarray(ds["distortion"], np.float64)
         newK = undistorted_camera(K, dist, size)
-        folder = undistortion_folder(seq_dir, K, dist, size)
+        folder = undistortion_folder(dataset, seq, K, dist, size)
         out.extra["undistortion"] = dict(source_paths=files, K=K, dist=dist, folder=folder)
         out.K = newK
         out.image_paths = [folder / (p.stem + ".png") for p in files]
@@ -107,36 +144,82 @@ def load_image_folder_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     return out
 
 
+def _source_stamp(path: Path) -> list:
+    """[file name, bytes, mtime_ns] of a source frame (symlinks followed)."""
+    st = path.stat()
+    return [path.name, int(st.st_size), int(st.st_mtime_ns)]
+
+
+def _read_sources(folder: Path) -> dict:
+    """{copy's file name: source stamp} of an undistortion folder; {} where there is none or it is unreadable."""
+    try:
+        record = json.loads((folder / SOURCES_FILE).read_text(encoding="utf-8"))
+        return {str(k): list(v) for k, v in record["frames"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+
+
 def undistort_sequence(seq: Sequence, log=None) -> int:
-    """Write the undistorted images of ``seq`` (when it has a distortion model and they are not there yet) into
-    their folder, atomically (a temporary folder renamed when complete). Returns the number of images written."""
+    """Write the undistorted images of ``seq`` (when it has a distortion model) that are missing or whose source
+    frame changed (name, bytes, mtime_ns) into their folder (``undistortion_folder``), as a whole: a temporary
+    folder beside it (``outputs.temporary_path``) with the still-current copies and the new ones, renamed onto
+    it when complete and removed on any error. Every source must have the first frame's size and channels.
+    Returns the number of images written."""
     from tqdm import tqdm
 
     und = seq.extra.get("undistortion")
     if und is None:
         return 0
     folder: Path = und["folder"]
-    missing = [p for p in seq.image_paths if not p.is_file()]
-    if not missing:
+    record = _read_sources(folder)
+    stamps = {dst.name: _source_stamp(src) for src, dst in zip(und["source_paths"], seq.image_paths)}
+    todo = [
+        (src, dst)
+        for src, dst in zip(und["source_paths"], seq.image_paths)
+        if record.get(dst.name) != stamps[dst.name] or not dst.is_file()
+    ]
+    if not todo:
         return 0
+    check_output_path(folder)  # inside resources/ of the working folder, whatever links lie on the way
     w, h = seq.image_size
+    first_channels = image_channels(read_image(und["source_paths"][0]))
     maps = undistortion_maps(und["K"], und["dist"], seq.K, (w, h))
-    tmp = folder.with_name(folder.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    if folder.is_dir():  # keep the frames already written (another frame range of the same sequence)
-        for p in folder.iterdir():
-            shutil.copy2(p, tmp / p.name)
-    todo = [(s, d) for s, d in zip(und["source_paths"], seq.image_paths) if not d.is_file()]
-    for src, dst in tqdm(todo, desc=f"undistort {seq.name}", disable=None, mininterval=2.0):
-        img = read_image(src)
-        if (img.shape[1], img.shape[0]) != (w, h):
-            raise DataError(src, f"image is {img.shape[1]}x{img.shape[0]}, the sequence's first frame is {w}x{h}")
-        if not cv2.imwrite(str(tmp / dst.name), undistort_image(img, maps)):
-            raise DataError(tmp / dst.name, "could not write the undistorted image")
-    if folder.is_dir():
-        shutil.rmtree(folder)
-    os.replace(tmp, folder)
+    make_parent(folder)
+    tmp, old = temporary_path(folder), None
+    try:
+        tmp.mkdir()
+        written = {d.name for _, d in todo}
+        kept = {}
+        for name, stamp in record.items():  # current copies of other frames (another frame range) stay
+            if name not in written and (folder / name).is_file():
+                try:
+                    os.link(folder / name, tmp / name)
+                except OSError:
+                    shutil.copy2(folder / name, tmp / name)
+                kept[name] = stamp
+        for src, dst in tqdm(todo, desc=f"undistort {seq.name}", disable=None, mininterval=2.0):
+            img = read_image(src)
+            check_frame(src, img, (w, h), first_channels)
+            if not cv2.imwrite(str(tmp / dst.name), undistort_image(img, maps)):
+                raise DataError(folder / dst.name, "could not write the undistorted image")
+            kept[dst.name] = stamps[dst.name]
+        (tmp / SOURCES_FILE).write_text(json.dumps({"frames": dict(sorted(kept.items()))}, indent=1) + "\n")
+        if folder.exists() or folder.is_symlink():
+            old = temporary_path(folder)
+            os.replace(folder, old)
+        os.replace(tmp, folder)
+    except OSError as err:
+        remove_quietly(tmp)
+        if old is not None and not folder.exists():
+            os.replace(old, folder)
+        raise DataError(folder, f"cannot write the undistorted frames: {describe_os_error(err)}") from None
+    except BaseException:
+        remove_quietly(tmp)
+        if old is not None and not folder.exists():
+            os.replace(old, folder)
+        raise
+    if old is not None:
+        remove_quietly(old)
     if log:
         log.info(
             "%s/%s: %d frames undistorted into %s (new K fx %.2f fy %.2f cx %.2f cy %.2f)",

@@ -17,40 +17,58 @@ def read_calib_file(path, required=()) -> dict[str, np.ndarray]:
     """Parse a ``key: numbers`` calibration file into float64 arrays (lines without numbers are kept out).
 
     ``required`` maps a key to its number count, e.g. ``{"P2": 12}``; a missing key or a wrong count
-    raises DataError naming the file and the key.
+    raises DataError naming the file and the key. A line of numbers holding a NaN or an infinity (required or
+    not) is a DataError naming the file and the line.
     """
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "calibration file not found")
     out: dict[str, np.ndarray] = {}
-    with open(path) as f:
-        for lineno, line in enumerate(f, 1):
-            if ":" not in line:
-                if line.strip():
-                    raise DataError(path, f"line {lineno}: expected 'KEY: numbers', got {line.strip()[:40]!r}")
-                continue
-            key, value = line.split(":", 1)
-            key = key.strip()
-            try:
-                out[key] = np.array([float(v) for v in value.split()], dtype=np.float64)
-            except ValueError:
-                out[key] = None  # non-numeric entries (calib_time: ...) are allowed unless required
+    lines: dict[str, int] = {}
+    for lineno, line in enumerate(read_text_lines(path), 1):
+        if ":" not in line:
+            if line.strip():
+                raise DataError(path, f"line {lineno}: expected 'KEY: numbers', got {line.strip()[:40]!r}")
+            continue
+        key, value = line.split(":", 1)
+        key = key.strip()
+        lines[key] = lineno
+        try:
+            out[key] = np.array([float(v) for v in value.split()], dtype=np.float64)
+        except ValueError:
+            out[key] = None  # non-numeric entries (calib_time: ...) are allowed unless required
+            continue
+        if not np.all(np.isfinite(out[key])):
+            raise DataError(path, f"line {lineno}: '{key}:' has non-finite numbers ({_first_non_finite(out[key])})")
     for key, count in dict(required).items():
         if key not in out:
             raise DataError(path, f"missing '{key}:' line")
         if out[key] is None or out[key].size != count:
             n = "non-numeric values" if out[key] is None else f"{out[key].size} numbers"
-            raise DataError(path, f"malformed '{key}:' line: expected {count} numbers, got {n}")
-        if not np.all(np.isfinite(out[key])):
-            raise DataError(path, f"malformed '{key}:' line: non-finite numbers")
+            raise DataError(path, f"line {lines[key]}: malformed '{key}:' line: expected {count} numbers, got {n}")
     return out
 
 
-def split_projection(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def read_text_lines(path: Path) -> list[str]:
+    """The lines of a text file; one that is not text (binary, not UTF-8) is a DataError naming it."""
+    try:
+        return path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as err:
+        raise DataError(path, f"not a text file (byte {err.start} is not UTF-8)") from None
+
+
+def _first_non_finite(values) -> str:
+    return str(next(v for v in np.asarray(values, np.float64).ravel() if not np.isfinite(v)))
+
+
+def split_projection(P: np.ndarray, where="projection matrix") -> tuple[np.ndarray, np.ndarray]:
     """Split a rectified 3x4 projection P = K [I | t] into K (3x3) and t (3,), the offset of this camera from
-    the reference (rectified cam0) frame: x_cam = x_cam0 + t."""
+    the reference (rectified cam0) frame: x_cam = x_cam0 + t. A K that is no camera matrix (singular, focal
+    lengths not positive) is a DataError naming ``where`` (the file and key)."""
     P = np.asarray(P, dtype=np.float64).reshape(3, 4)
     K = P[:, :3].copy()
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and abs(np.linalg.det(K)) > 1e-12):
+        raise DataError(where, f"not a camera projection: K = {np.round(K, 4).tolist()} (needs fx, fy > 0)")
     t = np.linalg.solve(K, P[:, 3])
     return K, t
 
@@ -61,21 +79,21 @@ def read_poses_file(path, expected: int | None = None) -> np.ndarray:
     if not path.is_file():
         raise DataError(path, "pose file not found")
     rows = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                vals = [float(v) for v in line.split()]
-            except ValueError:
-                raise DataError(path, f"line {lineno}: not a list of numbers") from None
-            if len(vals) != 12:
-                raise DataError(path, f"line {lineno}: expected 12 numbers, got {len(vals)}")
-            rows.append(vals)
+    for lineno, line in enumerate(read_text_lines(path), 1):
+        if not line.strip():
+            continue
+        try:
+            vals = [float(v) for v in line.split()]
+        except ValueError:
+            raise DataError(path, f"line {lineno}: not a list of numbers") from None
+        if len(vals) != 12:
+            raise DataError(path, f"line {lineno}: expected 12 numbers, got {len(vals)}")
+        if not np.all(np.isfinite(vals)):
+            raise DataError(
+                path, f"line {lineno}: pose {len(rows) + 1} has non-finite numbers ({_first_non_finite(vals)})"
+            )
+        rows.append(vals)
     arr = np.array(rows, dtype=np.float64).reshape(-1, 3, 4)
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argmax(~np.isfinite(arr).reshape(len(arr), -1).all(1))) + 1
-        raise DataError(path, f"pose {bad} has non-finite numbers")
     if expected is not None and len(arr) != expected:
         raise DataError(path, f"{len(arr)} poses for {expected} frames: the line count must equal the frame count")
     poses = np.tile(np.eye(4), (len(arr), 1, 1))
@@ -92,12 +110,21 @@ def write_poses_file(path, poses: np.ndarray) -> None:
 
 
 def read_times_file(path, expected: int | None = None) -> np.ndarray:
-    """Odometry ``times.txt``: one float (seconds) per line."""
+    """Odometry ``times.txt``: one number (seconds) per line, blank lines skipped; a line that is not one finite
+    number is a DataError naming the file and the line."""
     path = Path(path)
-    try:
-        t = np.loadtxt(path, dtype=np.float64, ndmin=1)
-    except ValueError as err:
-        raise DataError(path, f"not a column of numbers ({err})") from None
+    values = []
+    for lineno, line in enumerate(read_text_lines(path), 1):
+        if not line.strip():
+            continue
+        try:
+            (v,) = (float(x) for x in line.split())
+        except ValueError:
+            raise DataError(path, f"line {lineno}: expected one number (seconds), got {line.strip()[:40]!r}") from None
+        if not np.isfinite(v):
+            raise DataError(path, f"line {lineno}: not a finite number ({v})")
+        values.append(v)
+    t = np.array(values, dtype=np.float64)
     if expected is not None and len(t) != expected:
         raise DataError(path, f"{len(t)} timestamps for {expected} frames")
     return t
@@ -107,19 +134,43 @@ def read_raw_timestamps(path) -> np.ndarray:
     """KITTI raw ``timestamps.txt`` (``2011-09-26 13:02:25.594360375``) -> seconds since the first line."""
     path = Path(path)
     secs = []
-    with open(path) as f:
-        for lineno, line in enumerate(f, 1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                _, clock = line.split(" ")
-                h, m, s = clock.split(":")
-                secs.append(int(h) * 3600 + int(m) * 60 + float(s))
-            except ValueError:
-                raise DataError(path, f"line {lineno}: expected 'YYYY-MM-DD HH:MM:SS.fff', got {line[:40]!r}") from None
+    for lineno, line in enumerate(read_text_lines(path), 1):
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            _, clock = line.split(" ")
+            h, m, s = clock.split(":")
+            value = int(h) * 3600 + int(m) * 60 + float(s)
+            if not np.isfinite(value):
+                raise ValueError
+        except ValueError:
+            raise DataError(path, f"line {lineno}: expected 'YYYY-MM-DD HH:MM:SS.fff', got {line[:40]!r}") from None
+        secs.append(value)
     secs = np.array(secs)
     return secs - secs[0] if len(secs) else secs
+
+
+def read_oxts_file(path) -> np.ndarray:
+    """One KITTI raw OXTS file (``oxts/data/NNNNNNNNNN.txt``: one line of 30 numbers) -> its first 6 numbers
+    (lat, lon in degrees, alt in metres, roll, pitch, yaw in radians), the ones the poses use; a line with
+    fewer or non-numeric values, or a NaN / infinity among these six, is a DataError naming the file and line."""
+    path = Path(path)
+    lines = [(k, ln) for k, ln in enumerate(read_text_lines(path), 1) if ln.strip()]
+    if not lines:
+        raise DataError(path, "OXTS file is empty")
+    lineno, line = lines[0]
+    try:
+        vals = np.array([float(v) for v in line.split()], dtype=np.float64)
+    except ValueError:
+        raise DataError(path, f"line {lineno}: not a list of numbers") from None
+    if vals.size < 6:
+        raise DataError(path, f"line {lineno}: OXTS line has fewer than 6 numbers")
+    if not np.all(np.isfinite(vals[:6])):
+        raise DataError(
+            path, f"line {lineno}: non-finite latitude, longitude, altitude or angle ({_first_non_finite(vals[:6])})"
+        )
+    return vals[:6]
 
 
 def read_velodyne(path) -> np.ndarray:

@@ -8,6 +8,7 @@ not there may name one of the lists shipped in ``preprocess/data/splits/kitti/``
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 
 import jsonschema
@@ -18,6 +19,8 @@ from preprocess.utils.errors import DataError
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "manifest.schema.yaml"
 # split lists shipped with the project (KITTI Eigen split, from SfmLearner-Pytorch, MIT: README.md there)
 SHIPPED_SPLITS = Path(__file__).resolve().parent / "splits" / "kitti"
+# dataset and sequence names (the schema's pattern): path components, so no ".", "..", "/" or leading "-"
+NAME_PATTERN = "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
 
 
 def _key_path(error: jsonschema.ValidationError) -> str:
@@ -27,11 +30,32 @@ def _key_path(error: jsonschema.ValidationError) -> str:
     return "".join(parts) or "(top level)"
 
 
+NAME_RULE = "a letter or digit first, then letters, digits, _ . -"
+
+
 def _describe(error: jsonschema.ValidationError) -> str:
     msg = error.message
+    if "propertyNames" in error.schema_path and _key_path(error) == "datasets":
+        return f"datasets: dataset name {error.instance!r} refused (dataset names are folder names: {NAME_RULE})"
     if error.validator == "type" and isinstance(error.instance, int) and error.validator_value == "string":
         msg += ' (quote sequence names in YAML, e.g. "07")'
+    if error.validator == "pattern" and error.validator_value == NAME_PATTERN:
+        msg += f" (sequence names are folder names: {NAME_RULE})"
     return f"{_key_path(error)}: {msg}"
+
+
+def _non_finite(obj, where: str = ""):
+    """(key path, value) of every NaN or infinite number in ``obj`` (YAML ``.nan``, ``.inf``), which the
+    schema's ``number`` type lets through; the key paths as ``conf.non_finite_keys`` writes them."""
+    if isinstance(obj, float):
+        if not math.isfinite(obj):
+            yield where or "(top level)", obj
+    elif isinstance(obj, dict):
+        for key, v in obj.items():
+            yield from _non_finite(v, f"{where}.{key}" if where else str(key))
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            yield from _non_finite(v, f"{where}[{i}]")
 
 
 def _fill_defaults(instance: dict, schema: dict) -> None:
@@ -52,6 +76,11 @@ def load_schema() -> dict:
 def validate_manifest(data, path="manifest") -> dict:
     """Validate a parsed manifest; return a copy with roots resolved and synthetic defaults filled in."""
     schema = load_schema()
+    bad = list(_non_finite(data))
+    if bad:
+        lines = "; ".join(f"{key}: not a finite number ({value})" for key, value in bad[:5])
+        more = f" (and {len(bad) - 5} more)" if len(bad) > 5 else ""
+        raise DataError(path, f"invalid manifest: {lines}{more}")
     validator = jsonschema.Draft202012Validator(schema)
     errors = sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path)))
     if errors:
@@ -148,7 +177,7 @@ def load_manifest(path) -> dict:
     if not path.is_file():
         raise DataError(path, "manifest file not found")
     try:
-        with open(path) as f:
+        with open(path, "rb") as f:  # bytes: the YAML reader decodes UTF-8 / UTF-16 itself, and names a bad byte
             data = yaml.load(f, Loader=_YAML_LOADER)
     except yaml.YAMLError as err:
         raise DataError(path, f"not valid YAML: {err}".replace("\n", " ")) from None

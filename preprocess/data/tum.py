@@ -41,12 +41,17 @@ def matrix_to_quat(R) -> np.ndarray:
 
 
 def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
-    """TUM file (``t tx ty tz qx qy qz qw`` per line, # comments) -> stamps (N,), poses (N, 4, 4)."""
+    """TUM file (``t tx ty tz qx qy qz qw`` per line, # comments) -> stamps (N,), poses (N, 4, 4). A line that
+    is not 8 finite numbers, or whose quaternion has length 0, is a DataError naming the file and the line."""
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "trajectory file not found")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise DataError(path, f"not a text file (byte {err.start} is not UTF-8)") from None
     stamps, poses = [], []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(text.splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
@@ -57,6 +62,11 @@ def read_tum(path) -> tuple[np.ndarray, np.ndarray]:
             v = np.array(vals, np.float64)
         except ValueError:
             raise DataError(path, f"line {lineno}: not numbers") from None
+        if not np.all(np.isfinite(v)):
+            bad = next(x for x in v if not np.isfinite(x))
+            raise DataError(path, f"line {lineno}: non-finite numbers ({bad})")
+        if np.linalg.norm(v[4:]) < 1e-12:
+            raise DataError(path, f"line {lineno}: quaternion qx qy qz qw has length 0 (not a rotation)")
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = quat_to_matrix(v[4:]), v[1:4]
         stamps.append(v[0])

@@ -11,7 +11,9 @@ properties:
     type: object
     minProperties: 1
     propertyNames:
-      pattern: "^[A-Za-z0-9_.-]+$"
+      type: string
+      pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+      description: dataset names are folder names (results/NAME/) - a letter or digit first, then letters, digits, _ . -
     additionalProperties:
       $ref: "#/$defs/dataset"
 $defs:
@@ -19,7 +21,8 @@ $defs:
     type: array
     items:
       type: string
-      pattern: "^[A-Za-z0-9_.-]+$"
+      pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+      description: sequence names are folder names (ROOT/SEQ/, results/DATASET/SEQ/) - a letter or digit first, then letters, digits, _ . -
   dataset:
     type: object
     required: [format, root, sequences, splits]

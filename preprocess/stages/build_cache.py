@@ -4,7 +4,7 @@ Contents (kind ``train_cache``; all pixel quantities at the training resolution,
 
 - ``images`` (N, H, W, C) uint8, RGB or gray (C = 1), resized with area averaging;
 - ``K`` (3, 3) float64, the intrinsics scaled to the training size;
-- ``frame_ids`` (N,);
+- ``frame_ids`` (N,) UTF-8 strings (``h5io.write_strings``; read with ``h5io.read_strings``);
 - ``snippets`` (S, L) int32 frame indices in temporal order, the target in the middle; a snippet is listed
   only if every (target, source) pair was verified in ``matches.h5``;
 - ``pairs`` (P, 2) int32 frame indices (lower, higher), ``match_offsets`` (P + 1,) int64 and ``matches``
@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from preprocess.data.datasets import read_image, resolve_sequence
+from preprocess.data.datasets import check_frame, image_channels, read_image, resolve_sequence
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version
 from preprocess.utils.conf import merge_conf, parse_conf_json
@@ -89,7 +89,7 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
     index = {fid: k for k, fid in enumerate(seq.frame_ids)}
     code = code_version("preprocess.stages.build_cache")
     with h5io.open_cache(matches_h5, "matches") as fm, h5io.open_cache(weak_h5, "weak_poses") as fw:
-        weak_ids = [x.decode() for x in fw["frame_ids"][()]]
+        weak_ids = h5io.read_strings(fw["frame_ids"])
         if weak_ids != seq.frame_ids:
             raise DataError(weak_h5, "frames differ from the sequence's (stale cache?)")
         with h5io.atomic_h5(out_h5, conf, code, "train_cache") as f:
@@ -101,19 +101,15 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
                 weak_source=fw.attrs["source"],
             )
             first = read_image(seq.image_paths[0])
-            C = 1 if first.ndim == 2 else 3
+            C = image_channels(first)  # every frame must match the first (validate checks it; so does this loop)
             images = f.create_dataset("images", (n, size[1], size[0], C), np.uint8, chunks=(1, size[1], size[0], C))
             for k, p in enumerate(tqdm(seq.image_paths, desc=f"cache {sequence}", disable=None, mininterval=2.0)):
                 img = read_image(p)
-                if img.shape[:2] != first.shape[:2]:
-                    raise DataError(
-                        p,
-                        f"image is {img.shape[1]}x{img.shape[0]}, the first frame is {first.shape[1]}x{first.shape[0]}",
-                    )
+                check_frame(p, img, (first.shape[1], first.shape[0]), C)
                 small = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
                 images[k] = small[..., None] if C == 1 else small[..., ::-1]  # BGR -> RGB
             f.create_dataset("K", data=S @ seq.K)
-            f.create_dataset("frame_ids", data=np.array(seq.frame_ids, dtype="S"))
+            h5io.write_strings(f, "frame_ids", seq.frame_ids)
             pairs, offsets, rows, verified, keypoints = [], [0], [], {}, {}
             with h5io.open_cache(features_h5, "features") as ff:
                 for lo, hi in h5io.pair_keys(fm):

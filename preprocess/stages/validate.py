@@ -1,14 +1,15 @@
 """Check one sequence of the manifest end to end and write its summary ``sequence.json``.
 
-Every image must decode and have the size of the first; ground-truth poses must be finite and one per
-frame; the stereo partner (if any) must exist for every frame. The summary is deterministic (no times),
-so rewriting it with unchanged data does not make Snakemake rerun downstream stages.
+Every image must decode and have the size and channel count (grey 1, colour 3) of the first; ground-truth
+poses must be finite and one per frame; the stereo partner (if any) must exist for every frame. The summary
+records each input frame's file name, size (bytes) and modification time (``frames``, ``stereo_frames``:
+``[name, bytes, mtime_ns]`` rows, the source frames of an undistorted sequence), so it changes exactly when a
+frame does; it holds no times of its own, so rewriting it with unchanged data gives the same file.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import cv2
@@ -18,20 +19,42 @@ from preprocess.data.datasets import Sequence, resolve_sequence
 from preprocess.data.image_folder import undistort_sequence
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
-from preprocess.utils.outputs import check_output_paths
+from preprocess.utils.outputs import check_output_paths, write_text_atomic
 
 
-def check_images(paths, expected_size, what="image") -> None:
-    """Decode every image header; raise DataError naming the first unreadable or differently sized file."""
-    from preprocess.data.datasets import read_image
+def check_images(paths, expected_size, what="image", channels: int | None = None) -> int:
+    """Decode every image; raise DataError naming the first unreadable file, or the first whose size (width,
+    height) or channel count differs from ``expected_size`` and ``channels`` (default: the first image's).
+    Returns the channel count (1 grey, 3 colour)."""
+    from preprocess.data.datasets import check_frame, image_channels, read_image
 
     for p in paths:
         img = read_image(p)
-        size = (img.shape[1], img.shape[0])
-        if size != tuple(expected_size):
-            raise DataError(
-                p, f"{what} is {size[0]}x{size[1]}, the sequence's first frame is {expected_size[0]}x{expected_size[1]}"
-            )
+        if channels is None:
+            channels = image_channels(img)
+        check_frame(p, img, expected_size, channels, what)
+    return channels
+
+
+def frame_stamps(paths) -> list[list]:
+    """[file name, bytes, mtime_ns] of each frame (symlinks followed): what makes the data stage rerun."""
+    out = []
+    for p in paths:
+        st = Path(p).stat()
+        out.append([Path(p).name, int(st.st_size), int(st.st_mtime_ns)])
+    return out
+
+
+def summary_text(summary: dict) -> str:
+    """``sequence.json``'s text: one key per line, the frame lists one frame per line."""
+    lines = []
+    for key, value in summary.items():
+        if isinstance(value, list) and value and all(isinstance(v, list) for v in value) and key.endswith("frames"):
+            rows = ",\n".join(f"  {json.dumps(v)}" for v in value)
+            lines.append(f" {json.dumps(key)}: [\n{rows}\n ]")
+        else:
+            lines.append(f" {json.dumps(key)}: {json.dumps(value)}")
+    return "{\n" + ",\n".join(lines) + "\n}\n"
 
 
 def sequence_summary(seq: Sequence) -> dict:
@@ -63,7 +86,7 @@ def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
     merge_conf(DEFAULT_CONF, conf, "validate")
     _, seq = resolve_sequence(manifest_path, dataset, sequence)
     undistort_sequence(seq, log)  # image_folder with lens distortion: every later stage reads these copies
-    check_images(seq.image_paths, seq.image_size)
+    channels = check_images(seq.image_paths, seq.image_size)
     if seq.stereo_paths is not None:
         check_images(seq.stereo_paths, seq.image_size, "stereo image")
     if seq.depth_loader is not None:
@@ -74,17 +97,18 @@ def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
                 f"ground-truth depth of frame {seq.frame_ids[0]} is {d.shape[1]}x{d.shape[0]}, images are {seq.image_size[0]}x{seq.image_size[1]}",
             )
     summary = sequence_summary(seq)
+    summary["channels"] = channels
     if "undistortion" in seq.extra:  # K above is the undistorted images' K
         summary["undistorted"] = dict(
             folder=str(seq.extra["undistortion"]["folder"]),
             K_distorted=np.round(seq.extra["undistortion"]["K"], 6).tolist(),
             distortion=[float(d) for d in seq.extra["undistortion"]["dist"]],
         )
-    out_json = Path(out_json)
-    out_json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_json.with_name(out_json.name + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=1) + "\n")
-    os.replace(tmp, out_json)
+    sources = seq.extra["undistortion"]["source_paths"] if "undistortion" in seq.extra else seq.image_paths
+    summary["frames"] = frame_stamps(sources)
+    if seq.stereo_paths is not None:
+        summary["stereo_frames"] = frame_stamps(seq.stereo_paths)
+    write_text_atomic(out_json, summary_text(summary))
     log.info(
         "%s/%s: %d frames %dx%d, stereo %s, gt poses %s, gt depth %s",
         dataset,

@@ -42,7 +42,7 @@ from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
-from preprocess.utils.outputs import check_output_paths
+from preprocess.utils.outputs import atomic_output, check_output_paths, write_text_atomic
 from preprocess.vo import monocular, tracks  # noqa: E402
 
 # inliers (evenly strided) whose cheirality picks the pose of a verified F for the guards: the pose is E's,
@@ -501,10 +501,9 @@ def plot_trajectory(result: dict, seq: Sequence, path, title: str) -> None:
     ax.legend()
     ax.set_title(title)
     fig.tight_layout()
-    tmp = Path(str(path) + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_output(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, out_txt) -> None:
@@ -512,20 +511,17 @@ def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, 
     with h5io.atomic_h5(out_h5, conf, code, "weak_poses") as f:
         f.attrs["source"] = source
         f.attrs["counts"] = json.dumps(result["counts"])
-        f.create_dataset("frame_ids", data=np.array(seq.frame_ids, dtype="S"))
+        h5io.write_strings(f, "frame_ids", seq.frame_ids)  # UTF-8: read with h5io.read_strings
         f.create_dataset("absolute", data=result["absolute"])
         f.create_dataset("relative", data=result["relative"])
-        f.create_dataset(
-            "pairs", data=np.array([[a, b] for a, b in zip(seq.frame_ids[:-1], seq.frame_ids[1:])], dtype="S")
-        )
+        h5io.write_strings(f, "pairs", [[a, b] for a, b in zip(seq.frame_ids[:-1], seq.frame_ids[1:])])
         f.create_dataset("valid", data=result["valid"])
         f.create_dataset("num_points", data=result["points"])
         f.create_dataset("num_inliers", data=result["inliers"])
-        f.create_dataset("method", data=np.array(result["method"], dtype="S"))
-        f.create_dataset("reason", data=np.array(result["reason"], dtype="S"))
-    tmp = Path(str(out_txt) + ".tmp")
-    write_poses_file(tmp, result["absolute"])
-    os.replace(tmp, out_txt)
+        h5io.write_strings(f, "method", result["method"])
+        h5io.write_strings(f, "reason", result["reason"])
+    with atomic_output(out_txt) as tmp:
+        write_poses_file(tmp, result["absolute"])
 
 
 def main(
@@ -568,14 +564,8 @@ def main(
     write_outputs(result, seq, source, conf, out_h5, out_txt)
     ev = evaluate(result, seq)
     if eval_json:
-        tmp = Path(str(eval_json) + ".tmp")
-        tmp.write_text(
-            json.dumps(
-                dict(source=source, dataset=dataset, sequence=sequence, **(ev or {"ground_truth": False})), indent=1
-            )
-            + "\n"
-        )
-        os.replace(tmp, eval_json)
+        summary = dict(source=source, dataset=dataset, sequence=sequence, **(ev or {"ground_truth": False}))
+        write_text_atomic(eval_json, json.dumps(summary, indent=1) + "\n")
     if eval_png:
         title = f"{dataset}/{sequence}: weak poses ({source})"
         if ev and ev["ate_sim3"]:

@@ -37,9 +37,6 @@ def frame_order(frame_id: str):
     return (0, int(frame_id), frame_id) if frame_id.isascii() and frame_id.isdigit() else (1, 0, frame_id)
 
 
-_frame_order = frame_order
-
-
 def string_array(strings) -> np.ndarray:
     """``strings`` (any shape of str) as fixed-length UTF-8 bytes that h5py stores as UTF-8 strings (a frame id
     ``bild ä 0`` as well as ``000042``); read back with ``read_strings``. Fixed length, not h5py's
@@ -72,7 +69,7 @@ def pair_key(i: str, j: str) -> str:
     i, j = str(i), str(j)
     if i == j:
         raise ValueError(f"a pair needs two different frames, got {i!r} twice")
-    lo, hi = sorted((i, j), key=_frame_order)
+    lo, hi = sorted((i, j), key=frame_order)
     return f"{lo}/{hi}"
 
 
@@ -244,7 +241,7 @@ def read_frame_features(f: h5py.File, frame_id: str, fields=FEATURE_FIELDS, imag
 
 
 def frame_ids(f: h5py.File) -> list[str]:
-    return sorted(f.keys(), key=_frame_order)
+    return sorted(f.keys(), key=frame_order)
 
 
 # ------------------------------------------------------------------------------------------------- matches
@@ -297,4 +294,4 @@ def pair_keys(f: h5py.File) -> list[tuple[str, str]]:
     for lo in f.keys():
         for hi in f[lo].keys():
             out.append((lo, hi))
-    return sorted(out, key=lambda p: (_frame_order(p[0]), _frame_order(p[1])))
+    return sorted(out, key=lambda p: (frame_order(p[0]), frame_order(p[1])))
