@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from helpers import REPO, small_opts, synthetic_pipeline
+from helpers import REPO, small_opts, synthetic_pipeline, write_image
 
 from preprocess.data.kitti import read_poses_file
 from train.evaluation.evaluate import chain_snippets
@@ -40,7 +40,7 @@ def run(module, *args):
 
 
 def test_weights_record_the_training_size(trained):
-    assert tuple(torch.load(trained[0], weights_only=False)["image_size"]) == (208, 64)
+    assert tuple(torch.load(trained[0], weights_only=True)["image_size"]) == (208, 64)
 
 
 def test_predict_depth_writes_kitti_png_npy_and_picture_at_the_image_size(trained, tmp_path):
@@ -90,3 +90,53 @@ def test_predict_poses_names_bad_input(trained, tmp_path, args, message):
     assert r.returncode != 0 and message in r.stderr, r.stderr[-1000:]
     r = run("predict_depth", tmp_path / "nope.pt", frames, "--out", tmp_path / "d")
     assert r.returncode == 2 and "weights file not found" in r.stderr
+
+
+def predict_depth_cli(argv, capsys) -> tuple[int, str]:
+    """``predict_depth`` in this process: its exit status and stderr."""
+    from train.evaluation import predict_depth
+
+    capsys.readouterr()
+    try:
+        predict_depth.main([str(a) for a in argv] + ["--device", "cpu"])
+        code = 0
+    except SystemExit as e:
+        code = e.code
+    return code, capsys.readouterr().err
+
+
+def test_predict_depth_refuses_an_image_smaller_than_the_training_size(trained, tmp_path, capsys):
+    weights = trained[0]
+    img = tmp_path / "in" / "small.png"
+    write_image(img, w=200, h=64, color=True)  # 8 px narrower than the training size 208 x 64
+    code, err = predict_depth_cli([weights, img, "--out", tmp_path / "d"], capsys)
+    expect = f"error: {img}: 200x64, smaller than the training size 208x64; pass --allow-upscale to resize it up\n"
+    assert code == 2 and err == expect, err
+    assert not (tmp_path / "d").exists()
+    code, err = predict_depth_cli([weights, img, "--out", tmp_path / "d", "--allow-upscale"], capsys)
+    assert code == 0 and "warning" not in err, err  # 200 / 64 is 4 % off 208 / 64: no warning
+    assert np.load(tmp_path / "d" / "small.npy").shape == (64, 200)
+
+
+def test_predict_depth_warns_once_per_image_size_of_another_aspect_ratio(trained, tmp_path, capsys):
+    weights = trained[0]
+    folder = tmp_path / "in"
+    write_image(folder / "a.png", w=416, h=256, seed=1)  # aspect 1.6, the training size's 3.25
+    write_image(folder / "b.png", w=416, h=256, seed=2)
+    write_image(folder / "c.png", w=416, h=128, seed=3)  # the training aspect ratio
+    code, err = predict_depth_cli([weights, folder, "--out", tmp_path / "d"], capsys)
+    warnings = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert code == 0 and len(warnings) == 1, err
+    assert warnings[0].startswith(
+        f"warning: {folder / 'a.png'}: aspect ratio of 416x256 differs from the training size 208x64"
+    )
+    for name, shape in (("a", (256, 416)), ("b", (256, 416)), ("c", (128, 416))):
+        assert np.load(tmp_path / "d" / f"{name}.npy").shape == shape
+    assert not [p for p in (tmp_path / "d").iterdir() if ".tmp" in p.name]
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_line(trained, tmp_path, capsys):
+    weights, frames, _ = trained
+    (tmp_path / "file").write_text("")
+    code, err = predict_depth_cli([weights, frames, "--out", tmp_path / "file" / "d"], capsys)
+    assert code == 2 and err.count("\n") == 1 and f"{tmp_path / 'file' / 'd'}: cannot create the output folder" in err

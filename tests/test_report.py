@@ -80,10 +80,13 @@ def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
 
 
 def write_run(run_dir: Path, variant: str, seed: int, trained: dict, untrained: dict, pose=True) -> None:
-    """weights.pt with the keys ``report.run_info`` reads, the test sequence's evaluation and predictions."""
+    """weights.pt with the keys ``report.run_info`` reads (empty networks), the test sequence's evaluation and
+    predictions."""
     run_dir.mkdir(parents=True)
     torch.save(
         dict(
+            encoder={},
+            decoder={},
             options=dict(variant=variant, seed=seed, num_layers=18, max_steps=5),
             pose={} if pose else None,
             steps=5,

@@ -115,7 +115,7 @@ def fixed_batch_loss(weights_or_none, opts, batch):
     torch.manual_seed(opts.seed)
     model = DepthPoseModel(opts)
     if weights_or_none is not None:
-        w = torch.load(weights_or_none, weights_only=False)
+        w = torch.load(weights_or_none, weights_only=True)
         model.encoder.load_state_dict(w["encoder"])
         model.decoder.load_state_dict(w["decoder"])
         if w["pose"] is not None:
@@ -146,8 +146,8 @@ def test_resume_gives_the_same_weights(small_cache, tmp_path):
     (tmp_path / "part" / "weights.pt").unlink()
     resumed = small_opts(small_cache, tmp_path / "part", max_steps=6)
     train(resumed, log=lambda m: None)
-    a = torch.load(tmp_path / "full" / "weights.pt", weights_only=False)
-    b = torch.load(tmp_path / "part" / "weights.pt", weights_only=False)
+    a = torch.load(tmp_path / "full" / "weights.pt", weights_only=True)
+    b = torch.load(tmp_path / "part" / "weights.pt", weights_only=True)
     for part in ("encoder", "decoder", "pose"):
         assert set(a[part]) == set(b[part]) and a[part]
         for k in a[part]:
@@ -169,7 +169,7 @@ def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch)
     opts = small_opts(small_cache, tmp_path, max_steps=4, checkpoint_every=1)
     with pytest.raises(TrainingError, match="between steps 2 and 3 is not finite.*last good checkpoint"):
         train(opts, log=lambda m: None)
-    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    ck = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     assert ck["step"] == 2 and all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
 
 
@@ -273,8 +273,8 @@ def test_two_processes_match_one_process_with_the_doubled_batch(small_cache, tmp
         cwd=Path(__file__).parent.parent,
     )
     assert two.returncode == 0, two.stderr[-3000:]
-    a = torch.load(tmp_path / "one" / "weights.pt", weights_only=False)
-    b = torch.load(tmp_path / "two" / "weights.pt", weights_only=False)
+    a = torch.load(tmp_path / "one" / "weights.pt", weights_only=True)
+    b = torch.load(tmp_path / "two" / "weights.pt", weights_only=True)
     assert b["processes"] == 2
     torch.manual_seed(0)
     init = DepthPoseModel(Options.from_dict(a["options"]))
@@ -464,7 +464,7 @@ def test_checkpoint_of_other_training_code_is_set_aside(small_cache, tmp_path, m
     train(small_opts(small_cache, tmp_path, max_steps=2, checkpoint_every=1), log=said.append)
     assert any("training code" in m and "from scratch" in m for m in said), said
     assert (tmp_path / "checkpoint.pt.stale").exists()
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["code"] == "edited"
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["code"] == "edited"
 
 
 def test_paper_setting_parses_to_the_defaults_and_trains_two_steps(small_cache, tmp_path):
@@ -509,5 +509,135 @@ def test_paper_setting_parses_to_the_defaults_and_trains_two_steps(small_cache, 
         ]
     )
     res = train(opts, log=lambda m: None)
-    w = torch.load(tmp_path / "weights.pt", weights_only=False)
+    w = torch.load(tmp_path / "weights.pt", weights_only=True)
     assert res["step"] == 2 and w["options"]["num_layers"] == 50 and np.isfinite(res["last"]["total"])
+
+
+def call_cli(module: str, argv, capsys) -> tuple[int, str]:
+    """Run a CLI's entry point in this process: its exit status and its stderr."""
+    import importlib
+
+    mod = importlib.import_module(module)
+    entry = mod.cli if module.endswith("evaluate_depth_split") else mod.main
+    capsys.readouterr()
+    try:
+        entry([str(a) for a in argv])
+        code = 0
+    except SystemExit as e:
+        code = e.code
+    return code, capsys.readouterr().err
+
+
+def cli_modules() -> list[tuple[str, str]]:
+    """(module, entry function) of every module under train/ that runs as ``python -m``."""
+    import re
+
+    out = []
+    for p in sorted((REPO / "train").rglob("*.py")):
+        m = re.search(r'^if __name__ == "__main__":\n\s+(\w+)\(\)', p.read_text(), re.M)
+        if m:
+            out.append((".".join(p.relative_to(REPO).with_suffix("").parts), m.group(1)))
+    return out
+
+
+CLI_MODULES = cli_modules()
+
+
+def test_every_cli_module_is_found():
+    names = {m for m, _ in CLI_MODULES}
+    assert {"train.trainer", "train.evaluation.infer", "train.evaluation.report"} <= names and len(names) >= 8
+
+
+@pytest.mark.parametrize("module, entry", CLI_MODULES)
+def test_help_of_every_cli_exits_0(module, entry, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as e:
+        getattr(importlib.import_module(module), entry)(["--help"])
+    assert e.value.code == 0 and "usage:" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "module, argv, flag",
+    [
+        (
+            "train.evaluation.predict_poses",
+            ["w.pt", "f", "--out", "t.txt", "--intrinsics", "nan,700,200,60"],
+            "--intrinsics",
+        ),
+        (
+            "train.evaluation.predict_poses",
+            ["w.pt", "f", "--out", "t.txt", "--intrinsics", "700,700,inf,60"],
+            "--intrinsics",
+        ),
+        ("train.evaluation.predict_poses", ["w.pt", "f", "--out", "t.txt", "--distortion=0.1,inf,0,0"], "--distortion"),
+        ("train.evaluation.predict_poses", ["w.pt", "f", "--out", "t.txt", "--fps", "inf"], "--fps"),
+        ("train.evaluation.predict_depth", ["w.pt", "f", "--out", "d", "--size", "200xnan"], "--size"),
+        ("train.evaluation.evaluate", ["--cache", "c", "--pred", "p", "--out", "o", "--cap", "nan"], "--cap"),
+        ("train.evaluation.evaluate_trajectory", ["gt", "pred", "--max-diff", "-inf"], "--max-diff"),
+        ("train.trainer", ["--learning-rate", "nan"], "--learning-rate"),
+        ("train.trainer", ["--w-geo", "inf"], "--w-geo"),
+        ("train.trainer", ["--mask-percentile", "NaN"], "--mask-percentile"),
+        ("train.trainer", ["--augment", "maybe"], "--augment"),
+    ],
+)
+def test_clis_refuse_non_finite_numbers_naming_the_flag(tmp_path, capsys, module, argv, flag):
+    code, err = call_cli(module, [tmp_path / a if a in ("w.pt", "f", "t.txt", "d", "o") else a for a in argv], capsys)
+    assert code == 2 and f"argument {flag}:" in err and "Traceback" not in err, err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("learning_rate: .nan\n", "learning_rate: nan is not a finite number"),
+        ("w_smooth: -.inf\n", "w_smooth: -inf is not a finite number"),
+        ("w_geo: lots\n", "w_geo: 'lots' is not a number"),
+        ("max_steps: 1.5\n", "max_steps: 1.5 is not an integer"),
+        ("flip: 1\n", "flip: 1 is not true or false"),
+        ("variant: best\n", "variant: 'best' is not one of ['baseline_nomask',"),
+        ("learnig_rate: 0.1\n", "unknown training options ['learnig_rate']"),
+        ("[1, 2]\n", "not a mapping of training options"),
+        ("a: [\n", "not valid YAML"),
+    ],
+)
+def test_a_bad_setting_file_is_one_line_naming_the_file_and_key(tmp_path, capsys, text, message):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(text)
+    code, err = call_cli("train.trainer", ["--config", cfg, "--train-caches", tmp_path / "x.h5"], capsys)
+    assert code == 2 and err.count("\n") == 1 and err.startswith(f"error: {cfg}: {message}"), err
+
+
+def test_setting_values_checked_after_merging_are_one_line(tmp_path, capsys):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("mask_percentile: 2.0\nlearning_rate: 1e-4\n")  # YAML 1.1 reads 1e-4 as a string
+    code, err = call_cli("train.trainer", ["--config", cfg, "--train-caches", tmp_path / "x.h5"], capsys)
+    assert code == 2 and err == "error: training options: mask_percentile must be in (0, 1]\n", err
+    cfg.write_text("learning_rate: 1e-4\ninit_depth: 10\n")
+    o = parse_options(["--config", str(cfg)])
+    assert o.learning_rate == 1e-4 and isinstance(o.init_depth, float)
+    with pytest.raises(ValueError, match="learning_rate must be a finite number"):
+        Options.from_dict(dict(Options().to_dict(), learning_rate=float("inf")))
+
+
+@pytest.mark.parametrize(
+    "module, argv, message",
+    [
+        ("train.trainer", ["--max-steps", "2"], "error: --train-caches: missing"),
+        ("train.trainer", ["--config", "{tmp}/none.yaml"], "error: {tmp}/none.yaml: no such file or folder"),
+        (
+            "train.evaluation.evaluate",
+            ["--cache", "{tmp}/c.h5", "--pred", "{tmp}/p.npz", "--out", "{tmp}/o.json"],
+            "{tmp}/c.h5",
+        ),
+        ("train.evaluation.evaluate_trajectory", ["{tmp}/gt.txt", "{tmp}/est.txt"], "{tmp}/gt.txt"),
+        (
+            "train.evaluation.infer",
+            ["--weights", "{tmp}/w.pt", "--cache", "c", "--out", "o"],
+            "{tmp}/w.pt: weights file not found",
+        ),
+    ],
+)
+def test_missing_inputs_are_one_line_and_exit_2(tmp_path, capsys, module, argv, message):
+    code, err = call_cli(module, [a.format(tmp=tmp_path) for a in argv], capsys)
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: ") and message.format(tmp=tmp_path) in err, err

@@ -266,8 +266,8 @@ def assert_same_results(ref, other, exact=False):
     for seq in ("00", "01"):
         for f in ("features.h5", "matches.h5", "weak_poses.h5", "train_cache.h5"):
             assert h5_digest(other / "results/tiny" / seq / f) == h5_digest(ref / "results/tiny" / seq / f), (seq, f)
-    a = torch.load(ref / f"results/train/tiny/{RUN}/weights.pt", weights_only=False)
-    b = torch.load(other / f"results/train/tiny/{RUN}/weights.pt", weights_only=False)
+    a = torch.load(ref / f"results/train/tiny/{RUN}/weights.pt", weights_only=True)
+    b = torch.load(other / f"results/train/tiny/{RUN}/weights.pt", weights_only=True)
     for k in a["encoder"]:
         if exact:
             assert torch.equal(a["encoder"][k], b["encoder"][k]), k

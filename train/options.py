@@ -10,9 +10,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 
 import yaml
+
+from preprocess.utils.errors import DataError
 
 VARIANTS = {
     # name: (percentile mask, w_g, w_p, pose network)
@@ -115,7 +118,9 @@ class Options:
     # logging and checkpoints
     log_every: int = opt(10, "steps between CSV rows (every loss term)")
     val_every: int = opt(500, "steps between validations (0 = only at the end)")
-    checkpoint_every: int = opt(500, "steps between checkpoints (weights + optimizer + RNG states)")
+    checkpoint_every: int = opt(
+        500, "steps between checkpoints (weights, optimizer state and logs; batches follow from seed and step)"
+    )
     out_dir: str = opt("results/train/run", "folder for weights, options.yaml, log.csv")
 
     @classmethod
@@ -134,6 +139,12 @@ class Options:
         return self
 
     def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.type in ("float", float) and not _is_finite_number(v):
+                raise ValueError(f"{f.name} must be a finite number, got {v!r}")
+            if "choices" in f.metadata and v not in f.metadata["choices"]:
+                raise ValueError(f"{f.name} must be one of {f.metadata['choices']}, got {v!r}")
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         if not 0 < self.mask_percentile <= 1:
@@ -145,17 +156,101 @@ class Options:
         return dataclasses.asdict(self)
 
 
+def _is_finite_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number (NaN and infinities refused, the flag named by argparse)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number above 0."""
+    v = finite_float(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be above 0, got {text!r}")
+    return v
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number, 0 or above."""
+    v = finite_float(text)
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or above, got {text!r}")
+    return v
+
+
+def flag_bool(text: str) -> bool:
+    """argparse type: true / false (also 1 / 0, yes / no, on / off)."""
+    t = text.lower()
+    if t in ("1", "true", "yes", "on"):
+        return True
+    if t in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"not true or false: {text!r}")
+
+
+def config_value(path, key: str, value, ftype: str, choices=None):
+    """``value`` of option ``key`` from the YAML file ``path``, checked against the option's type (``float``:
+    a finite number; YAML 1.1 reads ``1e-4`` as a string, taken as the number) and ``choices``; a DataError
+    naming the file and the key otherwise."""
+    if choices is not None and value not in choices:
+        raise DataError(path, f"{key}: {value!r} is not one of {choices}")
+    if ftype == "float":
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise DataError(path, f"{key}: {value!r} is not a number") from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise DataError(path, f"{key}: {value!r} is not a number")
+        if not math.isfinite(value):
+            raise DataError(path, f"{key}: {value!r} is not a finite number")
+        return float(value)
+    if ftype == "int" and (isinstance(value, bool) or not isinstance(value, int)):
+        raise DataError(path, f"{key}: {value!r} is not an integer")
+    if ftype == "bool" and not isinstance(value, bool):
+        raise DataError(path, f"{key}: {value!r} is not true or false")
+    return value
+
+
+def read_config(path) -> dict:
+    """The options of one YAML setting file, each checked (``config_value``); unknown keys, invalid YAML or a
+    file that is not a mapping: a DataError naming the file."""
+    fields = {f.name: f for f in dataclasses.fields(Options)}
+    with open(path) as fh:
+        try:
+            d = yaml.safe_load(fh)
+        except (yaml.YAMLError, UnicodeDecodeError) as err:
+            raise DataError(path, f"not valid YAML ({' '.join(str(err).split())})") from None
+    if d is None:
+        return {}
+    if not isinstance(d, dict):
+        raise DataError(path, f"not a mapping of training options (a {type(d).__name__})")
+    unknown = sorted(str(k) for k in d if k not in fields)
+    if unknown:
+        raise DataError(path, f"unknown training options {unknown} (see train/options.py)")
+    return {k: config_value(path, k, v, str(fields[k].type), fields[k].metadata.get("choices")) for k, v in d.items()}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description="Train the depth and pose networks (DeepMatchVO variants).")
     p.add_argument("--config", action="append", default=[], help="YAML file(s) of options, applied in order")
     for f in dataclasses.fields(Options):
-        kw = dict(help=f.metadata["help"], default=None)
+        kw = dict(help=f.metadata["help"].replace("%", "%%"), default=None)  # argparse formats help with %
         if f.type in ("bool", bool):
-            kw["type"] = lambda s: s.lower() in ("1", "true", "yes", "on")
+            kw["type"] = flag_bool
         elif f.type in ("list", list):
             kw["nargs"] = "+"
         else:
-            kw["type"] = {"int": int, "float": float, "str": str}.get(str(f.type), str)
+            kw["type"] = {"int": int, "float": finite_float, "str": str}.get(str(f.type), str)
         if "choices" in f.metadata:
             kw["choices"] = f.metadata["choices"]
         p.add_argument("--" + f.name.replace("_", "-"), dest=f.name, **kw)
@@ -163,21 +258,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_options(argv=None) -> Options:
-    """Defaults < the variant's settings < YAML configs (in order) < command-line flags."""
+    """Defaults < the variant's settings < YAML configs (in order) < command-line flags. A bad setting file or
+    value is a DataError (the file and key named)."""
     a = build_parser().parse_args(argv)
     merged: dict = {}
     for path in a.config:
-        with open(path) as fh:
-            merged.update(yaml.safe_load(fh) or {})
+        merged.update(read_config(path))
     merged.update({k: v for k, v in vars(a).items() if k != "config" and v is not None})
     variant = merged.get("variant", Options.variant)
+    if variant not in VARIANTS:
+        raise DataError("training options", f"variant must be one of {list(VARIANTS)}, got {variant!r}")
     base = Options(variant=variant).apply_variant().to_dict()
-    explicit = {k: v for k, v in merged.items() if k in base}
-    unknown = set(merged) - set(base)
-    if unknown:
-        raise SystemExit(f"error: unknown training options {sorted(unknown)} in {a.config}")
-    opts = Options.from_dict({**base, **explicit})
-    return opts
+    try:
+        return Options.from_dict({**base, **merged})
+    except ValueError as err:
+        raise DataError("training options", str(err)) from None
 
 
 def dump(opts: Options) -> str:

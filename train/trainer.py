@@ -21,12 +21,15 @@ import numpy as np
 import torch
 
 from preprocess.utils.code_version import code_version
+from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.hardware import cpu_has_bf16
+from preprocess.utils.outputs import atomic_output, write_text_atomic
 
 from . import distributed
 from .data import Augment, SnippetDataset
 from .model import DepthPoseModel, batch_losses, terms_to_floats
 from .options import Options, dump, parse_options
+from .weights_io import load_weights_file, refuse_networks, save_weights_file
 
 CHECKPOINT = "checkpoint.pt"
 # options that do not change the result: a checkpoint written under other values of these is resumed
@@ -147,13 +150,13 @@ def code_fingerprint() -> str:
 
 
 def save_atomic(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    """``obj`` (tensors, numbers, strings, plain containers) saved under a temporary name, then renamed."""
+    save_weights_file(obj, path)
 
 
 def load_checkpoint(path: Path, opts: Options) -> dict:
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    """The checkpoint's dict (``weights_only``); a file that is not a checkpoint is a DataError naming it."""
+    ck = load_weights_file(path, "checkpoint")
     if ck.get("variant") != opts.variant or ck.get("num_layers") != opts.num_layers:
         raise TrainingError(
             f"{path}: checkpoint of variant {ck.get('variant')!r} (ResNet-{ck.get('num_layers')}), "
@@ -269,14 +272,17 @@ class Trainer:
                         os.replace(out / name, out / (name + ".stale"))
                 self.log(f"{sorted(changed)} differ from {ck_path}'s: moved it to {stale.name}, training from scratch")
             else:
-                self.model.load_state_dict(ck["model"])
-                self.optim.load_state_dict(ck["optimizer"])
+                try:
+                    self.model.load_state_dict(ck["model"])
+                    self.optim.load_state_dict(ck["optimizer"])
+                except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
+                    raise refuse_networks(ck_path, "checkpoint", err) from None
                 self.step = int(ck["step"])
                 # the CSVs are rewritten from the checkpoint's copy
                 self.log_rows, self.val_rows = list(ck.get("log_rows", [])), list(ck.get("val_rows", []))
                 self.log(f"resumed from {ck_path} at step {self.step}")
         if self.ctx.main:
-            (out / "options.yaml").write_text(dump(opts))
+            write_text_atomic(out / "options.yaml", dump(opts))
 
     def make_loader(self):
         """Batches of the remaining steps (their order depends only on the seed and the step)."""
@@ -445,32 +451,47 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
     if not rows:
         return
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_output(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         for r in rows:
             w.writerow(r)
-    os.replace(tmp, path)
 
 
 def load_model(weights_path, device="cpu") -> DepthPoseModel:
-    """The trained networks from ``weights.pt`` (options saved beside them), in eval mode."""
-    w = torch.load(weights_path, map_location=device, weights_only=False)
-    opts = Options.from_dict(w["options"])
-    model = DepthPoseModel(opts, w["num_sources"])
-    model.encoder.load_state_dict(w["encoder"])
-    model.decoder.load_state_dict(w["decoder"])
-    if w["pose"] is not None:
-        model.pose.load_state_dict(w["pose"])
-    model.image_size = w.get("image_size")  # (width, height) of the training caches; absent in older weights
+    """The trained networks from ``weights.pt`` (options saved beside them), in eval mode; ``model.opts`` and
+    ``model.num_sources`` are the run's. A file that is not a weights.pt of this project (checked with
+    ``weights_only`` before anything in it is used) is a DataError naming it."""
+    w = load_weights_file(weights_path, "weights", map_location=device)
+    try:
+        opts = Options.from_dict(w["options"])
+        num_sources = w.get("num_sources", 2)
+        if isinstance(num_sources, bool) or not isinstance(num_sources, int) or num_sources < 1:
+            raise ValueError(f"num_sources {num_sources!r}")
+        model = DepthPoseModel(opts, num_sources)
+        model.encoder.load_state_dict(w["encoder"])
+        model.decoder.load_state_dict(w["decoder"])
+        pose = w.get("pose")
+        if (pose is None) != (model.pose is None):
+            raise ValueError(f"a pose network {'missing' if pose is None else 'present'} for variant {opts.variant}")
+        if pose is not None:
+            model.pose.load_state_dict(pose)
+        size = w.get("image_size")  # (width, height) of the training caches; absent in older weights
+        if size is not None and not (
+            isinstance(size, (list, tuple)) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)
+        ):
+            raise ValueError(f"image_size {size!r}")
+    except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
+        raise refuse_networks(weights_path, "weights", err) from None
+    model.image_size = None if size is None else tuple(size)
     return model.to(device).eval()
 
 
+@cli_entry
 def main(argv=None):
     opts = parse_options(argv)
     if not opts.train_caches:
-        raise SystemExit("error: --train-caches is required")
+        raise DataError("--train-caches", "missing: the train_cache.h5 files of the train split (flag or --config)")
     try:
         res = train(opts, log=lambda m: print(m, file=sys.stderr))
     except TrainingError as err:

@@ -31,13 +31,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from preprocess.geometry import trajectory
+from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.h5io import open_cache
+from preprocess.utils.outputs import write_text_atomic
+
+from ..options import positive_float
 
 
 def depth_metrics(
@@ -277,12 +281,28 @@ def load_cache_arrays(cache) -> dict:
         return {k: f[k][()] for k in ("gt_depth", "gt_poses", "snippets") if k in f}
 
 
+def load_predictions(path) -> dict:
+    """The arrays of a predictions .npz of ``train.evaluation.infer`` (no pickled objects: ``allow_pickle``
+    off); a file that is not one is a DataError naming it."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            pred = {k: z[k] for k in z.files}
+    except OSError:
+        raise
+    except (ValueError, zipfile.BadZipFile, EOFError, KeyError) as err:
+        raise DataError(path, f"not a predictions .npz of train.evaluation.infer ({type(err).__name__})") from None
+    if "depth" not in pred:
+        raise DataError(path, "not a predictions .npz of train.evaluation.infer (no depth array)")
+    return pred
+
+
+@cli_entry
 def main(argv=None):
     p = argparse.ArgumentParser(description="Evaluate predictions of one sequence (depth metrics, pose protocols).")
     p.add_argument("--cache", type=Path, required=True, help="train_cache.h5 of the sequence (ground truth)")
     p.add_argument("--pred", type=Path, required=True, help="predictions .npz of the trained networks")
     p.add_argument("--pred-untrained", type=Path, help="predictions .npz of untrained networks (reference)")
-    p.add_argument("--cap", type=float, default=80.0, help="depth cap, metres (80 or 50)")
+    p.add_argument("--cap", type=positive_float, default=80.0, help="depth cap, metres (80 or 50)")
     p.add_argument("--out", type=Path, required=True, help="metrics JSON to write")
     p.add_argument(
         "--manifest",
@@ -298,8 +318,12 @@ def main(argv=None):
         from preprocess.data.datasets import load_sequence
         from preprocess.data.manifest import load_manifest
 
-        ds = load_manifest(a.manifest)["datasets"][a.dataset]
-        seq = load_sequence(ds, a.dataset, a.sequence)
+        if not a.dataset or not a.sequence:
+            p.error("--manifest needs --dataset and --sequence")
+        datasets = load_manifest(a.manifest)["datasets"]
+        if a.dataset not in datasets:
+            raise DataError(a.manifest, f"no dataset {a.dataset!r} in the manifest")
+        seq = load_sequence(datasets[a.dataset], a.dataset, a.sequence)
         seq = seq if seq.depth_loader is not None else None
     out = {}
     garg_crop = seq is not None and seq.format.startswith("kitti")
@@ -307,14 +331,12 @@ def main(argv=None):
     for which, path in (("trained", a.pred), ("untrained", a.pred_untrained)):
         if path is None:
             continue
-        pred = dict(np.load(path))
+        pred = load_predictions(path)
         out[which] = evaluate_predictions(pred, gt, a.cap)
         if seq is not None:
             out[which]["depth_full_resolution"] = full_resolution_depth(pred["depth"], seq, garg_crop=garg_crop)
             out[which]["constant_depth_full_resolution"] = constant_full
-    tmp = a.out.with_name(a.out.name + ".tmp")
-    tmp.write_text(json.dumps(out, indent=1) + "\n")
-    os.replace(tmp, a.out)
+    write_text_atomic(a.out, json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ import torch
 from preprocess.data import kitti
 from preprocess.data.datasets import parse_split_file, raw_velodyne_depth, read_image, resolve_dataset
 from preprocess.utils.errors import DataError, cli_entry
+from preprocess.utils.outputs import write_text_atomic
 
 from ..model import DepthPoseModel
 from ..trainer import load_model
@@ -111,12 +111,12 @@ def split_metrics(preds: list[np.ndarray], gts: list[np.ndarray]) -> dict:
 
 
 def main(weights, manifest_path, dataset, out, device="cpu") -> dict:
+    model = load_model(weights, device)  # first: a file that is not a weights.pt is named before anything else
     ds = resolve_dataset(manifest_path, dataset)
     split = ds.get("split_files", {}).get("test")
     if not split:
         raise DataError(manifest_path, f"datasets.{dataset}: no split_files.test to evaluate")
     items = split_items(ds, split)
-    model = load_model(weights, device)
     size = training_size(model, None)
     torch.manual_seed(model.opts.seed)  # the initial networks: the run's options and seed, as infer --untrained
     initial = DepthPoseModel(model.opts, model.num_sources).to(device).eval()
@@ -139,11 +139,7 @@ def main(weights, manifest_path, dataset, out, device="cpu") -> dict:
             for cap in CAPS
         },
     )
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out)
+    write_text_atomic(Path(out), json.dumps(result, indent=1))
     return result
 
 
@@ -157,8 +153,6 @@ def cli(argv=None):
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = default)")
     p.add_argument("--device", default="cpu", help="cpu or cuda")
     a = p.parse_args(argv)
-    if not a.weights.is_file():
-        raise DataError(a.weights, "weights file not found")
     if a.threads:
         torch.set_num_threads(a.threads)
     res = main(a.weights, a.manifest, a.dataset, a.out, a.device)

@@ -25,8 +25,9 @@ import numpy as np
 from preprocess.data.kitti import read_poses_file
 from preprocess.data.tum import matrix_to_quat, quat_to_matrix, read_tum, write_tum  # noqa: F401 (re-exported)
 from preprocess.geometry import trajectory
-from preprocess.utils.errors import DataError
+from preprocess.utils.errors import DataError, cli_entry
 
+from ..options import non_negative_float
 from .evaluate import snippet_ate, snippet_errors, trajectory_windows
 
 
@@ -102,6 +103,7 @@ def evaluate(gt: np.ndarray, est: np.ndarray, align: str = "sim3", protocol: str
     raise ValueError(f"unknown protocol {protocol!r}")
 
 
+@cli_entry
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("gt", type=Path, help="ground-truth trajectory file")
@@ -111,7 +113,9 @@ def main(argv=None):
         "--align", choices=["sim3", "se3", "scale", "none"], default="sim3", help="alignment (protocol full)"
     )
     p.add_argument("--protocol", choices=["full", "snippet3", "snippet5", "kitti"], default="full", help="protocol")
-    p.add_argument("--max-diff", type=float, default=0.01, help="TUM association: max stamp difference, seconds")
+    p.add_argument(
+        "--max-diff", type=non_negative_float, default=0.01, help="TUM association: max stamp difference, seconds"
+    )
     a = p.parse_args(argv)
     try:
         gt, est = load_pair(a.gt, a.pred, a.format, a.max_diff)

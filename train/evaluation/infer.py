@@ -9,16 +9,17 @@ motions from the pose network (absent for Direct-Weak-Pose, which has none), ``f
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from preprocess.utils import h5io
+from preprocess.utils.errors import cli_entry
 from preprocess.utils.h5io import open_cache
+from preprocess.utils.outputs import atomic_output
 
 from ..model import DepthPoseModel
-from ..options import Options
 from ..trainer import load_model
 
 
@@ -29,7 +30,7 @@ def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
         if images.shape[1] == 1:
             images = images.expand(-1, 3, -1, -1)
         snippets = f["snippets"][()]
-        frame_ids = f["frame_ids"][()]
+        frame_ids = np.array(h5io.read_strings(f["frame_ids"]), dtype=str)  # UTF-8 in the cache
     depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
     out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None and len(snippets):
@@ -44,6 +45,7 @@ def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
     return out
 
 
+@cli_entry
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights", type=Path, required=True, help="weights.pt of a training run")
@@ -56,15 +58,11 @@ def main(argv=None):
         torch.set_num_threads(a.threads)
     model = load_model(a.weights)
     if a.untrained:
-        w = torch.load(a.weights, map_location="cpu", weights_only=False)
-        opts = Options.from_dict(w["options"])
-        torch.manual_seed(opts.seed)
-        model = DepthPoseModel(opts, w["num_sources"]).eval()
+        torch.manual_seed(model.opts.seed)
+        model = DepthPoseModel(model.opts, model.num_sources).eval()
     out = predict(model, a.cache)
-    tmp = a.out.with_name(a.out.name + ".tmp.npz")
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(tmp, **out)
-    os.replace(tmp, a.out)
+    with atomic_output(a.out, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, **out)
 
 
 if __name__ == "__main__":

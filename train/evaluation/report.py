@@ -28,9 +28,12 @@ import numpy as np
 import torch
 
 from preprocess.data.kitti import read_poses_file
+from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.h5io import open_cache
+from preprocess.utils.outputs import atomic_output, write_text_atomic
 
-from .evaluate import chain_snippets, kitti_metric
+from ..weights_io import load_weights_file
+from .evaluate import chain_snippets, kitti_metric, load_predictions
 from .evaluate_trajectory import evaluate as evaluate_traj
 
 DEPTH_COLS = [
@@ -57,8 +60,13 @@ INITIAL = "(initial networks, as training starts)"
 
 
 def run_info(run_dir: Path) -> dict:
-    w = torch.load(run_dir / "weights.pt", map_location="cpu", weights_only=False)
+    """What the report says of a training run: read from its weights.pt (``weights_only``)."""
+    path = run_dir / "weights.pt"
+    w = load_weights_file(path)
     o = w["options"]
+    missing = [k for k in ("seed", "max_steps", "num_layers", "variant") if k not in o]
+    if missing:
+        raise DataError(path, f"not a weights file of this project (options without {', '.join(missing)})")
     return dict(
         run=run_dir.name,
         group=re.sub(r"@seed=\d+", "", run_dir.name),
@@ -68,7 +76,7 @@ def run_info(run_dir: Path) -> dict:
         device=w.get("device_name", w.get("device", "?")),
         encoder=f"ResNet-{o['num_layers']}",
         variant=o["variant"],
-        has_pose=w["pose"] is not None,
+        has_pose=w.get("pose") is not None,
     )
 
 
@@ -515,11 +523,12 @@ def save_figure(fig, path: Path) -> str:
     """Write a matplotlib figure under a temporary name, rename it when complete, close it; returns the file name."""
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.tight_layout()
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        fig.tight_layout()
+        with atomic_output(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=80)
+    finally:
+        plt.close(fig)
     return path.name
 
 
@@ -615,10 +624,10 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         info["path"] = str(d)
         runs.append(info)
         ds = info["dataset"]
-        evals[str(d)] = {f"{ds}/{p.stem}": json.loads(p.read_text()) for p in sorted((d / "eval").glob("*.json"))}
-        split_evals[str(d)] = {p.stem: json.loads(p.read_text()) for p in sorted((d / "split_eval").glob("*.json"))}
+        evals[str(d)] = {f"{ds}/{p.stem}": read_json(p) for p in sorted((d / "eval").glob("*.json"))}
+        split_evals[str(d)] = {p.stem: read_json(p) for p in sorted((d / "split_eval").glob("*.json"))}
         for p in sorted((d / "predictions").glob("*.npz")):
-            preds[(str(d), f"{ds}/{p.stem}")] = dict(np.load(p))
+            preds[(str(d), f"{ds}/{p.stem}")] = load_predictions(p)
     cache_by_seq = {seq_key(c): Path(c) for c in caches}
     gt_by_seq = {}
     for seq, c in cache_by_seq.items():
@@ -737,12 +746,22 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
     if depth_png:
         lines += [f"![depth]({depth_png})", ""]
     text = "\n".join(lines) + "\n"
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, out)
+    write_text_atomic(out, text)
     return text
 
 
+def read_json(path: Path) -> dict:
+    """A metrics JSON file; one that does not parse to an object is a DataError naming it."""
+    try:
+        d = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as err:
+        raise DataError(path, f"not a metrics JSON file ({err})") from None
+    if not isinstance(d, dict):
+        raise DataError(path, f"not a metrics JSON file (a {type(d).__name__}, not an object)")
+    return d
+
+
+@cli_entry
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="report .md to write (figures beside it)")
@@ -759,6 +778,9 @@ def main(argv=None):
     p.add_argument("--default-run", help="run of Table II and the depth figure (default: the first of --runs)")
     p.add_argument("--ablation", action="store_true", help="add the runs grouped over seeds and the claims")
     a = p.parse_args(argv)
+    bad = [e for e in a.external if "=" not in e or not e.split("=", 1)[0]]
+    if bad:
+        p.error(f"--external: expected NAME=KITTI_FILE, got {bad[0]!r}")
     ext = dict(e.split("=", 1) for e in a.external)
     build(a.out, a.runs, a.caches, a.weak, ext, a.title, a.default_run, a.ablation)
 
