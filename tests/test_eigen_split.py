@@ -87,6 +87,17 @@ def test_shipped_split_files_and_licence():
     assert "SfmLearner-Pytorch" in (SHIPPED_SPLITS / "README.md").read_text()
 
 
+def test_shipped_table1_list_is_the_eigen_split_without_the_odometry_drives():
+    """The paper's Table I list (DeepMatchVO's test_files_eigen_odom.txt, its licence shipped beside it): the 697
+    Eigen images less those of the drives of odometry 00 and 07, which the Table I models trained on."""
+    eigen = parse_split_file(SHIPPED_SPLITS / "test_files_eigen.txt")
+    odom = parse_split_file(SHIPPED_SPLITS / "test_files_eigen_odom.txt")
+    held = {"2011_09_30_drive_0027_sync", "2011_10_03_drive_0027_sync"}
+    assert len(odom) == 647 and odom == [item for item in eigen if item[0] not in held]
+    assert "MIT License" in (SHIPPED_SPLITS / "LICENSE.DeepMatchVO").read_text()
+    assert "test_files_eigen_odom.txt" in (SHIPPED_SPLITS / "README.md").read_text()
+
+
 def raw_manifest(tmp_path, **entry):
     (tmp_path / "raw").mkdir(exist_ok=True)
     ds = raw_entry(**entry)
@@ -110,6 +121,8 @@ def test_manifest_resolves_the_shipped_lists_and_names_a_missing_one(tmp_path):
     assert Path(ds["split_files"]["test"]) == SHIPPED_SPLITS / "test_files_eigen.txt"
     assert Path(ds["split_files"]["static"]) == SHIPPED_SPLITS / "static_frames.txt"
     assert ds["splits"]["train"] == [TRAIN_DRIVE]  # 2011_09_26_drive_0002 is one of the 28 Eigen test drives
+    odom = load_manifest(raw_manifest(tmp_path, split_files={"test": "test_files_eigen_odom.txt"}))["datasets"]["raw"]
+    assert Path(odom["split_files"]["test"]) == SHIPPED_SPLITS / "test_files_eigen_odom.txt"
     with pytest.raises(DataError, match=r"split_files\.test: .*nope\.txt not found.*test_files_eigen\.txt"):
         load_manifest(raw_manifest(tmp_path, split_files={"test": "nope.txt"}))
     with pytest.raises(DataError, match=r"split_files: only allowed with format kitti_raw"):

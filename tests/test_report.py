@@ -57,8 +57,9 @@ def depth_entry(abs_rel, a1, cap=80.0, **protocol) -> dict:
 def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
     """One ``eval/{sequence}.json`` entry (trained or untrained) in the layout train/evaluation/evaluate.py writes."""
     full = {
-        f"{resize}_resized_cap{cap}": depth_entry(abs_rel, a1, cap, resize=resize, resolution="24x16")
-        for resize in ("disparity", "depth")
+        # the disparity resize a little worse, so that a table on the wrong protocol shows it
+        f"{resize}_resized_cap{cap}": depth_entry(abs_rel + bump, a1, cap, resize=resize, resolution="24x16")
+        for resize, bump in (("disparity", 0.005), ("depth", 0.0))
         for cap in (80, 50)
     }
     out = dict(
@@ -248,10 +249,17 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
     assert const[4:6] == ["-", "-"] and const[6] == "0.620" and const[10] == "0.320"
     initial = row_of(table1, f"baseline_mask@seed=1 {report.INITIAL}")
     assert initial[4:7] == ["0", "-", "0.910"]
-    assert row_of(table1, "baseline_mask@seed=1")[6] == "0.430"
+    assert row_of(table1, "baseline_mask@seed=1")[6] == "0.430"  # Table I's protocol: the depth resized
+    assert "depth resized" in row_of(table1, "baseline_mask@seed=1")[3]
     table2 = text.split("## Table II")[1].split("## Table III")[0]
     consts = rows_of(table2, report.CONSTANT_DEPTH)  # training resolution cap 80, cap 50, then full resolution
-    assert [r[6] for r in consts] == ["0.610", "0.600", "0.620", "0.630", "0.620"]
+    assert [r[6] for r in consts] == ["0.610", "0.600", "0.620", "0.630", "0.620", "0.630"]
+    assert [r[3].split(", ")[3] for r in rows_of(table2, "baseline_mask")[2:6]] == [
+        "depth resized",
+        "depth resized",
+        "disparity resized",
+        "disparity resized",
+    ]
     assert "training resolution" in consts[0][3] and "cap 50 m" in consts[1][3]
     assert row_of(table2, f"baseline_mask {report.INITIAL}")[6] == "0.910"  # the default run's, training resolution
     assert row_of(table2, "baseline_mask")[1:3] == ["synthetic", "test (03)"]

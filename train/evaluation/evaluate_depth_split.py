@@ -156,8 +156,10 @@ def cli(argv=None):
     if a.threads:
         torch.set_num_threads(a.threads)
     res = main(a.weights, a.manifest, a.dataset, a.out, a.device)
-    m = res["trained"]["disparity_resized_cap80"]
-    print(f"{res['images']} images of {res['split_name']}: Abs Rel {m.get('abs_rel', float('nan')):.3f} (cap 80 m)")
+    m = res["trained"]["depth_resized_cap80"]  # Table I's protocol (the authors' eval_depth.py: depth resized)
+    print(
+        f"{res['images']} images of {res['split_name']}: Abs Rel {m.get('abs_rel', float('nan')):.3f} (cap 80 m, depth resized)"
+    )
 
 
 if __name__ == "__main__":

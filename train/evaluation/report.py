@@ -47,13 +47,16 @@ DEPTH_COLS = [
 ]
 
 
-TABLE1_KEY = ("depth_full_resolution", "disparity_resized_cap80")  # the protocol of Table I and the ablation
+# the protocol of Table I and the ablation: the authors' (kitti_eval/eval_depth.py resizes the predicted depth to
+# the ground truth's size); monodepth2's disparity resize is reported beside it in Table II
+TABLE1_KEY = ("depth_full_resolution", "depth_resized_cap80")
 TABLE2_KEYS = (
     "depth",
     "depth_cap50",
     TABLE1_KEY,
+    ("depth_full_resolution", "depth_resized_cap50"),
+    ("depth_full_resolution", "disparity_resized_cap80"),
     ("depth_full_resolution", "disparity_resized_cap50"),
-    ("depth_full_resolution", "depth_resized_cap80"),
 )
 CONSTANT_DEPTH = "constant depth (median-scaled)"
 INITIAL = "(initial networks, as training starts)"
@@ -686,7 +689,8 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
             "## Table I: ablation (depth, test split)",
             "",
             "Depth at the ground truth's full resolution, the "
-            "prediction's disparity resized to it (monodepth2's protocol); Table II adds the other protocols.",
+            "prediction's depth resized to it (the authors' kitti_eval/eval_depth.py); Table II adds the other protocols "
+            "(the disparity resized: monodepth2's).",
             "",
         ]
         lines += depth_table(runs, evals, TABLE1_KEY) + [""]
