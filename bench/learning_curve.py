@@ -1,4 +1,8 @@
-"""Learning curve of one training setting: depth and pose metrics on a held-out sequence against steps.
+"""Learning curve of one training setting: depth and pose metrics on a validation sequence against steps.
+
+Every choice of a training setting is made on validation sequences: the tool reads the scored cache's dataset and
+sequence and refuses one that the manifest (``--manifest``) puts in a test split; test sequences are scored once,
+by the workflow, after the choice.
 
 Trains in stages (the trainer resumes exactly from its checkpoint), and after each stage predicts the test
 sequence and evaluates it with the workflow's own metrics (``train.evaluation.evaluate``): Abs Rel and delta < 1.25
@@ -8,7 +12,7 @@ the untrained networks),
 and writes ``curve.json`` and ``curve.png`` in --out.
 
     python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
-        --train-caches results/synthetic/0{0,1}/train_cache.h5 --test-cache results/synthetic/03/train_cache.h5 \\
+        --train-caches results/synthetic/0{0,1}/train_cache.h5 --score-cache results/synthetic/02/train_cache.h5 \\
         -- --config train/configs/cpu_small.yaml --variant pairwise_matching
 """
 
@@ -25,6 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from preprocess.utils.errors import cli_entry  # noqa: E402
 from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate  # noqa: E402
 from train.evaluation.infer import predict  # noqa: E402
 from train.model import DepthPoseModel  # noqa: E402
@@ -104,6 +109,27 @@ def fmt(r):
     return " ".join(cells)
 
 
+def refuse_test_sequence(cache: Path, manifest_path: Path) -> str:
+    """``dataset/sequence`` of a training cache; a DataError (exit 2) where the manifest holds it in a test
+    split: a learning curve chooses settings, which must never see a test sequence."""
+    from preprocess.data.manifest import load_manifest, sequence_splits
+    from preprocess.utils import h5io
+    from preprocess.utils.errors import DataError
+
+    with h5io.open_cache(cache, "train_cache") as f:
+        dataset, sequence = str(f.attrs["dataset"]), str(f.attrs["sequence"])
+    manifest = load_manifest(manifest_path)
+    if dataset not in manifest["datasets"]:
+        raise DataError(cache, f"dataset {dataset!r} is not in {manifest_path}: cannot tell its split")
+    splits = sequence_splits(manifest, dataset, sequence)
+    if "test" in splits:
+        raise DataError(
+            cache, f"{dataset}/{sequence} is a test sequence of {manifest_path}: score a validation sequence"
+        )
+    return f"{dataset}/{sequence}"
+
+
+@cli_entry
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
     own, _, rest = (argv[: argv.index("--")], None, argv[argv.index("--") + 1 :]) if "--" in argv else (argv, None, [])
@@ -112,9 +138,18 @@ def main(argv=None):
     p.add_argument("--steps", type=int, nargs="+", required=True, help="evaluate after these step counts")
     p.add_argument("--train-caches", nargs="+", required=True, help="train_cache.h5 files to train on")
     p.add_argument("--val-caches", nargs="*", default=[], help="train_cache.h5 files to validate on")
-    p.add_argument("--test-cache", type=Path, required=True, help="train_cache.h5 of the held-out sequence")
+    p.add_argument(
+        "--score-cache", type=Path, required=True, help="train_cache.h5 of the validation sequence scored at each stage"
+    )
+    p.add_argument(
+        "--manifest",
+        type=Path,
+        default=Path("data_manifest.yaml"),
+        help="manifest whose splits the scored cache must not be a test of",
+    )
     a = p.parse_args(own)
-    gt = load_cache_arrays(a.test_cache)
+    scored = refuse_test_sequence(a.score_cache, a.manifest)
+    gt = load_cache_arrays(a.score_cache)
     rows = []
     header = " ".join(
         f"{h:>{w}}"
@@ -150,14 +185,14 @@ def main(argv=None):
             torch.manual_seed(opts.seed)
             untrained = DepthPoseModel(opts, 2).eval()
             untrained.precision = resolve_precision(opts.precision, torch.device("cpu"))
-            p0 = predict(untrained, a.test_cache)
+            p0 = predict(untrained, a.score_cache)
             rows.append(row("untrained", 0, 0.0, evaluate_predictions(p0, gt), rotation_stats(p0, gt["gt_poses"])))
             print(f"ground-truth rotation per pair, median {rows[-1].get('rot_gt', float('nan')):.3f} deg", flush=True)
             print(fmt(rows[-1]), flush=True)
         train(opts, log=lambda m: None)
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(opts.precision, torch.device("cpu"))
-        pred = predict(model, a.test_cache)
+        pred = predict(model, a.score_cache)
         rows.append(
             row(
                 "trained",
@@ -168,7 +203,7 @@ def main(argv=None):
             )
         )
         print(fmt(rows[-1]), flush=True)
-    (a.out / "curve.json").write_text(json.dumps(dict(options=rest, rows=rows), indent=1) + "\n")
+    (a.out / "curve.json").write_text(json.dumps(dict(options=rest, scored=scored, rows=rows), indent=1) + "\n")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,7 +212,7 @@ def main(argv=None):
     tr = [r for r in rows if r["name"] == "trained"]
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
     for axis, key, title in (
-        (ax[0], "abs_rel", "Abs Rel (03)"),
+        (ax[0], "abs_rel", f"Abs Rel ({scored})"),
         (ax[1], "snippet_ate", "snippet ATE, m"),
         (ax[2], "full_median", "full trajectory median, m"),
     ):

@@ -186,6 +186,21 @@ def load_manifest(path) -> dict:
     return validate_manifest(data, path)
 
 
+def sequence_splits(manifest: dict, dataset: str, sequence: str) -> list[str]:
+    """The splits (train, val, test) of a loaded manifest that hold ``sequence`` of ``dataset``; "test" also
+    where the sequence is a drive of the dataset's test split file."""
+    ds = manifest["datasets"].get(dataset)
+    if ds is None:
+        return []
+    out = [split for split, members in ds["splits"].items() if sequence in members]
+    if "test" in ds.get("split_files", {}) and "test" not in out:
+        from preprocess.data.datasets import parse_split_file
+
+        if sequence in {drive for drive, _, _ in parse_split_file(ds["split_files"]["test"])}:
+            out.append("test")
+    return out
+
+
 def dataset_sequences(manifest: dict):
     """Yield (dataset name, sequence name) for every sequence in the manifest."""
     for name, ds in manifest["datasets"].items():
