@@ -267,3 +267,31 @@ def test_five_frame_windows_of_a_chained_trajectory():
     assert out["snippet_ate5"]["protocol"] == "snippet5" and out["snippet_ate5"]["snippets"] == 26
     assert out["snippet_ate5"]["mean"] < 1e-9 and out["snippet_ate"]["mean"] < 1e-9
     assert "kitti_odometry" not in out  # 30 m: under the devkit's shortest segment
+
+
+def test_every_window_is_scored_beside_the_caches_snippets():
+    """A window the cache dropped (here one whose prediction is reversed) counts in ``snippet_ate_all`` and in the
+    chained full trajectory, not in ``snippet_ate`` (the cache's snippets)."""
+    from train.evaluation.evaluate import evaluate_predictions
+
+    n = 7
+    gt = np.tile(np.eye(4), (n, 1, 1))
+    gt[:, 2, 3] = np.arange(n) * 1.0
+    gt[:, 0, 3] = 0.1 * np.arange(n) ** 2  # a bend, so that the Sim(3) alignment is defined
+
+    def motions(w):  # target-to-source of the window's two sources, the target in the middle
+        return np.stack([np.linalg.inv(gt[w[j]]) @ gt[w[1]] for j in (0, 2)])
+
+    windows = np.array([[k, k + 1, k + 2] for k in range(n - 2)])
+    kept = windows[[0, 1, 3, 4]]
+    window_poses = np.stack([motions(w) for w in windows])
+    window_poses[2] = np.stack([np.linalg.inv(m) for m in window_poses[2]])  # the dropped window: reversed
+    pred = dict(snippets=kept, poses=np.stack([motions(w) for w in kept]), windows=windows, window_poses=window_poses)
+    out = evaluate_predictions(dict(pred, depth=np.ones((n, 4, 4))), dict(gt_poses=gt))
+    assert out["snippet_ate"]["mean"] < 1e-9 and out["snippet_ate"]["snippets"] == 4
+    assert out["snippet_ate_all"]["snippets"] == 5 and out["snippet_ate_all"]["dropped_by_cache"] == 1
+    assert out["snippet_ate_all"]["mean"] > 0.1
+    assert out["full_trajectory"]["median"] > 1e-3  # the reversed window's motions are averaged into the chain
+    pred.pop("windows"), pred.pop("window_poses")  # predictions of older code: the cache's snippets alone
+    old = evaluate_predictions(dict(pred, depth=np.ones((n, 4, 4))), dict(gt_poses=gt))
+    assert "snippet_ate_all" not in old and old["full_trajectory"]["median"] < 1e-6  # every pair in a kept one

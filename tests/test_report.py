@@ -29,13 +29,17 @@ def curved_gt(n=N_FRAMES) -> np.ndarray:
     return poses
 
 
+# the cache keeps every 3-frame window but the one starting at frame 1 (an unverified pair, a static frame)
+KEPT_SNIPPETS = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2) if k != 1])
+
+
 def write_cache(path: Path, gt_poses: np.ndarray) -> None:
     rng = np.random.default_rng(0)
     with h5io.atomic_h5(path, {}, "test", "train_cache") as f:
         f["images"] = rng.integers(0, 255, (N_FRAMES, H, W, 3), dtype=np.uint8)
         f["gt_depth"] = rng.uniform(5.0, 20.0, (N_FRAMES, H, W)).astype(np.float32)
         f["gt_poses"] = gt_poses
-        f["snippets"] = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
+        f["snippets"] = KEPT_SNIPPETS
 
 
 def depth_entry(abs_rel, a1, cap=80.0, **protocol) -> dict:
@@ -75,7 +79,12 @@ def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
         },
     )
     if pose:
-        out["snippet_ate"] = dict(protocol="snippet3", mean=ate, std=0.001, snippets=N_FRAMES - 2)
+        # every window at ``ate``; the cache's snippets at half of it, so that a table or claim built on the
+        # wrong one shows it
+        out["snippet_ate_all"] = dict(
+            protocol="snippet3", mean=ate, std=0.001, snippets=N_FRAMES - 2, dropped_by_cache=1
+        )
+        out["snippet_ate"] = dict(protocol="snippet3", mean=ate / 2, std=0.001, snippets=N_FRAMES - 3)
         out["full_trajectory"] = dict(protocol="full", alignment="sim3", median=median, rmse=1.2 * median)
     return out
 
@@ -98,13 +107,15 @@ def write_run(run_dir: Path, variant: str, seed: int, trained: dict, untrained: 
     (run_dir / "eval").mkdir()
     (run_dir / "eval" / "03.json").write_text(json.dumps(dict(trained=trained, untrained=untrained)))
     (run_dir / "predictions").mkdir()
-    snippets = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
-    pred = dict(depth=np.ones((N_FRAMES, H, W), np.float16), snippets=snippets)
+    windows = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
+    pred = dict(depth=np.ones((N_FRAMES, H, W), np.float16), snippets=KEPT_SNIPPETS)
     if pose:
         step = np.eye(4)  # target-to-source: the source one frame back, one metre behind, turned by 0.05 rad
         step[:3, :3] = cv2.Rodrigues(np.array([0.0, 0.05, 0.0]))[0]
         step[2, 3] = -1.0
-        pred["poses"] = np.stack([np.stack([step, np.linalg.inv(step)])] * len(snippets))
+        pred["poses"] = np.stack([np.stack([step, np.linalg.inv(step)])] * len(KEPT_SNIPPETS))
+        pred["windows"] = windows
+        pred["window_poses"] = np.stack([np.stack([step, np.linalg.inv(step)])] * len(windows))
     np.savez(run_dir / "predictions" / "03.npz", **pred)
 
 
@@ -267,39 +278,70 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
     assert border[2:] == ["4", "0.560", "0.360"]
 
     pose = text.split("## Table III")[1]
+    zero = "0.0000 ± 0.0000"
     assert row_of(pose, "ground-truth poses")[1:] == [
         "synthetic",
         "03",
         "-",
         "-",
-        "0.0000 ± 0.0000",
+        zero,
+        f"{zero} (1)",
         "0.000",
         "0.000",
-        "0.0000 ± 0.0000",
+        zero,
         "-",
     ]
     assert row_of(pose, "weak poses (stereo)")[4:] == [
         "CPU (geometry)",
-        "0.0000 ± 0.0000",
+        zero,
+        f"{zero} (1)",
         "0.000",
         "0.000",
-        "0.0000 ± 0.0000",
+        zero,
         "-",
     ]
-    sn, full = evaluate_traj(gt, report.straight_line(gt), protocol="snippet3"), report.straight_line_full(gt)
-    assert full["median"] > 0.01 and sn["mean"] > 1e-4  # the ground truth turns, the line does not
-    sn5 = evaluate_traj(gt, report.straight_line(gt), protocol="snippet5")
+
+    def ate(est, windows):
+        """Snippet ATE written out: positions in each window's first camera, one clamped scale per window."""
+        errs = []
+        for w in windows:
+            p = (np.linalg.inv(est[w[0]]) @ est[w])[:, :3, 3]
+            g = (np.linalg.inv(gt[w[0]]) @ gt[w])[:, :3, 3]
+            scale = max((g * p).sum(), 0.0) / max((p * p).sum(), 1e-12)
+            errs.append(np.sqrt(((scale * p - g) ** 2).sum()) / len(w))
+        return f"{np.mean(errs):.4f} ± {np.std(errs):.4f}"
+
+    every = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
+    line, full = report.straight_line(gt), report.straight_line_full(gt)
+    assert full["median"] > 0.01  # the ground truth turns, the line does not
+    sn5 = evaluate_traj(gt, line, protocol="snippet5")
     assert row_of(pose, "straight line at constant speed")[5:] == [
-        f"{sn['mean']:.4f} ± {sn['std']:.4f}",
+        ate(line, every),
+        f"{ate(line, KEPT_SNIPPETS)} (1)",
         f"{full['median']:.3f}",
         f"{full['rmse']:.3f}",
         f"{sn5['mean']:.4f} ± {sn5['std']:.4f}",
         "-",
     ]
+    # mean odometry: every step the mean of the ground truth's steps, each in its own first camera; no rotation
+    steps = [(np.linalg.inv(gt[k]) @ gt[k + 1])[:3, 3] for k in range(N_FRAMES - 1)]
+    odo = np.repeat(gt[:1], N_FRAMES, axis=0)
+    for k in range(1, N_FRAMES):
+        odo[k, :3, 3] = odo[k - 1, :3, 3] + gt[0, :3, :3] @ np.mean(steps, axis=0)
+    odometry = row_of(pose, "mean odometry (the mean step, straight ahead)")
+    assert odometry[5:8] == [ate(odo, every), f"{ate(odo, KEPT_SNIPPETS)} (1)", f"{full['median']:.3f}"]
+    still = np.tile(np.eye(4), (N_FRAMES, 1, 1))  # zero motion: the error of each window is its own extent / 3
+    centre = np.linalg.norm(gt[:, :3, 3] - gt[:, :3, 3].mean(0), axis=1)
+    assert row_of(pose, "zero motion")[5:8] == [
+        ate(still, every),
+        f"{ate(still, KEPT_SNIPPETS)} (1)",
+        f"{np.median(centre):.3f}",
+    ]
     assert row_of(pose, f"baseline_mask {report.INITIAL}")[3:] == [
         "0",
         "-",
         "0.5000 ± 0.0010",
+        "0.2500 ± 0.0010 (1)",
         "3.000",
         "3.600",
         "-",

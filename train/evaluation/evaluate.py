@@ -10,14 +10,16 @@ Pose:
 - ``snippet_ate`` (protocol ``snippet{L}``): as SfMLearner / DeepMatchVO's ``compute_ate``: the snippet's
   camera positions relative to its first frame, one least-squares scale s = sum(gt . pred) / sum(pred^2),
   clamped at 0 (the original's unclamped scale lets a reversed translation score like a correct one), error
-  sqrt(sum ||s pred - gt||^2) / L; mean and std over snippets.
+  sqrt(sum ||s pred - gt||^2) / L; mean and std over the cache's snippets (those whose pairs were verified and
+  whose frames move). ``snippet_ate_all``: the same over every window of L consecutive frames, the windows the
+  cache dropped included (``dropped_by_cache`` counts them), the protocol the reference trajectories get.
 Depth is also evaluated against the dataset's ground truth at its own resolution (``full_resolution_depth``),
 with the prediction brought to that size in both ways the literature uses (disparity or depth resized), each
 named in the output, and the Garg crop on KITTI data. ``constant_depth`` (``_cap50``,
 ``constant_depth_full_resolution``) scores one constant depth per image under the same protocols: the reference
 a depth network must beat.
-- ``full_trajectory`` (protocol ``full``): the snippets' relative motions of each adjacent pair averaged over
-  the snippets that contain it ("simple motion averaging": translations averaged, rotations averaged as
+- ``full_trajectory`` (protocol ``full``): the relative motions of each adjacent pair, from every window (the
+  cache's snippets for predictions of older code), averaged over the windows that contain it ("simple motion averaging": translations averaged, rotations averaged as
   matrices and projected back onto SO(3)), chained into a trajectory, aligned to ground truth by Sim(3)
   (Umeyama) and scored by the translation error (median and RMSE, metres), as in the paper's Table III.
 - ``snippet_ate5`` (protocol ``snippet5``): the snippet ATE over every 5-frame window of that chained trajectory,
@@ -262,10 +264,24 @@ def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> d
         out["depth_border"] = border_interior_abs_rel(pred["depth"], cache_arrays["gt_depth"], cap=cap)
         out["constant_depth"] = constant_depth_metrics(cache_arrays["gt_depth"], cap=cap)
         out["constant_depth_cap50"] = constant_depth_metrics(cache_arrays["gt_depth"], cap=50.0)
-    if "poses" in pred and "gt_poses" in cache_arrays:
-        sn = pred["snippets"]
-        out["snippet_ate"] = snippet_ate(snippet_poses_from_predictions(pred["poses"]), cache_arrays["gt_poses"], sn)
-        out["full_trajectory"], traj = full_trajectory(pred["poses"], sn, cache_arrays["gt_poses"])
+    if "gt_poses" in cache_arrays and ("poses" in pred or "window_poses" in pred):
+        gt_abs = cache_arrays["gt_poses"]
+        if "poses" in pred:
+            out["snippet_ate"] = dict(
+                snippet_ate(snippet_poses_from_predictions(pred["poses"]), gt_abs, pred["snippets"]),
+                windows="the cache's snippets",
+            )
+        if "window_poses" in pred:  # every window of the sequence, whether or not the cache kept it
+            windows, poses = pred["windows"], pred["window_poses"]
+            kept = len(pred["snippets"])
+            out["snippet_ate_all"] = dict(
+                snippet_ate(snippet_poses_from_predictions(poses), gt_abs, windows),
+                windows="every window",
+                dropped_by_cache=len(windows) - kept,
+            )
+        else:  # predictions of older code: the cache's snippets only
+            windows, poses = pred["snippets"], pred["poses"]
+        out["full_trajectory"], traj = full_trajectory(poses, windows, gt_abs)
         five = window_ate(traj, cache_arrays["gt_poses"], 5)
         if five is not None:
             out["snippet_ate5"] = dict(five, source="windows of the chained trajectory")

@@ -33,7 +33,7 @@ from preprocess.utils.h5io import open_cache
 from preprocess.utils.outputs import atomic_output, write_text_atomic
 
 from ..weights_io import load_weights_file
-from .evaluate import chain_snippets, kitti_metric, load_predictions
+from .evaluate import chain_snippets, kitti_metric, load_predictions, snippet_ate
 from .evaluate_trajectory import evaluate as evaluate_traj
 
 DEPTH_COLS = [
@@ -241,6 +241,46 @@ def straight_line(gt: np.ndarray) -> np.ndarray:
     return out
 
 
+def snippet_ate_of(ev: dict) -> dict:
+    """The snippet ATE of one evaluation over every window of the sequence (``snippet_ate_all``), or over the
+    cache's snippets where the predictions are of code that scored only those."""
+    return ev.get("snippet_ate_all") or ev["snippet_ate"]
+
+
+def mean_odometry(gt: np.ndarray) -> np.ndarray:
+    """SfMLearner's "mean odometry" (Table III): every step the sequence's mean step (the mean of the ground
+    truth's relative translations, each in its first camera's frame), straight ahead (no rotation); (N, 4, 4)
+    camera-to-world from the first ground-truth pose."""
+    rel = np.linalg.inv(gt[:-1]) @ gt[1:]
+    step = np.eye(4)
+    step[:3, 3] = rel[:, :3, 3].mean(0)
+    out = np.repeat(gt[:1], len(gt), axis=0)
+    for k in range(1, len(gt)):
+        out[k] = out[k - 1] @ step
+    return out
+
+
+def zero_motion(n: int) -> np.ndarray:
+    """(n, 4, 4) identity poses: a camera that never moves (its snippet ATE is each window's own extent / L)."""
+    return np.tile(np.eye(4), (n, 1, 1))
+
+
+def zero_motion_full(gt: np.ndarray) -> dict:
+    """The full protocol's translation error (metres) of a camera that never moves: every Sim(3) alignment of
+    one point puts it somewhere, and the best place is the mean of the ground-truth positions."""
+    p = gt[:, :3, 3]
+    err = np.linalg.norm(p - p.mean(0), axis=1)
+    return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err**2))))
+
+
+def kept_windows_ate(gt: np.ndarray, est: np.ndarray, snippets: np.ndarray) -> dict | None:
+    """Snippet ATE of a trajectory over the cache's snippets only (the windows the runs' first column scores)."""
+    if snippets is None or not len(snippets):
+        return None
+    rel = np.stack([np.linalg.inv(est[w[0]]) @ est[w] for w in snippets])
+    return snippet_ate(rel, gt, snippets)
+
+
 def constant_forward_motion(n: int) -> np.ndarray:
     """(n, 4, 4) camera-to-world poses of a camera that moves one unit along its own optical axis per frame and
     never rotates: what a pose network predicts when it has learned only a constant forward motion. Its snippet
@@ -262,22 +302,32 @@ def straight_line_full(gt: np.ndarray) -> dict:
     return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err**2))))
 
 
-def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
-    """Each run and its initial networks (their predicted snippets), then for each test sequence the reference
-    trajectories: the weak poses, the ground truth itself, the straight line; external files on the first."""
+def pose_rows(runs, evals, weak, external, gt_by_seq, snippets_by_seq=None) -> list[str]:
+    """Each run and its initial networks, then for each test sequence the reference trajectories (the floors a
+    pose network must beat: mean odometry, zero motion, constant forward motion, the straight line; and the
+    weak poses, the ground truth itself); external files on the first. Snippet ATE over every window of the
+    sequence, and over the cache's snippets with the count of windows the cache dropped."""
+    snippets_by_seq = snippets_by_seq or {}
     lines = [
-        "| trajectory | dataset | sequence | steps | device | snippet ATE (m), protocol snippet3 | "
+        "| trajectory | dataset | sequence | steps | device | snippet ATE (m), every 3-frame window | "
+        "snippet ATE (m), the cache's snippets (windows dropped) | "
         "full: median (m) | full: RMSE (m) | snippet ATE (m), 5-frame windows | KITTI t_rel (%) / r_rel (deg/100 m) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
-    def row(name, seq, steps, device, sn, full, sn5=None, kitti=None):
+    def cell(sn):
+        return f"{sn['mean']:.4f} ± {sn['std']:.4f}" if sn else "-"
+
+    def row(name, seq, steps, device, every, kept, full, sn5=None, kitti=None):
         ds, s = seq.split("/")
-        five = f"{sn5['mean']:.4f} ± {sn5['std']:.4f}" if sn5 else "-"
         kt = f"{kitti['t_rel_percent']:.2f} / {kitti['r_rel_deg_per_100m']:.2f}" if kitti else "-"
+        dropped = "-"
+        if every and kept:
+            dropped = str(every.get("dropped_by_cache", every["snippets"] - kept["snippets"]))
+        kept_cell = f"{cell(kept)} ({dropped})" if kept else "-"
         lines.append(
-            f"| {name} | {ds} | {s} | {steps} | {device} | {sn['mean']:.4f} ± {sn['std']:.4f} | "
-            f"{full['median']:.3f} | {full['rmse']:.3f} | {five} | {kt} |"
+            f"| {name} | {ds} | {s} | {steps} | {device} | {cell(every)} | {kept_cell} | "
+            f"{full['median']:.3f} | {full['rmse']:.3f} | {cell(sn5)} | {kt} |"
         )
 
     def extra_protocols(gt, est):
@@ -291,54 +341,57 @@ def pose_rows(runs, evals, weak, external, gt_by_seq) -> list[str]:
         for seq, e in evals[r["path"]].items():
             for which in ("trained", "untrained"):
                 t = e.get(which, {})
-                if "snippet_ate" not in t:
+                if "full_trajectory" not in t:
                     continue
                 extra = (t.get("snippet_ate5"), t.get("kitti_odometry"))
-                if which == "trained":
-                    row(r["run"], seq, r["steps"], r["device"], t["snippet_ate"], t["full_trajectory"], *extra)
-                else:
-                    row(f"{r['run']} {INITIAL}", seq, 0, "-", t["snippet_ate"], t["full_trajectory"], *extra)
+                name, steps, device = (
+                    (r["run"], r["steps"], r["device"]) if which == "trained" else (f"{r['run']} {INITIAL}", 0, "-")
+                )
+                row(
+                    name,
+                    seq,
+                    steps,
+                    device,
+                    t.get("snippet_ate_all"),
+                    t.get("snippet_ate"),
+                    t["full_trajectory"],
+                    *extra,
+                )
 
-    def reference(label, seq, est, device):
+    def reference(label, seq, est, device, full=None, kitti=True):
         gt = gt_by_seq.get(seq)
-        if gt is not None and len(est) == len(gt):
-            row(
-                label,
-                seq,
-                "-",
-                device,
-                evaluate_traj(gt, est, protocol="snippet3"),
-                evaluate_traj(gt, est, align="sim3", protocol="full"),
-                *extra_protocols(gt, est),
-            )
+        if gt is None or len(est) != len(gt):
+            return
+        sn5, kt = extra_protocols(gt, est)
+        row(
+            label,
+            seq,
+            "-",
+            device,
+            evaluate_traj(gt, est, protocol="snippet3"),
+            kept_windows_ate(gt, est, snippets_by_seq.get(seq)),
+            full or evaluate_traj(gt, est, align="sim3", protocol="full"),
+            sn5,
+            kt if kitti else None,
+        )
 
     for seq, gt in gt_by_seq.items():
         for label, path in weak:
             if seq_key(path) == seq:
                 reference(label, seq, read_poses_file(path), "CPU (geometry)")
         reference("ground-truth poses", seq, gt, "-")
-        line_est = straight_line(gt)
-        line = evaluate_traj(gt, line_est, protocol="snippet3")
-        row(
-            "straight line at constant speed",
-            seq,
-            "-",
-            "-",
-            line,
-            straight_line_full(gt),
-            *extra_protocols(gt, line_est),
+        reference(
+            "mean odometry (the mean step, straight ahead)", seq, mean_odometry(gt), "-", full=straight_line_full(gt)
         )
-        fwd_est = constant_forward_motion(len(gt))
-        forward = evaluate_traj(gt, fwd_est, protocol="snippet3")
-        row(
+        reference("zero motion", seq, zero_motion(len(gt)), "-", full=zero_motion_full(gt), kitti=False)
+        reference("straight line at constant speed", seq, straight_line(gt), "-", full=straight_line_full(gt))
+        reference(
             "constant forward motion, no rotation",
             seq,
+            constant_forward_motion(len(gt)),
             "-",
-            "-",
-            forward,
-            straight_line_full(gt),
-            extra_protocols(gt, fwd_est)[0],
-            None,
+            full=straight_line_full(gt),
+            kitti=False,
         )
     for label, path in external.items():
         reference(label, next(iter(gt_by_seq), None), read_poses_file(path), "-")
@@ -367,17 +420,16 @@ CLAIMS = [
 
 def run_summary(ev: dict, which: str) -> dict:
     """A run's ablation numbers on the test sequences (None where not measured): Abs Rel and δ<1.25 at Table
-    I's protocol (image-weighted), the snippet ATE (metres, snippet-weighted mean) and the full trajectory's
-    median error (metres, mean over the sequences)."""
+    I's protocol (image-weighted), the snippet ATE over every window (``snippet_ate_of``; metres, window-weighted
+    mean) and the full trajectory's median error (metres, mean over the sequences)."""
     depth = mean_depth(ev, which, TABLE1_KEY)
-    poses = [e[which] for e in ev.values() if "snippet_ate" in e.get(which, {})]
-    snippets = sum(p["snippet_ate"]["snippets"] for p in poses)
+    poses = [e[which] for e in ev.values() if "full_trajectory" in e.get(which, {})]
+    ates = [snippet_ate_of(p) for p in poses]
+    snippets = sum(a["snippets"] for a in ates)
     return dict(
         abs_rel=None if depth is None else depth["abs_rel"],
         a1=None if depth is None else depth["a1"],
-        snippet_ate=sum(p["snippet_ate"]["mean"] * p["snippet_ate"]["snippets"] for p in poses) / snippets
-        if poses
-        else None,
+        snippet_ate=sum(a["mean"] * a["snippets"] for a in ates) / snippets if ates else None,
         full_median=float(np.mean([p["full_trajectory"]["median"] for p in poses])) if poses else None,
     )
 
@@ -569,9 +621,10 @@ def trajectory_figure(runs, preds, weak, gt_by_seq, path: Path) -> str | None:
         ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2.5, label="ground truth")
         for r in runs:
             p = preds.get((r["path"], seq))
-            if p is None or "poses" not in p:
+            if p is None or ("poses" not in p and "window_poses" not in p):
                 continue
-            traj = align_sim3(chain_snippets(p["poses"], p["snippets"], len(gt)), gt)
+            poses, windows = (p["window_poses"], p["windows"]) if "window_poses" in p else (p["poses"], p["snippets"])
+            traj = align_sim3(chain_snippets(poses, windows, len(gt)), gt)
             ax.plot(traj[:, 0, 3], traj[:, 2, 3], "-", lw=1.2, label=r["run"])
         for label, wpath in weak:
             if seq_key(wpath) == seq:
@@ -632,11 +685,12 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         for p in sorted((d / "predictions").glob("*.npz")):
             preds[(str(d), f"{ds}/{p.stem}")] = load_predictions(p)
     cache_by_seq = {seq_key(c): Path(c) for c in caches}
-    gt_by_seq = {}
+    gt_by_seq, snippets_by_seq = {}, {}
     for seq, c in cache_by_seq.items():
         with open_cache(c, "train_cache") as f:
             if "gt_poses" in f:
                 gt_by_seq[seq] = f["gt_poses"][()]
+                snippets_by_seq[seq] = f["snippets"][()]
     weak = [(weak_label(Path(w)), Path(w)) for w in weak_files]
     ext = {k: Path(v) for k, v in external.items()}
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -715,16 +769,19 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         "first frame, one least-squares scale per window; mean ± std). Full: snippet motions averaged and "
         "chained, Sim(3)-aligned to ground truth, translation error. 5-frame windows: the snippet ATE over every "
         "5-frame window of that chained trajectory (SfMLearner's Table III length). KITTI: the devkit's t_rel / "
-        "r_rel over 100-800 m segments after the least-squares scale ('-' under 100 m). The reference trajectories are scored "
-        "over every 3-frame window: the ground truth itself (zero error: the protocols' sanity check) and "
-        "a straight line at the ground truth's mean speed along its mean direction, never turning (the full "
-        "trajectory of a pose network that learned no turns; its Sim(3) alignment is the least-squares line "
-        "fit of the ground truth), and a constant forward motion along the camera's own axis with no "
-        "rotation (the snippet-protocol floor: a pose network that learned nothing but driving forward; "
-        "its full trajectory is a straight line too).",
+        "r_rel over 100-800 m segments after the least-squares scale ('-' under 100 m). Every trajectory is scored "
+        "over every 3-frame window of the test sequence, and over the cache's snippets only (the windows whose "
+        "pairs were verified and whose frames move; in brackets, how many windows the cache dropped): the runs' "
+        "full trajectories chain every window's motions. The references: the ground truth itself (zero error: "
+        "the protocols' sanity check); the floors a pose network must beat: mean odometry (SfMLearner's row: every "
+        "step the sequence's mean step, straight ahead), zero motion (a camera that never moves), a straight line "
+        "at the ground truth's mean speed along its mean direction, never turning (the full trajectory of a pose "
+        "network that learned no turns; its Sim(3) alignment is the least-squares line fit of the ground truth), "
+        "and a constant forward motion along the camera's own axis with no rotation (a pose network that learned "
+        "nothing but driving forward); and the weak poses.",
         "",
     ]
-    no_pose = datasets_without(runs, evals, lambda e: "snippet_ate" in e.get("trained", {}))
+    no_pose = datasets_without(runs, evals, lambda e: "full_trajectory" in e.get("trained", {}))
     if runs and not any(evals[r["path"]] for r in runs):
         lines += ["No test sequences (the test split files are depth-only): poses are not evaluated.", ""]
     elif no_pose and len(no_pose) == len({r["dataset"] for r in runs}):
@@ -732,7 +789,7 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
     else:
         if no_pose:
             lines += [f"No ground-truth poses in the test split of {', '.join(no_pose)}: not in the pose table.", ""]
-        lines += pose_rows(runs, evals, weak, ext, gt_by_seq) + [""]
+        lines += pose_rows(runs, evals, weak, ext, gt_by_seq, snippets_by_seq) + [""]
     if ablation:
         lines += [
             "## Ablation over seeds",
