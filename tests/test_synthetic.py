@@ -2,6 +2,7 @@
 matches agree with the GT epipolar geometry."""
 
 import hashlib
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -191,3 +192,87 @@ def test_turn_radius_setting_shapes_the_road():
         curvature = np.abs(np.gradient(sharp.psi, sharp.s))
         assert curvature.max() <= 1 / 6.0 + 1e-9
         assert curvature.max() > 1 / 18.0  # sharper than any default turn
+
+
+# the second version of the embedded benchmark (camera motion like real driving)
+DRIVING_MANIFEST = Path(__file__).resolve().parents[1] / "workflow" / "manifests" / "synthetic_driving.yaml"
+
+
+def driving_dataset():
+    from preprocess.data.manifest import load_manifest
+
+    return load_manifest(DRIVING_MANIFEST)["datasets"]["synthetic_driving"]
+
+
+def relative_motions(poses):
+    """Each frame's motion to the next in its own camera: (N - 1, 4, 4)."""
+    return np.linalg.inv(poses[:-1]) @ poses[1:]
+
+
+def test_the_default_camera_motion_is_unchanged_by_the_driving_profile():
+    """``sequence_path`` of a manifest without the new settings draws what the generator drew before them: the
+    road, the constant-speed path and the scene from one random stream, in that order."""
+    conf = dict(seed=0, width=832, height=256, num_frames=50, speed=1.0)
+    rng, road, poses, (s_min, s_max) = synthetic.sequence_path(conf, "03")
+    ref_rng = np.random.default_rng(synthetic.sequence_seed(0, "03"))
+    ref_road = synthetic.make_road(ref_rng, length=50 * 1.4 + 150.0)
+    np.testing.assert_array_equal(poses, synthetic.camera_path(ref_rng, ref_road, 50, 1.0, 20.0))
+    assert (s_min, s_max) == (20.0, 20.0 + 50 * 1.3) and rng.random() == ref_rng.random()
+
+
+def test_driving_speeds_start_from_standstill_and_stay_physical():
+    conf = dict(seed=4, num_frames=150, speed_profile="driving", max_speed=1.5, stop_probability=1.0)
+    for seq in ("00", "01", "02"):
+        _, road, poses, _ = synthetic.sequence_path(conf, seq)
+        rel = relative_motions(poses)
+        speed = np.linalg.norm(rel[:, :3, 3], axis=1)
+        assert speed[0] < 1e-9 and speed[1] < 1e-9  # standing at the start
+        assert speed.max() <= 1.5 + 0.02 and speed.max() > 0.8  # the camera moves a little more than the car
+        accel = np.diff(speed)
+        assert accel.max() <= synthetic.DRIVE_ACCEL + 0.02 and accel.min() >= -1.5 * synthetic.DRIVE_ACCEL - 0.02
+        moving = np.flatnonzero(speed > 1e-6)
+        gaps = np.diff(moving)
+        assert gaps.max() >= 3  # with stop_probability 1, a stop of 2-5 frames in the middle
+        assert 0.2 * len(speed) < moving[np.argmax(gaps)] < 0.8 * len(speed)
+
+
+def test_the_camera_looks_off_its_direction_of_travel_by_the_mount_angle():
+    conf = dict(seed=1, num_frames=100, speed_profile="driving", camera_mount_deg=[2.0, 1.0], alternate_turns=True)
+    _, _, poses, _ = synthetic.sequence_path(conf, "00")
+    t = relative_motions(poses)[:, :3, 3]
+    t = t[np.linalg.norm(t, axis=1) > 0.3]  # moving frames
+    side = np.rad2deg(np.arctan2(t[:, 0], t[:, 2]))  # x right: the travel points left of the optical axis
+    up = np.rad2deg(np.arctan2(t[:, 1], t[:, 2]))  # y down: and below it
+    assert abs(np.median(side) + 2.0) < 0.3 and abs(np.median(up) - 1.0) < 0.3, (np.median(side), np.median(up))
+
+
+def test_alternate_turns_alternate():
+    for seed in range(3):
+        road = synthetic.make_road(np.random.default_rng(seed), 600.0, alternate_turns=True)
+        curvature = np.gradient(road.psi, road.s)
+        signs = np.sign(curvature[np.abs(curvature) > 0.02])
+        changes = signs[np.flatnonzero(np.diff(signs)) + 1]
+        runs = np.concatenate([signs[:1], changes])
+        assert len(runs) >= 3 and np.all(runs[1:] == -runs[:-1])
+
+
+def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every_split():
+    """The shipped second benchmark: on each test sequence constant forward motion (SfMLearner's mean odometry:
+    the per-window scale makes the step length irrelevant) scores a snippet ATE of at least 0.02 m (KITTI's
+    07 sample: 0.026 m), and every split holds turns of both directions."""
+    from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
+    from train.evaluation.report import constant_forward_motion
+
+    ds = driving_dataset()
+    assert len(ds["splits"]["train"]) == 4 and len(ds["splits"]["val"]) == 2 and len(ds["splits"]["test"]) == 2
+    turns = {}
+    for seq in ds["sequences"]:
+        _, _, poses, _ = synthetic.sequence_path(ds["synthetic"], seq)
+        gt = np.linalg.inv(poses[0]) @ poses
+        yaw = np.rad2deg(np.arctan2(relative_motions(gt)[:, 0, 2], relative_motions(gt)[:, 2, 2]))
+        turns[seq] = {int(np.sign(y)) for y in yaw if abs(y) > 1.0}  # turning by more than 1 deg a frame
+        if seq in ds["splits"]["test"]:
+            floor = evaluate_traj(gt, constant_forward_motion(len(gt)), protocol="snippet3")["mean"]
+            assert floor >= 0.02, (seq, floor)
+    for split, members in ds["splits"].items():
+        assert set().union(*(turns[s] for s in members)) == {-1, 1}, (split, turns)

@@ -104,20 +104,33 @@ TURN_RADIUS_M = (18.0, 45.0)  # default range of the turns' radii (the manifest'
 
 
 def make_road(
-    rng: np.random.Generator, length: float, ds: float = 0.25, turn_radius: tuple[float, float] = TURN_RADIUS_M
+    rng: np.random.Generator,
+    length: float,
+    ds: float = 0.25,
+    turn_radius: tuple[float, float] = TURN_RADIUS_M,
+    alternate_turns: bool = False,
 ) -> Road:
     """Straights joined by turns (radius drawn from ``turn_radius`` metres, 25-90 degrees), starting with a
-    straight."""
+    straight; each turn's direction drawn at random, or with ``alternate_turns`` the first one drawn and the
+    others alternating (left, right, left, ...), so that a short sequence turns both ways."""
     curv = []
     total = 0.0
     straight = True
+    first_sign = None
+    turns = 0
     while total < length:
         if straight:
             seg = rng.uniform(15.0, 45.0)
             curv += [0.0] * int(seg / ds)
         else:
             radius = rng.uniform(*turn_radius)
-            angle = np.deg2rad(rng.uniform(25.0, 90.0)) * rng.choice([-1.0, 1.0])
+            size = np.deg2rad(rng.uniform(25.0, 90.0))
+            sign = rng.choice([-1.0, 1.0])  # drawn after the size, always: the same random stream either way
+            if alternate_turns:
+                first_sign = sign if first_sign is None else first_sign
+                sign = first_sign * (-1.0) ** turns
+            turns += 1
+            angle = size * sign
             seg = abs(angle) * radius
             curv += [np.sign(angle) / radius] * int(seg / ds)
         total += seg
@@ -135,8 +148,91 @@ def make_road(
     return Road(np.arange(len(psi)) * ds, pos, psi)
 
 
+# the driving speed profile (``speed_profile: driving``), in metres and frames (10 Hz)
+DRIVE_ACCEL = 0.06  # m/frame per frame speeding up (6 m/s^2); braking up to 1.5x this
+DRIVE_LATERAL_ACCEL = 0.035  # m/frame^2 in turns (3.5 m/s^2): v^2 * curvature stays below it
+PITCH_PER_ACCEL_DEG = 1.0 / DRIVE_ACCEL  # the car pitches 1 degree forward under full braking, back when speeding up
+VIBRATION_DEG = 0.25  # per-frame pitch and roll vibration (AR(1), 0.5), degrees
+
+
+def driving_arc_lengths(rng: np.random.Generator, road: Road, num_frames: int, conf: dict, s0: float) -> np.ndarray:
+    """Arc length (metres) of each frame for a car that starts from standstill, speeds up (DRIVE_ACCEL) to a
+    cruise speed drawn in [0.55, 1] x ``max_speed`` m/frame, slows for the curvature of the next 15 m
+    (DRIVE_LATERAL_ACCEL) and, with probability ``stop_probability``, brakes to a stop of 2-5 frames somewhere
+    in the middle of the sequence before driving on at a new cruise speed."""
+    vmax = float(conf.get("max_speed", 1.5))
+    curvature = np.abs(np.gradient(road.psi, road.s))
+    s, v = s0, 0.0
+    wait = int(rng.integers(2, 6))  # standing at the start
+    cruise = rng.uniform(0.55 * vmax, vmax)
+    stop_at = rng.uniform(0.35, 0.7) * num_frames if rng.random() < float(conf.get("stop_probability", 0.3)) else None
+    out = []
+    for t in range(num_frames):
+        out.append(s)
+        if wait > 0:
+            wait, v = wait - 1, 0.0
+            continue
+        ahead = np.interp(np.linspace(s, s + 15.0, 16), road.s, curvature).max()
+        limit = min(cruise, np.sqrt(DRIVE_LATERAL_ACCEL / max(ahead, 1e-9)))
+        if stop_at is not None and t >= stop_at:
+            limit = 0.0
+            if v <= 0.0:
+                stop_at, wait, cruise = None, int(rng.integers(2, 6)), rng.uniform(0.55 * vmax, vmax)
+                continue
+        v = max(v + float(np.clip(limit - v, -1.5 * DRIVE_ACCEL, DRIVE_ACCEL)), 0.0)
+        s += v
+    return np.array(out)
+
+
+def driving_path(rng: np.random.Generator, road: Road, arc: np.ndarray, conf: dict) -> np.ndarray:
+    """Camera-to-road poses (N, 4, 4) at arc lengths ``arc``: right lane, the camera mounted at
+    ``camera_mount_deg`` (yaw, pitch) to the car's heading, the car pitching with its acceleration
+    (PITCH_PER_ACCEL_DEG) and vibrating (VIBRATION_DEG), plus the slow pitch/roll/yaw jitter of ``camera_path``."""
+    mount_yaw, mount_pitch = (np.deg2rad(float(a)) for a in conf.get("camera_mount_deg", (0.0, 0.0)))
+    accel = np.gradient(np.gradient(arc))
+    phase = rng.uniform(0, 2 * np.pi, 3)
+    vibration, state = np.zeros((len(arc), 2)), np.zeros(2)
+    for t in range(len(arc)):
+        state = 0.5 * state + rng.normal(0.0, np.deg2rad(VIBRATION_DEG), 2)
+        vibration[t] = state
+    poses = []
+    for t, s in enumerate(arc):
+        pos, psi = road.at(s)
+        pitch = np.deg2rad(0.4) * np.sin(0.31 * t + phase[0]) + mount_pitch + vibration[t, 0]
+        pitch += np.deg2rad(PITCH_PER_ACCEL_DEG) * accel[t]  # rot_x: positive is nose up; down when braking
+        roll = np.deg2rad(0.3) * np.sin(0.23 * t + phase[1]) + vibration[t, 1]
+        yaw = np.deg2rad(0.5) * np.sin(0.17 * t + phase[2]) + mount_yaw
+        T = np.eye(4)
+        T[:3, :3] = rot_y(float(psi) + yaw) @ rot_x(pitch) @ rot_z(roll)
+        T[:3, 3] = pos + LANE * right_dir(psi)
+        poses.append(T)
+    return np.array(poses)
+
+
+def sequence_path(conf: dict, sequence: str):
+    """The random generator, road, camera-to-road poses (N, 4, 4) and the arc-length range the scene must cover
+    of one sequence: the camera motion of ``generate_sequence``, without rendering."""
+    N = int(conf["num_frames"])
+    speed = float(conf.get("speed", 1.0))
+    driving = conf.get("speed_profile", "constant") == "driving"
+    rng = np.random.default_rng(sequence_seed(int(conf.get("seed", 0)), sequence))
+    reach = N * (float(conf.get("max_speed", 1.5)) if driving else speed)
+    road = make_road(
+        rng,
+        length=reach * 1.4 + 150.0,
+        turn_radius=tuple(conf.get("turn_radius_m", TURN_RADIUS_M)),
+        alternate_turns=bool(conf.get("alternate_turns", False)),
+    )
+    s0 = 20.0
+    if driving:
+        arc = driving_arc_lengths(rng, road, N, conf, s0)
+        return rng, road, driving_path(rng, road, arc, conf), (s0, max(arc[-1], s0) + 30.0)
+    return rng, road, camera_path(rng, road, N, speed, s0), (s0, s0 + N * speed * 1.3)
+
+
 def camera_path(rng: np.random.Generator, road: Road, num_frames: int, speed: float, s0: float) -> np.ndarray:
-    """Camera-to-road poses (N, 4, 4): right lane, speed varying with curvature, small pitch/roll/yaw jitter."""
+    """Camera-to-road poses (N, 4, 4): right lane, speed varying with curvature, small pitch/roll/yaw jitter
+    (``speed_profile: constant``, the default)."""
     curvature = np.abs(np.gradient(road.psi, road.s))
     s = s0
     poses = []
@@ -605,12 +701,9 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
     out_root = Path(out_root)
     W, H, N = int(conf["width"]), int(conf["height"]), int(conf["num_frames"])
     speed = float(conf.get("speed", 1.0))
-    rng = np.random.default_rng(sequence_seed(int(conf.get("seed", 0)), sequence))
     K = intrinsics(W, H)
-    road = make_road(rng, length=N * speed * 1.4 + 150.0, turn_radius=tuple(conf.get("turn_radius_m", TURN_RADIUS_M)))
-    s0 = 20.0
-    poses = camera_path(rng, road, N, speed, s0)
-    rects, movers = make_scene(rng, road, s0, s0 + N * speed * 1.3, conf)
+    rng, road, poses, (s_min, s_max) = sequence_path(conf, sequence)
+    rects, movers = make_scene(rng, road, s_min, s_max, conf)
     # exposure: mean-reverting log-gain random walk
     gains = np.ones(N)
     if conf.get("exposure_changes", True):

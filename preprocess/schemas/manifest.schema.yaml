@@ -128,7 +128,23 @@ $defs:
       width: {type: integer, minimum: 64, maximum: 4096, default: 832}
       height: {type: integer, minimum: 32, maximum: 2048, default: 256}
       num_frames: {type: integer, minimum: 3, maximum: 100000, default: 100}
-      speed: {type: number, exclusiveMinimum: 0, maximum: 5, default: 1.0, description: mean metres per frame}
+      speed: {type: number, exclusiveMinimum: 0, maximum: 5, default: 1.0, description: "mean metres per frame (speed_profile constant)"}
+      speed_profile:
+        enum: [constant, driving]
+        description: >
+          (no schema default, so that older manifests keep their settings and renders; the generator's is
+          constant) constant - about `speed` m/frame throughout, slower in turns; driving - from standstill, speeding up and
+          braking (6 m/s^2 at 10 Hz), a cruise speed drawn up to max_speed, slowing for turns, and a stop with
+          probability stop_probability, the car pitching with its acceleration
+      max_speed: {type: number, exclusiveMinimum: 0, maximum: 5, description: "highest cruise speed, m/frame (speed_profile driving; 1.5 if not given)"}
+      stop_probability: {type: number, minimum: 0, maximum: 1, description: "chance of a stop in the middle of a sequence (speed_profile driving; 0.3 if not given)"}
+      camera_mount_deg:
+        type: array
+        items: {type: number, minimum: -10, maximum: 10}
+        minItems: 2
+        maxItems: 2
+        description: "yaw and pitch of the camera to the car's heading, degrees (speed_profile driving; 0 0 if not given; KITTI's camera looks about 2 degrees off its direction of travel)"
+      alternate_turns: {type: boolean, description: "the first turn's direction drawn, the others alternating, so that every sequence with two turns turns both ways (false if not given)"}
       turn_radius_m:
         type: array
         items: {type: number, exclusiveMinimum: 0}
