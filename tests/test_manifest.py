@@ -1,6 +1,8 @@
+import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import yaml
 from helpers import REPO, odom_entry
@@ -150,3 +152,38 @@ def test_non_finite_numbers_are_refused_with_the_key(tmp_path, key, text, shown)
     with pytest.raises(DataError) as err:
         load_manifest(p)
     assert str(err.value) == f"{p}: invalid manifest: datasets.x.{key}: not a finite number ({shown})"
+
+
+def test_segments_are_sequences_of_a_frame_range_held_out_in_time(tmp_path):
+    """A segment names a frame range of a sequence and is used as a sequence of its own; a test segment that
+    shares a frame with a train or val one of the same sequence is refused."""
+    from helpers import make_odometry
+
+    from preprocess.data.datasets import load_sequence
+
+    root = make_odometry(tmp_path / "odom", n=8)
+    entry = odom_entry(
+        root,
+        sequences=["early", "late"],
+        segments={"early": {"sequence": "00", "frames": [0, 5]}, "late": {"sequence": "00", "frames": [5, 8]}},
+        splits={"train": ["early"], "test": ["late"]},
+    )
+    man = tmp_path / "m.yaml"
+    man.write_text(yaml.safe_dump({"datasets": {"o": entry}}))
+    ds = load_manifest(man)["datasets"]["o"]
+    late = load_sequence(ds, "o", "late")
+    assert late.name == "late" and late.frame_ids == ["000005", "000006", "000007"] and len(late.poses) == 3
+    whole = load_sequence(dict(ds, segments={}), "o", "00")
+    np.testing.assert_array_equal(late.poses, whole.poses[5:])
+    for splits, words in [
+        ({"train": ["early"], "test": ["early"]}, "test 'early' shares frames of sequence '00' with train 'early'"),
+        ({"train": ["00"], "test": ["late"]}, "test 'late' shares frames of sequence '00' with train '00'"),
+    ]:
+        bad = dict(entry, sequences=["early", "late", "00"], splits=splits)
+        man.write_text(yaml.safe_dump({"datasets": {"o": bad}}))
+        with pytest.raises(DataError, match=re.escape(words)):
+            load_manifest(man)
+    short = dict(entry, segments={"early": {"sequence": "00", "frames": [3, 4]}, "late": entry["segments"]["late"]})
+    man.write_text(yaml.safe_dump({"datasets": {"o": short}}))
+    with pytest.raises(DataError, match="segments.early.frames: stop must exceed start by at least 2"):
+        load_manifest(man)

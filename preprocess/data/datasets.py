@@ -354,8 +354,20 @@ def parse_split_file(path) -> list[tuple[str, str, str]]:
     return out
 
 
+def segment_source(ds: dict, name: str) -> tuple[str, tuple[int, int] | None]:
+    """The sequence folder a (segment or sequence) name reads and its [start, stop) frames, None for all."""
+    seg = (ds.get("segments") or {}).get(name)
+    return (name, None) if seg is None else (seg["sequence"], tuple(seg["frames"]))
+
+
 def load_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
-    """Load one sequence of a (validated, resolved) manifest dataset entry."""
+    """Load one sequence of a (validated, resolved) manifest dataset entry; a segment (``segments``) is its
+    sequence's frame range, named by the segment."""
+    source, frames = segment_source(ds, seq)
+    if frames is not None:
+        out = load_sequence(dict(ds, frames=list(frames), segments={}), dataset, source)
+        out.name = seq
+        return out
     fmt = ds["format"]
     if fmt in ("kitti_odometry", "synthetic"):
         return load_odometry_sequence(ds, dataset, seq)

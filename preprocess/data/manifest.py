@@ -102,6 +102,7 @@ def validate_manifest(data, path="manifest") -> dict:
                 raise DataError(path, f"invalid manifest: {where}.splits.{split}: {unknown} not in {where}.sequences")
         if ds.get("frames") and ds["frames"][1] <= ds["frames"][0] + 1:
             raise DataError(path, f"invalid manifest: {where}.frames: stop must exceed start by at least 2")
+        _check_segments(ds, where, path)
         if ds["format"] == "synthetic":
             ds.setdefault("synthetic", {})
             _fill_defaults(ds["synthetic"], schema["$defs"]["synthetic"])
@@ -135,6 +136,44 @@ def validate_manifest(data, path="manifest") -> dict:
         if ds["format"] != "synthetic" and not Path(ds["root"]).is_dir():
             raise DataError(path, f"{where}.root: dataset root {ds['root']} does not exist or is not a folder")
     return out
+
+
+def _check_segments(ds: dict, where: str, manifest_path) -> None:
+    """Segments (named frame ranges of a sequence): each at least 2 frames, not with ``frames`` or a synthetic
+    set, not themselves a sequence folder's name; no test segment shares a frame with a train or val one of the
+    same sequence (a sequence listed whole counts as all its frames)."""
+    segments = ds.get("segments") or {}
+    if not segments:
+        return
+    if ds.get("frames") or ds["format"] == "synthetic":
+        key = "frames" if ds.get("frames") else "format"
+        raise DataError(manifest_path, f"invalid manifest: {where}.segments: not together with {key}")
+    for name, seg in segments.items():
+        start, stop = seg["frames"]
+        if stop <= start + 1:
+            raise DataError(
+                manifest_path, f"invalid manifest: {where}.segments.{name}.frames: stop must exceed start by at least 2"
+            )
+        if name == seg["sequence"]:
+            raise DataError(
+                manifest_path, f"invalid manifest: {where}.segments.{name}: a segment needs a name of its own"
+            )
+
+    def span(name):
+        seg = segments.get(name)
+        return (name, 0, float("inf")) if seg is None else (seg["sequence"], *seg["frames"])
+
+    test = [span(s) for s in ds["splits"].get("test", [])]
+    for split in ("train", "val"):
+        for member in ds["splits"].get(split, []):
+            seq, a, b = span(member)
+            for t_name, (t_seq, c, d) in zip(ds["splits"].get("test", []), test):
+                if seq == t_seq and a < d and c < b:
+                    raise DataError(
+                        manifest_path,
+                        f"invalid manifest: {where}.splits: test {t_name!r} shares frames of sequence {seq!r} with "
+                        f"{split} {member!r}: a test segment must be held out in time",
+                    )
 
 
 def resolve_split_file(name, base: Path, manifest_path, where: str) -> Path:

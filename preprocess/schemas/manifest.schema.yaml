@@ -60,6 +60,24 @@ $defs:
         minItems: 2
         maxItems: 2
         description: "[start, stop) frame indices kept from every sequence"
+      segments:
+        type: object
+        description: >
+          named frame ranges of the dataset's sequences, each a sequence of its own (listed in `sequences` and the
+          splits by its name): {NAME: {sequence: "07", frames: [start, stop)}}. A segment in the test split must
+          not share a frame with one that trains (held out in time); not with `frames` or format synthetic
+        propertyNames: {type: string, pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"}
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          required: [sequence, frames]
+          properties:
+            sequence: {type: string, pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"}
+            frames:
+              type: array
+              items: {type: integer, minimum: 0}
+              minItems: 2
+              maxItems: 2
       splits:
         type: object
         additionalProperties: false

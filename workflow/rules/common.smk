@@ -10,6 +10,7 @@ from pathlib import Path
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
+from preprocess.data.datasets import segment_source
 from preprocess.data.manifest import load_manifest
 from preprocess.utils.code_version import code_version as module_code_version
 from preprocess.utils.conf import non_finite_keys
@@ -111,7 +112,7 @@ def input_stamp(wildcards):
     place (its frames, calibration, poses and times): an edited, added or renamed frame changes it, so the
     sequence is checked again and every stage after it reruns. Synthetic sequences are inputs of the rule."""
     ds = MANIFEST["datasets"][wildcards.dataset]
-    root, seq = Path(ds["root"]), wildcards.sequence
+    root, seq = Path(ds["root"]), segment_source(ds, wildcards.sequence)[0]  # a segment reads its sequence
     cameras = [c for c in (ds.get("camera"), ds.get("stereo_camera")) if c]
     if ds["format"] == "synthetic":
         return ""
