@@ -43,7 +43,7 @@ for _name, _ds in SYNTHETIC.items():  # the workflow renders these roots: they m
     except DataError:
         raise WorkflowError(
             f"{config['manifest']}: datasets.{_name}.root: {_ds['root']} is rendered by the workflow, so it must lie "
-            f"inside {', '.join(f + '/' for f in WRITABLE_FOLDERS)} of {Path.cwd()}"
+            f"inside {', '.join(f'{f}/' for f in WRITABLE_FOLDERS)} of {Path.cwd()}"
         ) from None
 
 
