@@ -328,7 +328,7 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
     odo = np.repeat(gt[:1], N_FRAMES, axis=0)
     for k in range(1, N_FRAMES):
         odo[k, :3, 3] = odo[k - 1, :3, 3] + gt[0, :3, :3] @ np.mean(steps, axis=0)
-    odometry = row_of(pose, "mean odometry (the mean step, straight ahead)")
+    odometry = row_of(pose, "mean odometry (every step the mean step vector, no rotation)")
     assert odometry[5:8] == [ate(odo, every), f"{ate(odo, KEPT_SNIPPETS)} (1)", f"{full['median']:.3f}"]
     still = np.tile(np.eye(4), (N_FRAMES, 1, 1))  # zero motion: the error of each window is its own extent / 3
     centre = np.linalg.norm(gt[:, :3, 3] - gt[:, :3, 3].mean(0), axis=1)

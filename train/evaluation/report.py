@@ -249,8 +249,9 @@ def snippet_ate_of(ev: dict) -> dict:
 
 def mean_odometry(gt: np.ndarray) -> np.ndarray:
     """SfMLearner's "mean odometry" (Table III): every step the sequence's mean step (the mean of the ground
-    truth's relative translations, each in its first camera's frame), straight ahead (no rotation); (N, 4, 4)
-    camera-to-world from the first ground-truth pose."""
+    truth's relative translations, each in its first camera's frame, so that a sideways or vertical mean motion
+    is kept), no rotation; (N, 4, 4) camera-to-world from the first ground-truth pose. Straight ahead along the
+    optical axis is ``constant_forward_motion``."""
     rel = np.linalg.inv(gt[:-1]) @ gt[1:]
     step = np.eye(4)
     step[:3, 3] = rel[:, :3, 3].mean(0)
@@ -381,7 +382,11 @@ def pose_rows(runs, evals, weak, external, gt_by_seq, snippets_by_seq=None) -> l
                 reference(label, seq, read_poses_file(path), "CPU (geometry)")
         reference("ground-truth poses", seq, gt, "-")
         reference(
-            "mean odometry (the mean step, straight ahead)", seq, mean_odometry(gt), "-", full=straight_line_full(gt)
+            "mean odometry (every step the mean step vector, no rotation)",
+            seq,
+            mean_odometry(gt),
+            "-",
+            full=straight_line_full(gt),
         )
         reference("zero motion", seq, zero_motion(len(gt)), "-", full=zero_motion_full(gt), kitti=False)
         reference("straight line at constant speed", seq, straight_line(gt), "-", full=straight_line_full(gt))
@@ -774,10 +779,11 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
         "pairs were verified and whose frames move; in brackets, how many windows the cache dropped): the runs' "
         "full trajectories chain every window's motions. The references: the ground truth itself (zero error: "
         "the protocols' sanity check); the floors a pose network must beat: mean odometry (SfMLearner's row: every "
-        "step the sequence's mean step, straight ahead), zero motion (a camera that never moves), a straight line "
+        "step the mean of the sequence's steps, each in its own first camera, without rotation), zero motion (a camera that never moves), a straight line "
         "at the ground truth's mean speed along its mean direction, never turning (the full trajectory of a pose "
         "network that learned no turns; its Sim(3) alignment is the least-squares line fit of the ground truth), "
-        "and a constant forward motion along the camera's own axis with no rotation (a pose network that learned "
+        "and a constant forward motion along the camera's own axis with no rotation (straight ahead: under the "
+        "per-window scale any step length scores the same; a pose network that learned "
         "nothing but driving forward); and the weak poses.",
         "",
     ]
