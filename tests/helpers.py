@@ -210,3 +210,36 @@ def make_raw_from_synthetic(root: Path, drives: dict[str, int], conf: dict, step
         "R: " + " ".join(map(str, R_CAM_VELO.reshape(-1))) + "\nT: " + " ".join(map(str, T_CAM_VELO)) + "\n"
     )
     return root
+
+
+def train_tiny_run(root: Path) -> Path:
+    """Two training steps on a 6-frame embedded sequence cached at 64 x 208, in ``root``: returns ``root``, which
+    holds train_cache.h5, data/sequences/00/image_2 (the frames) and run/ (weights.pt, checkpoint.pt)."""
+    from train.trainer import train
+
+    synthetic_pipeline(
+        root,
+        dict(seed=4, width=416, height=128, num_frames=6, moving_objects=False),
+        cache_conf=dict(height=64, width=208),
+    )
+    opts = small_opts(root / "train_cache.h5", root / "run", max_steps=2, checkpoint_every=2, learning_rate=1e-4)
+    train(opts, log=lambda m: None)
+    return root
+
+
+# CLI modules whose entry point is not main() (there main() is the library function)
+CLI_ENTRY = {"train.evaluation.evaluate_depth_split": "cli"}
+
+
+def call_cli(module: str, argv, capsys) -> tuple[int, str]:
+    """Run a CLI's entry point in this process: its exit status and its stderr."""
+    import importlib
+
+    entry = getattr(importlib.import_module(module), CLI_ENTRY.get(module, "main"))
+    capsys.readouterr()
+    try:
+        entry([str(a) for a in argv])
+        code = 0
+    except SystemExit as e:
+        code = e.code
+    return code, capsys.readouterr().err

@@ -9,27 +9,20 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from helpers import REPO, small_opts, synthetic_pipeline, write_image
+from helpers import REPO, train_tiny_run, write_image
 
 from preprocess.data.kitti import read_poses_file
 from train.evaluation.evaluate import chain_snippets
 from train.evaluation.evaluate_trajectory import read_tum
 from train.evaluation.infer import predict
-from train.trainer import load_model, train
+from train.trainer import load_model
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """Two steps of training on a 6-frame embedded sequence cached at 64 x 208; returns (weights, frames folder,
     cache)."""
-    root = tmp_path_factory.mktemp("predict")
-    synthetic_pipeline(
-        root,
-        dict(seed=4, width=416, height=128, num_frames=6, moving_objects=False),
-        cache_conf=dict(height=64, width=208),
-    )
-    opts = small_opts(root / "train_cache.h5", root / "run", max_steps=2, checkpoint_every=2, learning_rate=1e-4)
-    train(opts, log=lambda m: None)
+    root = train_tiny_run(tmp_path_factory.mktemp("predict"))
     return root / "run" / "weights.pt", root / "data" / "sequences" / "00" / "image_2", root / "train_cache.h5"
 
 

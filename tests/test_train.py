@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from helpers import REPO, small_opts, synthetic_pipeline
+from helpers import REPO, call_cli, small_opts, synthetic_pipeline
 
 from train import losses
 from train.data import SnippetDataset
@@ -511,21 +511,6 @@ def test_paper_setting_parses_to_the_defaults_and_trains_two_steps(small_cache, 
     res = train(opts, log=lambda m: None)
     w = torch.load(tmp_path / "weights.pt", weights_only=True)
     assert res["step"] == 2 and w["options"]["num_layers"] == 50 and np.isfinite(res["last"]["total"])
-
-
-def call_cli(module: str, argv, capsys) -> tuple[int, str]:
-    """Run a CLI's entry point in this process: its exit status and its stderr."""
-    import importlib
-
-    mod = importlib.import_module(module)
-    entry = mod.cli if module.endswith("evaluate_depth_split") else mod.main
-    capsys.readouterr()
-    try:
-        entry([str(a) for a in argv])
-        code = 0
-    except SystemExit as e:
-        code = e.code
-    return code, capsys.readouterr().err
 
 
 def cli_modules() -> list[tuple[str, str]]:

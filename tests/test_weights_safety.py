@@ -3,7 +3,6 @@ file given to any loading CLI ends in one line naming it and exit status 2, and 
 
 from __future__ import annotations
 
-import importlib
 import os
 import shlex
 import shutil
@@ -12,13 +11,12 @@ import sys
 
 import pytest
 import torch
-from helpers import REPO, small_opts, synthetic_pipeline
+from helpers import REPO, call_cli, small_opts, train_tiny_run
 
 from train.trainer import load_model, train
 from train.weights_io import load_weights_file, plain_problem, save_weights_file
 
 WEIGHTS_CLIS = ["infer", "predict_depth", "predict_poses", "evaluate_depth_split", "report"]
-ENTRY = {"train.evaluation.evaluate_depth_split": "cli"}  # the module's main() is the library function
 
 
 class RunsCode:
@@ -35,14 +33,7 @@ class RunsCode:
 def run(tmp_path_factory):
     """Two training steps on a 6-frame embedded sequence cached at 64 x 208: the run folder (weights.pt,
     checkpoint.pt), the frames and the cache."""
-    root = tmp_path_factory.mktemp("weights_safety")
-    synthetic_pipeline(
-        root,
-        dict(seed=4, width=416, height=128, num_frames=6, moving_objects=False),
-        cache_conf=dict(height=64, width=208),
-    )
-    opts = small_opts(root / "train_cache.h5", root / "run", max_steps=2, checkpoint_every=2, learning_rate=1e-4)
-    train(opts, log=lambda m: None)
+    root = train_tiny_run(tmp_path_factory.mktemp("weights_safety"))
     return dict(dir=root / "run", cache=root / "train_cache.h5", frames=root / "data" / "sequences" / "00" / "image_2")
 
 
@@ -87,18 +78,6 @@ def weights_cli(name: str, weights, run, tmp):
 def trainer_cli(out_dir, run):
     argv = ["--train-caches", run["cache"], "--out-dir", out_dir, "--num-layers", "18", "--batch-size", "2"]
     return "train.trainer", argv + ["--max-steps", "2", "--threads", "2"]
-
-
-def call(module: str, argv, capsys) -> tuple[int, str]:
-    """Run a CLI's entry point in this process: its exit status and its stderr."""
-    entry = getattr(importlib.import_module(module), ENTRY.get(module, "main"))
-    capsys.readouterr()
-    try:
-        entry([str(a) for a in argv])
-        code = 0
-    except SystemExit as e:
-        code = e.code
-    return code, capsys.readouterr().err
 
 
 def assert_one_line(code, err, path, message):
@@ -152,7 +131,7 @@ def test_a_file_that_is_not_weights_is_one_line_and_exit_2(run, tmp_path, capsys
     module, argv = weights_cli(cli, path, run, tmp_path)
     if cli == "report":
         path = argv[-1] / "weights.pt"
-    code, err = call(module, argv, capsys)
+    code, err = call_cli(module, argv, capsys)
     assert_one_line(code, err, path, message)
 
 
@@ -170,7 +149,7 @@ def test_trainer_refuses_a_checkpoint_that_is_not_one(run, tmp_path, capsys, kin
     marker = tmp_path / "marker"
     path = bad_file(kind, tmp_path / "out" / "checkpoint.pt", run, marker)
     module, argv = trainer_cli(tmp_path / "out", run)
-    code, err = call(module, argv, capsys)
+    code, err = call_cli(module, argv, capsys)
     assert_one_line(code, err, path, message)
     assert path.exists() and not marker.exists()  # left for the user to look at
     assert not (tmp_path / "out" / "weights.pt").exists()
@@ -226,5 +205,5 @@ def test_weights_of_a_variant_they_do_not_fit_are_one_line(run, tmp_path, capsys
     w["options"]["num_layers"] = 50
     torch.save(w, tmp_path / "weights.pt")
     module, argv = weights_cli("infer", tmp_path / "weights.pt", run, tmp_path)
-    code, err = call(module, argv, capsys)
+    code, err = call_cli(module, argv, capsys)
     assert_one_line(code, err, tmp_path / "weights.pt", "its networks or options do not load")
