@@ -66,6 +66,20 @@ def odom_entry(root, **kw):
     return d
 
 
+def image_folder_entry(root, intrinsics: dict, **kw):
+    """A manifest entry of an image_folder dataset with one sequence run1 and its poses.txt, training on it."""
+    d = dict(
+        format="image_folder",
+        root=str(root),
+        sequences=["run1"],
+        intrinsics=intrinsics,
+        poses="poses.txt",
+        splits={"train": ["run1"]},
+    )
+    d.update(kw)
+    return d
+
+
 def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf: dict | None = None):
     """Render one embedded sequence "00" under root/data and run the stages up to ``until`` (matches, weak,
     cache) with the default settings. Files: features.h5, features_stereo.h5, matches.h5, w.h5, w.txt,

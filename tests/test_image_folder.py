@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
-from helpers import KITTI_SAMPLE, needs_kitti_sample, write_image
+from helpers import KITTI_SAMPLE, image_folder_entry, needs_kitti_sample, write_image
 
 from preprocess.data.datasets import resolve_sequence
 from preprocess.data.kitti import read_calib_file, read_poses_file, split_projection
@@ -225,15 +225,7 @@ def test_undistortion_recovers_the_epipolar_geometry(tmp_path, monkeypatch):
     fractions = {}
     for name, extra in (("undistorted", dict(distortion=dist.tolist())), ("raw", {})):
         man = tmp_path / f"{name}.yaml"
-        entry = dict(
-            format="image_folder",
-            root=str(root),
-            sequences=["run1"],
-            intrinsics=intr,
-            poses="poses.txt",
-            splits={"train": ["run1"]},
-            **extra,
-        )
+        entry = image_folder_entry(root, intr, **extra)
         man.write_text(yaml.safe_dump({"datasets": {"cam": entry}}))
         d = tmp_path / name
         d.mkdir()

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
-from helpers import make_odometry, odom_entry, write_image
+from helpers import image_folder_entry, make_odometry, odom_entry, write_image
 from test_readers import _raw_fixture
 
 from preprocess.data import kitti
@@ -268,14 +268,7 @@ def umlaut_pipeline(tmp_path_factory):
     shutil.copy(tmp / "syn" / "poses" / "00.txt", root / "run1" / "poses.txt")
     K = synthetic.intrinsics(w, h)
     intr = dict(fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
-    entry = dict(
-        format="image_folder",
-        root=str(root),
-        sequences=["run1"],
-        intrinsics=intr,
-        poses="poses.txt",
-        splits={"train": ["run1"]},
-    )
+    entry = image_folder_entry(root, intr)
     man = tmp / "m.yaml"
     man.write_text(yaml.safe_dump({"datasets": {"cam": entry}}, allow_unicode=True))
     validate.main({}, man, "cam", "run1", tmp / "sequence.json")
