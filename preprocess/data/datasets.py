@@ -99,6 +99,12 @@ def check_frame(path, img: np.ndarray, first_size, first_channels: int, what: st
         )
 
 
+def file_stamp(path) -> list:
+    """[file name, bytes, mtime_ns] of a file (symlinks followed): what says that a frame changed."""
+    st = Path(path).stat()
+    return [Path(path).name, int(st.st_size), int(st.st_mtime_ns)]
+
+
 def read_depth_png(path) -> np.ndarray:
     """KITTI depth PNG (uint16, metres x 256, 0 = unknown) -> float32 metres."""
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

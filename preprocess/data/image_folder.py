@@ -34,6 +34,7 @@ from preprocess.data.datasets import (
     _frame_range,
     _image_size,
     check_frame,
+    file_stamp,
     image_channels,
     read_image,
 )
@@ -144,12 +145,6 @@ def load_image_folder_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     return out
 
 
-def _source_stamp(path: Path) -> list:
-    """[file name, bytes, mtime_ns] of a source frame (symlinks followed)."""
-    st = path.stat()
-    return [path.name, int(st.st_size), int(st.st_mtime_ns)]
-
-
 def _read_sources(folder: Path) -> dict:
     """{copy's file name: source stamp} of an undistortion folder; {} where there is none or it is unreadable."""
     try:
@@ -172,7 +167,7 @@ def undistort_sequence(seq: Sequence, log=None) -> int:
         return 0
     folder: Path = und["folder"]
     record = _read_sources(folder)
-    stamps = {dst.name: _source_stamp(src) for src, dst in zip(und["source_paths"], seq.image_paths)}
+    stamps = {dst.name: file_stamp(src) for src, dst in zip(und["source_paths"], seq.image_paths)}
     todo = [
         (src, dst)
         for src, dst in zip(und["source_paths"], seq.image_paths)

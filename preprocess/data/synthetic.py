@@ -187,7 +187,7 @@ def driving_arc_lengths(rng: np.random.Generator, road: Road, num_frames: int, c
 def driving_path(rng: np.random.Generator, road: Road, arc: np.ndarray, conf: dict) -> np.ndarray:
     """Camera-to-road poses (N, 4, 4) at arc lengths ``arc``: right lane, the camera mounted at
     ``camera_mount_deg`` (yaw, pitch) to the car's heading, the car pitching with its acceleration
-    (PITCH_PER_ACCEL_DEG) and vibrating (VIBRATION_DEG), plus the slow pitch/roll/yaw jitter of ``camera_path``."""
+    (PITCH_PER_ACCEL_DEG) and vibrating (VIBRATION_DEG), plus the slow jitter of ``jittered_pose``."""
     mount_yaw, mount_pitch = (np.deg2rad(float(a)) for a in conf.get("camera_mount_deg", (0.0, 0.0)))
     accel = np.gradient(np.gradient(arc))
     phase = rng.uniform(0, 2 * np.pi, 3)
@@ -195,18 +195,14 @@ def driving_path(rng: np.random.Generator, road: Road, arc: np.ndarray, conf: di
     for t in range(len(arc)):
         state = 0.5 * state + rng.normal(0.0, np.deg2rad(VIBRATION_DEG), 2)
         vibration[t] = state
-    poses = []
-    for t, s in enumerate(arc):
-        pos, psi = road.at(s)
-        pitch = np.deg2rad(0.4) * np.sin(0.31 * t + phase[0]) + mount_pitch + vibration[t, 0]
-        pitch += np.deg2rad(PITCH_PER_ACCEL_DEG) * accel[t]  # rot_x: positive is nose up; down when braking
-        roll = np.deg2rad(0.3) * np.sin(0.23 * t + phase[1]) + vibration[t, 1]
-        yaw = np.deg2rad(0.5) * np.sin(0.17 * t + phase[2]) + mount_yaw
-        T = np.eye(4)
-        T[:3, :3] = rot_y(float(psi) + yaw) @ rot_x(pitch) @ rot_z(roll)
-        T[:3, 3] = pos + LANE * right_dir(psi)
-        poses.append(T)
-    return np.array(poses)
+    # rot_x: a positive pitch is nose up, so the car's nose dips when it brakes
+    pitch = mount_pitch + vibration[:, 0] + np.deg2rad(PITCH_PER_ACCEL_DEG) * accel
+    return np.array(
+        [
+            jittered_pose(road, s, t, phase, pitch=pitch[t], roll=vibration[t, 1], yaw=mount_yaw)
+            for t, s in enumerate(arc)
+        ]
+    )
 
 
 def sequence_path(conf: dict, sequence: str):
@@ -230,6 +226,20 @@ def sequence_path(conf: dict, sequence: str):
     return rng, road, camera_path(rng, road, N, speed, s0), (s0, s0 + N * speed * 1.3)
 
 
+def jittered_pose(road: Road, s: float, t: int, phase, pitch: float = 0.0, roll: float = 0.0, yaw: float = 0.0):
+    """Camera-to-road pose (4, 4) of frame ``t`` at arc length ``s`` (metres) in the right lane: the road's
+    heading, the slow pitch / roll / yaw jitter of phases ``phase`` (radians), plus ``pitch``, ``roll``, ``yaw``
+    (radians)."""
+    pos, psi = road.at(s)
+    T = np.eye(4)
+    p = np.deg2rad(0.4) * np.sin(0.31 * t + phase[0]) + pitch
+    r = np.deg2rad(0.3) * np.sin(0.23 * t + phase[1]) + roll
+    y = np.deg2rad(0.5) * np.sin(0.17 * t + phase[2]) + yaw
+    T[:3, :3] = rot_y(float(psi) + y) @ rot_x(p) @ rot_z(r)
+    T[:3, 3] = pos + LANE * right_dir(psi)
+    return T
+
+
 def camera_path(rng: np.random.Generator, road: Road, num_frames: int, speed: float, s0: float) -> np.ndarray:
     """Camera-to-road poses (N, 4, 4): right lane, speed varying with curvature, small pitch/roll/yaw jitter
     (``speed_profile: constant``, the default)."""
@@ -238,14 +248,7 @@ def camera_path(rng: np.random.Generator, road: Road, num_frames: int, speed: fl
     poses = []
     phase = rng.uniform(0, 2 * np.pi, 3)
     for t in range(num_frames):
-        pos, psi = road.at(s)
-        T = np.eye(4)
-        pitch = np.deg2rad(0.4) * np.sin(0.31 * t + phase[0])
-        roll = np.deg2rad(0.3) * np.sin(0.23 * t + phase[1])
-        yaw = np.deg2rad(0.5) * np.sin(0.17 * t + phase[2])
-        T[:3, :3] = rot_y(float(psi) + yaw) @ rot_x(pitch) @ rot_z(roll)
-        T[:3, 3] = pos + LANE * right_dir(psi)
-        poses.append(T)
+        poses.append(jittered_pose(road, s, t, phase))
         k = float(np.interp(s, road.s, curvature))
         v = speed * (1.0 + 0.12 * np.sin(0.07 * t + phase[0])) / (1.0 + 12.0 * k)
         s += v

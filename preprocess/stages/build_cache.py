@@ -65,11 +65,6 @@ def resize_depth(depth: np.ndarray, size) -> np.ndarray:
     return out.reshape(h, w)
 
 
-def snippet_windows(n: int, length: int) -> list[list[int]]:
-    half = (length - 1) // 2
-    return [list(range(t - half, t + half + 1)) for t in range(half, n - half)]
-
-
 def without_static_frames(windows: list[list[int]], frame_ids: list[str], static: set[str]) -> list[list[int]]:
     """The snippets (lists of frame indices) none of whose frames is in ``static`` (frame ids where the car stands
     still, e.g. SfMLearner's static_frames.txt for KITTI raw): a standing car gives no parallax to learn from."""
@@ -132,12 +127,12 @@ def main(conf, manifest_path, dataset, sequence, features_h5, matches_h5, weak_h
             f.create_dataset("matches", data=(np.concatenate(rows) if rows else np.zeros((0, 4))).astype(np.float32))
             windows = [
                 w
-                for w in snippet_windows(n, L)
+                for w in h5io.snippet_windows(n, L)
                 if all(verified.get(tuple(sorted((w[len(w) // 2], s))), False) for s in w if s != w[len(w) // 2])
             ]
-            unverified = len(snippet_windows(n, L)) - len(windows)
+            unverified = len(h5io.snippet_windows(n, L)) - len(windows)
             windows = without_static_frames(windows, seq.frame_ids, seq.extra.get("static_frames", set()))
-            static = len(snippet_windows(n, L)) - unverified - len(windows)
+            static = len(h5io.snippet_windows(n, L)) - unverified - len(windows)
             f.create_dataset("snippets", data=np.array(windows, np.int32).reshape(-1, L))
             f.create_dataset("weak_absolute", data=fw["absolute"][()])
             f.create_dataset("weak_valid", data=fw["valid"][()])

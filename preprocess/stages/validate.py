@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from preprocess.data.datasets import Sequence, resolve_sequence
+from preprocess.data.datasets import Sequence, file_stamp, resolve_sequence
 from preprocess.data.image_folder import undistort_sequence
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
@@ -34,15 +34,6 @@ def check_images(paths, expected_size, what="image", channels: int | None = None
             channels = image_channels(img)
         check_frame(p, img, expected_size, channels, what)
     return channels
-
-
-def frame_stamps(paths) -> list[list]:
-    """[file name, bytes, mtime_ns] of each frame (symlinks followed): what makes the data stage rerun."""
-    out = []
-    for p in paths:
-        st = Path(p).stat()
-        out.append([Path(p).name, int(st.st_size), int(st.st_mtime_ns)])
-    return out
 
 
 def summary_text(summary: dict) -> str:
@@ -105,9 +96,9 @@ def main(conf, manifest_path, dataset: str, sequence: str, out_json) -> dict:
             distortion=[float(d) for d in seq.extra["undistortion"]["dist"]],
         )
     sources = seq.extra["undistortion"]["source_paths"] if "undistortion" in seq.extra else seq.image_paths
-    summary["frames"] = frame_stamps(sources)
+    summary["frames"] = [file_stamp(p) for p in sources]
     if seq.stereo_paths is not None:
-        summary["stereo_frames"] = frame_stamps(seq.stereo_paths)
+        summary["stereo_frames"] = [file_stamp(p) for p in seq.stereo_paths]
     write_text_atomic(out_json, summary_text(summary))
     log.info(
         "%s/%s: %d frames %dx%d, stereo %s, gt poses %s, gt depth %s",

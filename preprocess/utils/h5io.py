@@ -144,6 +144,13 @@ class _GuardedFile(io.RawIOBase):
         super().close()
 
 
+def snippet_windows(n: int, length: int) -> list[list[int]]:
+    """Every window of ``length`` consecutive frame indices of an ``n``-frame sequence, in order: the training
+    snippets before the cache drops those with an unverified pair or a static frame."""
+    half = (length - 1) // 2
+    return [list(range(t - half, t + half + 1)) for t in range(half, n - half)]
+
+
 @contextlib.contextmanager
 def atomic_h5(path, settings: dict, code: str, kind: str):
     """Open a temporary file beside ``path`` for writing (``outputs.atomic_output``: a name of its own per run);

@@ -226,11 +226,17 @@ def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray)
     ), traj
 
 
+def relative_windows(traj: np.ndarray, windows: np.ndarray) -> np.ndarray:
+    """The poses of a camera-to-world trajectory in each window (S, L frame indices), relative to the window's
+    first frame: (S, L, 4, 4)."""
+    return np.stack([np.linalg.inv(traj[w[0]]) @ traj[w] for w in windows])
+
+
 def trajectory_windows(traj: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
     """Every window of ``length`` consecutive frames of a camera-to-world trajectory: the poses relative to each
     window's first frame (S, length, 4, 4) and the frame indices (S, length)."""
     windows = np.array([np.arange(t, t + length) for t in range(len(traj) - length + 1)])
-    return np.stack([np.linalg.inv(traj[w[0]]) @ traj[w] for w in windows]), windows
+    return relative_windows(traj, windows), windows
 
 
 def window_ate(traj: np.ndarray, gt_abs: np.ndarray, length: int) -> dict | None:

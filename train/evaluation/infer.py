@@ -17,17 +17,12 @@ import numpy as np
 import torch
 
 from preprocess.utils import h5io
-from preprocess.utils.errors import cli_entry
+from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.h5io import open_cache
 from preprocess.utils.outputs import atomic_output
 
 from ..model import DepthPoseModel
 from ..trainer import load_model
-
-
-def every_window(n_frames: int, length: int) -> np.ndarray:
-    """(W, length) frame indices of every window of ``length`` consecutive frames, in order."""
-    return np.array([np.arange(t, t + length) for t in range(n_frames - length + 1)], np.int32).reshape(-1, length)
 
 
 @torch.no_grad()
@@ -58,12 +53,15 @@ def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
     depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
     out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None:
-        windows = every_window(len(images), model.num_sources + 1)
-        if len(snippets):
-            out["poses"] = window_poses(model, images, snippets, batch)
+        L = model.num_sources + 1
+        windows = np.array(h5io.snippet_windows(len(images), L), np.int32).reshape(-1, L)
         if len(windows):
             out["windows"] = windows
             out["window_poses"] = window_poses(model, images, windows, batch)
+        if len(snippets):  # the cache's snippets are some of these windows: window k starts at frame k
+            if not np.array_equal(windows[snippets[:, 0]], snippets):
+                raise DataError(cache, "snippets that are not windows of consecutive frames")
+            out["poses"] = out["window_poses"][snippets[:, 0]]
     return out
 
 

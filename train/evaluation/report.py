@@ -33,7 +33,7 @@ from preprocess.utils.h5io import open_cache
 from preprocess.utils.outputs import atomic_output, write_text_atomic
 
 from ..weights_io import load_weights_file
-from .evaluate import chain_snippets, kitti_metric, load_predictions, snippet_ate
+from .evaluate import chain_snippets, kitti_metric, load_predictions, relative_windows, snippet_ate
 from .evaluate_trajectory import evaluate as evaluate_traj
 
 DEPTH_COLS = [
@@ -278,8 +278,7 @@ def kept_windows_ate(gt: np.ndarray, est: np.ndarray, snippets: np.ndarray) -> d
     """Snippet ATE of a trajectory over the cache's snippets only (the windows the runs' first column scores)."""
     if snippets is None or not len(snippets):
         return None
-    rel = np.stack([np.linalg.inv(est[w[0]]) @ est[w] for w in snippets])
-    return snippet_ate(rel, gt, snippets)
+    return snippet_ate(relative_windows(est, snippets), gt, snippets)
 
 
 def constant_forward_motion(n: int) -> np.ndarray:
