@@ -19,6 +19,8 @@ wildcard_constraints:
     dataset="|".join(re.escape(d) for d in DATASETS),
     sequence="[A-Za-z0-9][A-Za-z0-9_.-]*",
     run=f"({VARIANT_NAMES})(@[a-z_]+=[0-9.eE+-]+)*",
+    tree="|".join(re.escape(t) for t in TREES),
+    variant=VARIANT_NAMES,
 
 
 include: "workflow/rules/data.smk"

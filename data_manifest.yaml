@@ -2,25 +2,37 @@
 # against this file's folder. Select another manifest with: snakemake ... --config manifest=PATH
 datasets:
   synthetic:
-    # The embedded default: KITTI-like driving sequences rendered by the workflow itself (rule generate_synthetic).
+    # The embedded default: KITTI-like driving rendered by the workflow itself (rule generate_synthetic), with
+    # motion like real driving. Every sequence starts from standstill, speeds up and brakes between 0 and
+    # 1.5 m/frame (6 m/s^2 at 10 Hz), slows for its turns (radii 8-25 m; the first direction drawn, the next the
+    # other way, so that every sequence turns both ways) and stops for 2-5 frames with probability 0.3. The car
+    # pitches with its acceleration, and its camera sits 1.5 m ahead of the rear axle (so that in a turn it also
+    # moves sideways) and looks 2 degrees to the side and 1 degree up from the heading, as KITTI's does. Four
+    # sequences train, two validate (every choice of a setting is made on them), two test (scored once, after).
     format: synthetic
     root: resources/synthetic
-    sequences: ["00", "01", "02", "03"]
+    sequences: ["00", "01", "02", "03", "04", "05", "06", "07"]
     camera: image_2
     stereo_camera: image_3
-    # training size of the caches: half the paper's 128 x 416, so that `all` trains 2000 steps within its
-    # CPU budget (the learning curves at both sizes are in the README, "Training")
+    # training size of the caches: half the paper's 128 x 416, so that `all` trains within its CPU budget
     cache: {height: 64, width: 208}
     splits:
-      train: ["00", "01"]
-      val: ["02"]
-      test: ["03"]
+      train: ["00", "01", "02", "03"]
+      val: ["04", "05"]
+      test: ["06", "07"]
     synthetic:
       seed: 0
-      width: 832
-      height: 256
+      # rendered at SfMLearner's 416 x 128, so that rendering and SIFT on both cameras fit `all`'s budget
+      width: 416
+      height: 128
       num_frames: 100
-      speed: 1.0
+      speed_profile: driving
+      max_speed: 1.5
+      stop_probability: 0.3
+      camera_mount_deg: [2.0, 1.0]
+      camera_ahead_m: 1.5
+      alternate_turns: true
+      turn_radius_m: [8.0, 25.0]
       exposure_changes: true
       vignetting: true
       specular: true

@@ -30,8 +30,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from preprocess.utils.errors import cli_entry  # noqa: E402
-from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate  # noqa: E402
+from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate, window_ate  # noqa: E402
 from train.evaluation.infer import predict  # noqa: E402
+from train.evaluation.report import mean_odometry  # noqa: E402
 from train.model import DepthPoseModel  # noqa: E402
 from train.options import parse_options  # noqa: E402
 from train.trainer import load_model, resolve_precision, train  # noqa: E402
@@ -86,6 +87,7 @@ def constant_forward_snippets(snippets: np.ndarray) -> np.ndarray:
 def row(name, steps, seconds, m, rot=None):
     d, b = m.get("depth", {}), m.get("depth_border", {})
     sn, full = m.get("snippet_ate", {}), m.get("full_trajectory", {})
+    every = m.get("snippet_ate_all", {})
     return dict(
         name=name,
         steps=steps,
@@ -95,6 +97,7 @@ def row(name, steps, seconds, m, rot=None):
         border=b.get("border_abs_rel"),
         interior=b.get("interior_abs_rel"),
         snippet_ate=sn.get("mean"),
+        ate_all=every.get("mean"),
         full_median=full.get("median"),
         **(rot or {}),
     )
@@ -102,7 +105,18 @@ def row(name, steps, seconds, m, rot=None):
 
 def fmt(r):
     cells = [f"{r['name']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
-    keys = ("abs_rel", "a1", "border", "interior", "snippet_ate", "full_median", "rot_pred", "rot_err", "yaw_corr")
+    keys = (
+        "abs_rel",
+        "a1",
+        "border",
+        "interior",
+        "snippet_ate",
+        "ate_all",
+        "full_median",
+        "rot_pred",
+        "rot_err",
+        "yaw_corr",
+    )
     for k in keys + ("yaw_slope",):
         v = r.get(k)
         cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
@@ -162,6 +176,7 @@ def main(argv=None):
             ("border", 10),
             ("interior", 10),
             ("snippetATE", 10),
+            ("ATE_every", 10),
             ("full_med_m", 10),
             ("rot_deg", 10),
             ("rot_err_deg", 10),
@@ -173,6 +188,10 @@ def main(argv=None):
     const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
     const["snippet_ate"] = snippet_ate(constant_forward_snippets(gt["snippets"]), gt["gt_poses"], gt["snippets"])
     rows.append(row("constant", 0, 0.0, const))
+    print(fmt(rows[-1]), flush=True)
+    # SfMLearner's mean-odometry floor over every window (the report's row): the floor the pose must beat
+    floor = window_ate(mean_odometry(gt["gt_poses"]), gt["gt_poses"], gt["snippets"].shape[1])
+    rows.append(row("mean_odom", 0, 0.0, dict(snippet_ate_all=floor)))
     print(fmt(rows[-1]), flush=True)
     t0 = time.perf_counter()
     for k, steps in enumerate(sorted(a.steps)):

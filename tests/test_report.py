@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import cv2
@@ -119,7 +118,7 @@ def write_run(run_dir: Path, variant: str, seed: int, trained: dict, untrained: 
     np.savez(run_dir / "predictions" / "03.npz", **pred)
 
 
-def build_report(tmp_path, numbers, seeds=(0, 1, 2), ablation=True) -> tuple[str, np.ndarray]:
+def build_report(tmp_path, numbers, seeds=(0, 1, 2), ablation=True, blocks=None, choices=()) -> tuple[str, np.ndarray]:
     """numbers: variant -> per-seed lists of (abs_rel, a1, snippet ATE, full median). Returns the report text
     and the ground-truth poses of the test sequence."""
     res = tmp_path / "results"
@@ -133,7 +132,7 @@ def build_report(tmp_path, numbers, seeds=(0, 1, 2), ablation=True) -> tuple[str
             name = variant if k == 0 and seed == 0 else f"{variant}@seed={seed}"
             write_run(
                 res / "train" / "synthetic" / name,
-                variant,
+                variant.split("@")[0],
                 seed,
                 evaluation(abs_rel, a1, ate, median),
                 evaluation(0.9 + 0.01 * seed, 0.1, 0.5, 3.0),
@@ -147,6 +146,8 @@ def build_report(tmp_path, numbers, seeds=(0, 1, 2), ablation=True) -> tuple[str
         {},
         default_run="baseline_mask",
         ablation=ablation,
+        blocks=blocks,
+        choices=choices,
     )
     return text, gt
 
@@ -198,57 +199,103 @@ def test_seed_groups_mean_std_and_per_seed_rows(tmp_path):
     assert row_of(per_seed, "baseline_mask")[2] == "0"
 
 
-def test_claim_holds_with_difference_in_pooled_std(tmp_path):
+def welch_reference(a, b):
+    """scipy's Welch interval of mean(a) - mean(b) (exact, non-integer degrees of freedom)."""
+    stats = pytest.importorskip("scipy.stats")
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    return ci.low, ci.high
+
+
+def test_claim_holds_with_its_95_percent_interval(tmp_path):
     text, _ = build_report(tmp_path, MASK_HELPS)
     claims = text.split("## Claims")[1]
-    abs_rel, ate = rows_of(claims, "(a) the mask helps")
-    pooled = math.sqrt((0.03**2 + 0.02**2) / 2)
-    assert abs_rel[2:] == [
-        "baseline_mask vs baseline_nomask",
-        "Abs Rel",
-        "-0.090",
-        f"{-0.09 / pooled:+.2f}",
-        "3 vs 3",
-        "holds",
-    ]
-    assert ate[3:] == [
-        "snippet ATE (m)",
-        "-0.0110",
-        f"{-0.011 / math.sqrt((0.001**2 + 0.002**2) / 2):+.2f}",
-        "3 vs 3",
-        "holds",
-    ]
+    abs_rel, ate = rows_of(claims, "runs")[:2]
+    assert abs_rel[1:6] == ["(a) the mask helps", "synthetic", "baseline_mask vs baseline_nomask", "Abs Rel", "-0.090"]
+    low, high = (float(x) for x in abs_rel[6].strip("[]").split(","))
+    ref_low, ref_high = welch_reference([0.40, 0.43, 0.46], [0.50, 0.52, 0.54])
+    # the table's degrees of freedom rounded down: a little wider than scipy's, never narrower
+    assert low <= ref_low + 5e-4 and high >= ref_high - 5e-4 and (high - low) < 1.25 * (ref_high - ref_low)
+    assert high < 0 and abs_rel[7:] == ["3 vs 3", "holds"]
+    assert ate[4:6] == ["snippet ATE (m)", "-0.0110"] and ate[-1] == "holds"
+    assert "- runs, (a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.090 [" in claims
     assert (
-        f"- (a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.090, {abs_rel[5]} pooled std; "
-        f"snippet ATE (m): holds, -0.0110, {ate[5]} pooled std)."
-    ) in claims
-    assert (
-        "- (b) Pairwise-Matching beats the baseline (synthetic): **not measured** (Abs Rel: not measured; "
+        "- runs, (b) Pairwise-Matching beats the baseline (synthetic): **not measured** (Abs Rel: not measured; "
         "snippet ATE (m): not measured)."
     ) in claims
-    assert all(r[-1] == "not measured" for r in rows_of(claims, "(c) Pairwise-Matching beats Prior-Weak-Pose"))
-    direct = rows_of(claims, "(c) Pairwise-Matching beats Direct-Weak-Pose (no pose network: depth only)")
-    assert [r[3] for r in direct] == ["Abs Rel"]  # compared on depth only
-    assert "Of the 2 measured differences with a pooled std, 0 are smaller than one pooled standard" in claims
+    direct = [r for r in rows_of(claims, "runs") if r[1].startswith("(c) Pairwise-Matching beats Direct")]
+    assert [r[4] for r in direct] == ["Abs Rel"]  # compared on depth only
 
 
 def test_claim_does_not_hold_when_one_metric_is_worse(tmp_path):
     numbers = dict(MASK_HELPS, baseline_mask=[(a, d, ate + 0.02, m) for a, d, ate, m in MASK_HELPS["baseline_mask"]])
     text, _ = build_report(tmp_path, numbers)
     claims = text.split("## Claims")[1]
-    abs_rel, ate = rows_of(claims, "(a) the mask helps")
-    assert abs_rel[-1] == "holds" and ate[4] == "+0.0090" and ate[-1] == "does not hold"
-    assert "- (a) the mask helps (synthetic): **does not hold** (Abs Rel: holds, -0.090," in claims
-    assert "snippet ATE (m): does not hold, +0.0090," in claims
+    abs_rel, ate = rows_of(claims, "runs")[:2]
+    assert abs_rel[-1] == "holds" and ate[5] == "+0.0090" and ate[-1] == "does not hold"
+    assert "- runs, (a) the mask helps (synthetic): **does not hold** (Abs Rel: holds, -0.090" in claims
+    assert "snippet ATE (m): does not hold, +0.0090 [" in claims
 
 
-def test_one_seed_has_no_std(tmp_path):
+def test_claim_is_inconclusive_when_its_interval_contains_zero(tmp_path):
+    overlap = [(0.47, 0.7, 0.029, 1.0), (0.55, 0.7, 0.035, 1.0), (0.51, 0.7, 0.031, 1.0)]
+    text, _ = build_report(tmp_path, dict(MASK_HELPS, baseline_mask=overlap))
+    abs_rel, ate = rows_of(text.split("## Claims")[1], "runs")[:2]
+    low, high = (float(x) for x in abs_rel[6].strip("[]").split(","))
+    assert low < 0 < high and abs_rel[-1] == "inconclusive" and ate[-1] == "inconclusive"
+    assert "(a) the mask helps (synthetic): **inconclusive**" in text
+
+
+def test_one_seed_is_inconclusive(tmp_path):
     text, _ = build_report(tmp_path, {v: rows[:1] for v, rows in MASK_HELPS.items()}, seeds=(0,))
     assert row_of(text.split("## Ablation over seeds")[1], "baseline_mask")[4] == "0.400 (n=1, no std)"
-    abs_rel, _ = rows_of(text.split("## Claims")[1], "(a) the mask helps")
-    assert abs_rel[4:] == ["-0.100", "no std (n=1)", "1 vs 1", "holds"]
-    assert "(a) the mask helps (synthetic): **holds** (Abs Rel: holds, -0.100, no std (n=1);" in text
-    assert "No difference has a pooled standard deviation (one seed per variant)" in text
+    abs_rel, _ = rows_of(text.split("## Claims")[1], "runs")[:2]
+    assert abs_rel[5:] == ["-0.100", "no interval (one seed)", "1 vs 1", "inconclusive"]
+
+
+def test_blocks_compare_the_runs_they_name(tmp_path):
+    """An ablation block maps each variant to its run (a chosen weight, the paper's settings): the claims
+    compare those groups, and a block whose runs are missing says not measured."""
+    numbers = {
+        "baseline_nomask": MASK_HELPS["baseline_nomask"],
+        "baseline_mask@mask_percentile=0.95": MASK_HELPS["baseline_mask"],
+    }
+    blocks = [
+        dict(
+            name="chosen",
+            groups={"baseline_nomask": "baseline_nomask", "baseline_mask": "baseline_mask@mask_percentile=0.95"},
+        ),
+        dict(
+            name="paper",
+            groups={"baseline_nomask": "baseline_nomask@w_rot=1.0", "baseline_mask": "baseline_mask@w_rot=1.0"},
+        ),
+    ]
+    text, _ = build_report(tmp_path, numbers, blocks=blocks)
+    claims = text.split("## Claims")[1]
+    chosen = rows_of(claims, "chosen")[0]
+    assert chosen[3] == "baseline_mask@mask_percentile=0.95 vs baseline_nomask" and chosen[-1] == "holds"
+    assert all(r[-1] == "not measured" for r in rows_of(claims, "paper"))
+
+
+def test_selection_table_lists_every_trial_and_the_choice(tmp_path):
+    from train.evaluation.choose_setting import choose
+
+    def val(ate):
+        return {"04": dict(trained=evaluation(0.3, 0.6, ate, 1.0))}
+
+    choice = choose(
+        "pairwise_matching",
+        "snippet_ate",
+        {"pairwise_matching@w_geo=0.001": val(0.03), "pairwise_matching@w_geo=0.01": val(0.02)},
+    )
+    assert choice["chosen"] == "pairwise_matching@w_geo=0.01" and choice["better"] == "lower"
+    assert [c["value"] for c in choice["candidates"]] == pytest.approx([0.03, 0.02])  # every window's ATE
+    text, _ = build_report(tmp_path, MASK_HELPS, choices=[choice])
+    section = text.split("## Settings chosen on validation")[1].split("## Claims")[0]
+    rows = rows_of(section, "pairwise_matching")
+    assert [r[1] for r in rows] == ["pairwise_matching@w_geo=0.001", "pairwise_matching@w_geo=0.01"]
+    assert [r[-1] for r in rows] == ["", "**yes**"] and rows[0][2] == "04"
+    tie = choose("pairwise_matching", "a1", {"first": val(0.03), "second": val(0.02)})
+    assert tie["chosen"] == "first" and tie["better"] == "higher"  # equal δ<1.25: the first listed
 
 
 def test_reference_rows_of_depth_and_pose_tables(tmp_path):

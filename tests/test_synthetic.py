@@ -194,14 +194,14 @@ def test_turn_radius_setting_shapes_the_road():
         assert curvature.max() > 1 / 18.0  # sharper than any default turn
 
 
-# the second version of the embedded benchmark (camera motion like real driving)
-DRIVING_MANIFEST = Path(__file__).resolve().parents[1] / "workflow" / "manifests" / "synthetic_driving.yaml"
+# the embedded benchmark, the default dataset (camera motion like real driving)
+DEFAULT_MANIFEST = Path(__file__).resolve().parents[1] / "data_manifest.yaml"
 
 
 def driving_dataset():
     from preprocess.data.manifest import load_manifest
 
-    return load_manifest(DRIVING_MANIFEST)["datasets"]["synthetic_driving"]
+    return load_manifest(DEFAULT_MANIFEST)["datasets"]["synthetic"]
 
 
 def relative_motions(poses):
@@ -246,6 +246,29 @@ def test_the_camera_looks_off_its_direction_of_travel_by_the_mount_angle():
     assert abs(np.median(side) + 2.0) < 0.3 and abs(np.median(up) - 1.0) < 0.3, (np.median(side), np.median(up))
 
 
+def test_a_camera_ahead_of_the_rear_axle_slides_sideways_in_turns():
+    """A kinematic car: the rear axle follows the lane, so a camera ``d`` metres ahead of it moves, while the car
+    turns at w radians a frame, sideways at about w d per frame: its travel leaves the heading by atan(w d / v),
+    while the rotations stay those of the camera at the axle."""
+    conf = dict(seed=2, num_frames=100, speed_profile="driving", alternate_turns=True, turn_radius_m=[8.0, 12.0])
+    _, _, axle, _ = synthetic.sequence_path(conf, "00")
+    _, _, ahead, _ = synthetic.sequence_path(dict(conf, camera_ahead_m=1.5), "00")
+    np.testing.assert_allclose(ahead[:, :3, :3], axle[:, :3, :3], atol=1e-12)
+    shift = ahead[:, :3, 3] - axle[:, :3, 3]
+    np.testing.assert_allclose(np.linalg.norm(shift, axis=1), 1.5, atol=1e-9)
+    np.testing.assert_allclose(shift[:, 1], 0.0, atol=1e-12)  # along the road, never up
+    rel_a, rel_b = relative_motions(axle), relative_motions(ahead)
+    yaw = np.arctan2(rel_a[:, 0, 2], rel_a[:, 2, 2])  # radians a frame, the same for both cameras
+    v = np.linalg.norm(rel_a[:, :3, 3], axis=1)
+    turning = (np.abs(yaw) > np.deg2rad(1.5)) & (v > 0.3)
+    assert turning.sum() >= 10
+    side = lambda t: np.arctan2(t[:, 0], t[:, 2])  # noqa: E731
+    extra = side(rel_b[turning, :3, 3]) - side(rel_a[turning, :3, 3])
+    expected = np.arctan2(yaw[turning] * 1.5, v[turning])
+    # the sign: turning right (yaw > 0 about y down) moves the camera's nose, and the camera, to the right
+    np.testing.assert_allclose(extra, expected, rtol=0.1, atol=np.deg2rad(0.3))
+
+
 def test_alternate_turns_alternate():
     for seed in range(3):
         road = synthetic.make_road(np.random.default_rng(seed), 600.0, alternate_turns=True)
@@ -257,13 +280,14 @@ def test_alternate_turns_alternate():
 
 
 def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every_split():
-    """The shipped second benchmark: on each test sequence constant forward motion (SfMLearner's mean odometry:
-    the per-window scale makes the step length irrelevant) scores a snippet ATE of at least 0.02 m (KITTI's
-    07 sample: 0.026 m), and every split holds turns of both directions."""
-    from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
-    from train.evaluation.report import constant_forward_motion
+    """The shipped benchmark: on each test sequence SfMLearner's mean odometry (every step the sequence's mean
+    step vector, no rotation) scores a snippet ATE of at least 0.02 m over every 3-frame window (the real KITTI
+    07 sample: 0.022 m), and every split holds turns of both directions."""
+    from train.evaluation.evaluate import window_ate
+    from train.evaluation.report import mean_odometry
 
     ds = driving_dataset()
+    assert ds["synthetic"]["speed_profile"] == "driving"
     assert len(ds["splits"]["train"]) == 4 and len(ds["splits"]["val"]) == 2 and len(ds["splits"]["test"]) == 2
     turns = {}
     for seq in ds["sequences"]:
@@ -272,7 +296,7 @@ def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every
         yaw = np.rad2deg(np.arctan2(relative_motions(gt)[:, 0, 2], relative_motions(gt)[:, 2, 2]))
         turns[seq] = {int(np.sign(y)) for y in yaw if abs(y) > 1.0}  # turning by more than 1 deg a frame
         if seq in ds["splits"]["test"]:
-            floor = evaluate_traj(gt, constant_forward_motion(len(gt)), protocol="snippet3")["mean"]
+            floor = window_ate(mean_odometry(gt), gt, 3)["mean"]
             assert floor >= 0.02, (seq, floor)
     for split, members in ds["splits"].items():
         assert set().union(*(turns[s] for s in members)) == {-1, 1}, (split, turns)

@@ -53,7 +53,8 @@ def workdir(tmp_path_factory):
                 "sequences": ["00", "01"],
                 "camera": "image_2",
                 "stereo_camera": "image_3",
-                "splits": {"train": ["00"], "test": ["01"]},
+                # a validation sequence for the ablation's choices (the train sequence: the plumbing's test)
+                "splits": {"train": ["00"], "val": ["00"], "test": ["01"]},
                 "synthetic": {"seed": 1, "width": 416, "height": 128, "num_frames": 6},
             }
         }
@@ -417,3 +418,77 @@ def test_a_rendered_root_outside_the_workflow_folders_is_refused(workdir, tmp_pa
     code, out = snakemake(workdir, "-n", "all", "--configfile", "tiny.yaml", "--config", f"manifest={man}")
     assert code != 0 and "datasets.tiny.root" in out and "must lie" in out, out[-2000:]
     assert not (tmp_path / "elsewhere").exists()
+
+
+ABLATION_CONFIG = """
+train:
+  variants: [baseline_mask, pairwise_matching]
+ablation:
+  options: {max_steps: 2}
+  selection_metric: snippet_ate
+  sweeps:
+    baseline_mask: {mask_percentile: [0.9, 0.99]}
+    pairwise_matching: {w_geo: [0.001, 0.01]}
+  central: [pairwise_matching]
+  central_seeds: [0, 1]
+  seeds: [0]
+  paper: {yaw_augment_deg: 0.0, w_rot: 1.0, w_trans: 1.0}
+"""
+
+
+def test_ablation_chooses_on_validation_and_scores_the_choice_on_test(workdir, tmp_path):
+    """`snakemake ablation`: each variant's sweep trains with seed 0 and is scored on the validation sequences
+    only; the chosen setting trains with its test seeds and is scored on the test sequences; a second block
+    trains the paper's settings; the report lists the trials, the choice and every claim per block."""
+    (workdir / "ablation_tiny.yaml").write_text(ABLATION_CONFIG)
+    code, out = snakemake(workdir, "--cores", "2", "ablation", *TINY, "ablation_tiny.yaml")
+    assert code == 0, out[-3000:]
+    assert "rule build_cache" not in out  # the data stages are `all`'s
+    runs = workdir / "results" / "ablation" / "train" / "tiny"
+    choices = {
+        v: json.loads((workdir / "results" / "ablation" / "tiny" / "choices" / f"{v}.json").read_text())
+        for v in ("baseline_mask", "pairwise_matching")
+    }
+    for variant, choice in choices.items():
+        trials = [c["run"] for c in choice["candidates"]]
+        assert (
+            len(trials) == 2
+            and choice["chosen"] in trials
+            and all(c["sequences"] == ["00"] for c in choice["candidates"])
+        )
+        for trial in trials:
+            assert (runs / trial / "validation" / "eval" / "00.json").is_file()
+            # a test sequence is scored only for the chosen setting
+            assert (runs / trial / "eval" / "01.json").is_file() == (trial == choice["chosen"]), trial
+        opts = yaml.safe_load((runs / trials[0] / "options.yaml").read_text())
+        assert opts["max_steps"] == 2 and opts["variant"] == variant  # ablation.options on top of the setting
+    chosen = choices["pairwise_matching"]["chosen"]
+    assert (runs / f"{chosen}@seed=1" / "eval" / "01.json").is_file()  # the central variant: two test seeds
+    assert not (runs / f"{choices['baseline_mask']['chosen']}@seed=1").exists()
+    for variant in ("baseline_mask", "pairwise_matching"):
+        paper = yaml.safe_load(
+            (runs / f"{variant}@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0" / "options.yaml").read_text()
+        )
+        assert paper["w_rot"] == 1.0 and paper["yaw_augment_deg"] == 0.0
+    report = (workdir / "results" / "ablation" / "tiny" / "report.md").read_text()
+    selection = report.split("## Settings chosen on validation")[1].split("## Claims")[0]
+    assert selection.count("**yes**") == 2
+    claims = report.split("## Claims")[1]
+    assert (
+        f"| own weight chosen on validation | (b) Pairwise-Matching beats the baseline | tiny | {chosen} vs " in claims
+    )
+    assert (
+        "| paper weights | (b) Pairwise-Matching beats the baseline | tiny | pairwise_matching@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0 vs baseline_mask@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0 |"
+        in claims
+    )
+    assert not (workdir / "results" / "train" / "tiny" / "baseline_mask").exists()  # nothing in `all`'s runs
+
+
+def test_ablation_refuses_unequal_trials_and_unknown_options(workdir, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(ABLATION_CONFIG.replace("[0.001, 0.01]", "[0.001, 0.01, 0.1]"))
+    code, out = snakemake(workdir, "-n", "ablation", *TINY, str(bad))
+    assert code != 0 and "every swept variant needs the same number of trials" in out, out[-2000:]
+    bad.write_text(ABLATION_CONFIG.replace("w_trans: 1.0}", "w_tran: 1.0}"))
+    code, out = snakemake(workdir, "-n", "ablation", *TINY, str(bad))
+    assert code != 0 and "ablation.paper: unknown training options ['w_tran']" in out, out[-2000:]

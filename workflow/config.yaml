@@ -26,12 +26,30 @@ train:
   # give each training job one GPU (Snakemake resource gpu=1: run with --resources gpu=N to limit sharing)
   gpu: false
 ablation:
-  # `snakemake ablation` trains every run with each seed: the first seed, if it is the default 0, as the plain
-  # run name (pairwise_matching), every other as pairwise_matching@seed=N; the report gives mean ± std over seeds
+  # `snakemake ablation`: every variant of train.variants in two blocks, each run in results/ablation/train/.
+  # Block 1 trains the setting file with each variant's own weight (ablation.sweeps) chosen on the validation
+  # sequences; block 2 with the paper's weights unchanged (ablation.paper on top of the setting file). The
+  # report gives each of the paper's claims a 95 % interval over seeds and a verdict. Steps and sizes are chosen
+  # so that the whole ablation fits 150 minutes on 2 CPU cores (README, "Ablation").
+  # options on top of train.options for every ablation run
+  options: {max_steps: 500, val_every: 0}
+  # threads of each ablation run: with --cores 2, two runs train side by side
+  threads: 1
+  # metric that chooses each variant's weight, on the validation sequences (snippet_ate, abs_rel, a1, full_median)
+  selection_metric: snippet_ate
+  # each variant's own weight and its trials (the same number for every swept variant), trained with seed 0;
+  # a variant without an entry (baseline_nomask, direct_weak_pose: no weight of their own) trains as it is
+  sweeps:
+    baseline_mask: {mask_percentile: [0.95, 0.99]}
+    pairwise_matching: {w_geo: [0.001, 0.01]}
+    prior_weak_pose: {w_rot: [1.0, 100.0]}
+  # test seeds of each chosen setting: the central comparison (claim b) with central_seeds, the others with seeds
+  central: [baseline_mask, pairwise_matching]
+  central_seeds: [0, 1, 2, 3, 4]
   seeds: [0, 1, 2]
-  # settings swept on top of the default variant by `snakemake ablation`, e.g.
-  # sweeps: {mask_percentile: [0.9, 0.95, 0.99], num_matches: [50, 100]}
-  sweeps: {}
+  # block 2, the paper's setting: its loss weights (the variants' own: w_g 0.001, w_p 0.1) with w_r = w_t = 1
+  # and no yaw augmentation; empty: no second block
+  paper: {w_rot: 1.0, w_trans: 1.0, yaw_augment_deg: 0.0}
 report:
   # extra trajectories for Table III, NAME: KITTI-format file of a test sequence (e.g. ORB-SLAM2's)
   external: {}

@@ -185,10 +185,14 @@ def driving_arc_lengths(rng: np.random.Generator, road: Road, num_frames: int, c
 
 
 def driving_path(rng: np.random.Generator, road: Road, arc: np.ndarray, conf: dict) -> np.ndarray:
-    """Camera-to-road poses (N, 4, 4) at arc lengths ``arc``: right lane, the camera mounted at
-    ``camera_mount_deg`` (yaw, pitch) to the car's heading, the car pitching with its acceleration
-    (PITCH_PER_ACCEL_DEG) and vibrating (VIBRATION_DEG), plus the slow jitter of ``jittered_pose``."""
+    """Camera-to-road poses (N, 4, 4) at arc lengths ``arc`` of the car's rear axle, which follows the right
+    lane (a kinematic car: the body points along the path at its rear axle): the camera ``camera_ahead_m``
+    metres in front of that axle, so that in a turn it also moves sideways, as a real car's camera does (KITTI's
+    in its turns: up to 15 degrees off its optical axis); mounted at ``camera_mount_deg`` (yaw, pitch) to the
+    car's heading; the car pitching with its acceleration (PITCH_PER_ACCEL_DEG) and vibrating (VIBRATION_DEG);
+    plus the slow jitter of ``jittered_pose``."""
     mount_yaw, mount_pitch = (np.deg2rad(float(a)) for a in conf.get("camera_mount_deg", (0.0, 0.0)))
+    ahead = float(conf.get("camera_ahead_m", 0.0))
     accel = np.gradient(np.gradient(arc))
     phase = rng.uniform(0, 2 * np.pi, 3)
     vibration, state = np.zeros((len(arc), 2)), np.zeros(2)
@@ -199,7 +203,7 @@ def driving_path(rng: np.random.Generator, road: Road, arc: np.ndarray, conf: di
     pitch = mount_pitch + vibration[:, 0] + np.deg2rad(PITCH_PER_ACCEL_DEG) * accel
     return np.array(
         [
-            jittered_pose(road, s, t, phase, pitch=pitch[t], roll=vibration[t, 1], yaw=mount_yaw)
+            jittered_pose(road, s, t, phase, pitch=pitch[t], roll=vibration[t, 1], yaw=mount_yaw, ahead=ahead)
             for t, s in enumerate(arc)
         ]
     )
@@ -226,17 +230,19 @@ def sequence_path(conf: dict, sequence: str):
     return rng, road, camera_path(rng, road, N, speed, s0), (s0, s0 + N * speed * 1.3)
 
 
-def jittered_pose(road: Road, s: float, t: int, phase, pitch: float = 0.0, roll: float = 0.0, yaw: float = 0.0):
-    """Camera-to-road pose (4, 4) of frame ``t`` at arc length ``s`` (metres) in the right lane: the road's
-    heading, the slow pitch / roll / yaw jitter of phases ``phase`` (radians), plus ``pitch``, ``roll``, ``yaw``
-    (radians)."""
+def jittered_pose(
+    road: Road, s: float, t: int, phase, pitch: float = 0.0, roll: float = 0.0, yaw: float = 0.0, ahead: float = 0.0
+):
+    """Camera-to-road pose (4, 4) of frame ``t`` at arc length ``s`` (metres) in the right lane, ``ahead`` metres
+    along the road's heading there: the road's heading, the slow pitch / roll / yaw jitter of phases ``phase``
+    (radians), plus ``pitch``, ``roll``, ``yaw`` (radians)."""
     pos, psi = road.at(s)
     T = np.eye(4)
     p = np.deg2rad(0.4) * np.sin(0.31 * t + phase[0]) + pitch
     r = np.deg2rad(0.3) * np.sin(0.23 * t + phase[1]) + roll
     y = np.deg2rad(0.5) * np.sin(0.17 * t + phase[2]) + yaw
     T[:3, :3] = rot_y(float(psi) + y) @ rot_x(p) @ rot_z(r)
-    T[:3, 3] = pos + LANE * right_dir(psi)
+    T[:3, 3] = pos + LANE * right_dir(psi) + ahead * forward_dir(psi)
     return T
 
 

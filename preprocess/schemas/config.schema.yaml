@@ -115,17 +115,42 @@ properties:
   ablation:
     type: object
     additionalProperties: false
+    required: [seeds, central_seeds, selection_metric]
     properties:
+      options:
+        type: object
+        description: training options on top of train.options for every ablation run (train/options.py names)
+      threads: {type: integer, minimum: 1, description: "threads of each ablation training job"}
+      selection_metric:
+        enum: [snippet_ate, abs_rel, a1, full_median]
+        description: the validation metric that chooses each variant's own weight
+      sweeps:
+        type: object
+        description: "variant -> {option: [values]}: that variant's own weight and its trials on validation"
+        additionalProperties:
+          type: object
+          minProperties: 1
+          maxProperties: 1
+          additionalProperties: {type: array, minItems: 1, items: {type: [number, integer]}}
+      central:
+        type: array
+        items: {type: string}
+        description: the variants of the central comparison, trained with central_seeds
+      central_seeds:
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: integer, minimum: 0}
+        description: test seeds of the central comparison's variants
       seeds:
         type: array
         minItems: 1
         uniqueItems: true
         items: {type: integer, minimum: 0}
-        description: training seeds of every ablation run (mean ± std over them in the ablation report)
-      sweeps:
+        description: test seeds of every other variant
+      paper:
         type: object
-        description: setting name -> list of values, each trained on top of the default variant
-        additionalProperties: {type: array, items: {type: [number, integer]}}
+        description: block 2, training options on top of the setting file for the paper's weights (empty = no block 2)
   report:
     type: object
     additionalProperties: false

@@ -162,6 +162,7 @@ $defs:
         minItems: 2
         maxItems: 2
         description: "yaw and pitch of the camera to the car's heading, degrees (speed_profile driving; 0 0 if not given; KITTI's camera looks about 2 degrees off its direction of travel)"
+      camera_ahead_m: {type: number, minimum: 0, maximum: 5, description: "the camera's distance in front of the rear axle, metres, which follows the lane: in a turn the camera also moves sideways (speed_profile driving; 0 if not given; a car's roof camera: about 1.5)"}
       alternate_turns: {type: boolean, description: "the first turn's direction drawn, the others alternating, so that every sequence with two turns turns both ways (false if not given)"}
       turn_radius_m:
         type: array

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import re
@@ -32,9 +31,11 @@ from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.h5io import open_cache
 from preprocess.utils.outputs import atomic_output, write_text_atomic
 
+from ..options import VARIANTS
 from ..weights_io import load_weights_file
 from .evaluate import chain_snippets, kitti_metric, load_predictions, relative_windows, snippet_ate
 from .evaluate_trajectory import evaluate as evaluate_traj
+from .seed_statistics import verdict, welch_interval
 
 DEPTH_COLS = [
     ("abs_rel", "Abs Rel"),
@@ -447,15 +448,20 @@ def seed_stats(values) -> dict | None:
 
 
 def seed_groups(runs, evals, which="trained") -> dict:
-    """(dataset, run name without ``@seed=N``) -> dict(runs, seeds, and ``seed_stats`` of each summary column)."""
+    """(dataset, run name without ``@seed=N``) -> dict(runs, seeds, ``seed_stats`` of each summary column, and
+    ``values``: each column's measured values, one per seed)."""
     members = {}
     for r in runs:
         members.setdefault((r["dataset"], r["group"]), []).append(r)
     out = {}
     for key, rs in members.items():
         per = [run_summary(evals[r["path"]], which) for r in rs]
+        values = {c: [p[c] for p in per if p[c] is not None] for c in SUMMARY_COLS}
         out[key] = dict(
-            runs=rs, seeds=[r["seed"] for r in rs], **{c: seed_stats([p[c] for p in per]) for c in SUMMARY_COLS}
+            runs=rs,
+            seeds=[r["seed"] for r in rs],
+            values=values,
+            **{c: seed_stats([p[c] for p in per]) for c in SUMMARY_COLS},
         )
     return out
 
@@ -502,79 +508,94 @@ def seed_tables(runs, evals) -> list[str]:
 
 
 def compare(better: dict | None, other: dict | None, metric: str) -> dict:
-    """One claim on one metric: ``better``'s mean over seeds against ``other``'s. difference = better - other
-    (metric units); in pooled std = difference / sqrt((s1² + s2²) / 2), None without two stds."""
-    a, b = (better or {}).get(metric), (other or {}).get(metric)
-    if a is None or b is None:
-        return dict(verdict="not measured", difference=None, pooled=None, n=None)
-    diff = a["mean"] - b["mean"]
-    lower = SUMMARY_COLS[metric][2] == "lower"
-    pooled = math.sqrt((a["std"] ** 2 + b["std"] ** 2) / 2) if a["std"] is not None and b["std"] is not None else None
+    """One claim on one metric: ``better``'s seeds against ``other``'s (``seed_groups`` entries). difference =
+    mean(better) - mean(other), metric units, with its 95 % interval over seeds (Welch's) and the verdict:
+    holds, does not hold or inconclusive (``seed_statistics.verdict``); not measured where a group lacks it."""
+    a, b = (better or {}).get("values", {}).get(metric), (other or {}).get("values", {}).get(metric)
+    if not a or not b:
+        return dict(verdict="not measured", difference=None, interval=None, n=None)
+    interval = welch_interval(a, b)
     return dict(
-        verdict="holds" if (diff < 0 if lower else diff > 0) else "does not hold",
-        difference=diff,
-        pooled=pooled,
-        n=(a["n"], b["n"]),
+        verdict=verdict(interval, SUMMARY_COLS[metric][2] == "lower"),
+        difference=float(np.mean(a) - np.mean(b)),
+        interval=interval,
+        n=(len(a), len(b)),
     )
 
 
 def claim_verdict(rows) -> str:
-    """A claim over its metrics: does not hold if it fails on one, holds if it holds on all, else not measured."""
+    """A claim over its metrics: does not hold if it fails on one, holds if it holds on all, not measured if a
+    metric is not, else inconclusive."""
     verdicts = [r["verdict"] for r in rows]
     if "does not hold" in verdicts:
         return "does not hold"
-    return "holds" if all(v == "holds" for v in verdicts) else "not measured"
+    if all(v == "holds" for v in verdicts):
+        return "holds"
+    return "not measured" if "not measured" in verdicts else "inconclusive"
 
 
-def claims_section(runs, evals) -> list[str]:
-    """The paper's claims checked on the seed groups of each dataset; every word follows from the numbers."""
+def default_block() -> list:
+    """One block whose variants are the runs of the variants' plain names (each variant at its own settings)."""
+    return [dict(name="runs", groups={v: v for v in VARIANTS})]
+
+
+def claims_section(runs, evals, blocks=None) -> list[str]:
+    """The paper's claims checked on the seed groups of each dataset, per block (``blocks``: a list of dict(name,
+    groups: variant -> run name without @seed=N; default: the plain variant names)); every word follows from
+    the numbers."""
     groups = seed_groups(runs, evals)
     lines = [
-        "A claim holds on a metric when the claimed-better variant's mean over seeds is better (lower Abs Rel "
-        "and snippet ATE, Table I's depth protocol, the test sequences); difference = claimed-better minus "
-        "other, in the metric's units and in units of the pooled standard deviation sqrt((s1² + s2²) / 2) of "
-        "the two groups (std over seeds, ddof=1).",
+        "Each claim compares the claimed-better variant with the other on the test sequences (Abs Rel at Table "
+        "I's depth protocol, the snippet ATE over every window): difference = claimed-better minus other, in the "
+        "metric's units, with its 95 % interval over seeds (Welch's t interval: the seeds of each variant are "
+        "independent runs, unequal variances). Verdict: **holds** where the whole interval lies on the "
+        "claimed-better side of zero, **does not hold** where it lies on the other side, **inconclusive** where "
+        "it contains zero or a variant has a single seed.",
         "",
-        "| claim | dataset | claimed better vs other | metric | difference of means | in pooled std | n | verdict |",
-        "|---|---|---|---|---|---|---|---|",
+        "| block | claim | dataset | claimed better vs other | metric | difference | 95 % interval | n | verdict |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    summary, small, with_std = [], 0, 0
-    for dataset in dict.fromkeys(r["dataset"] for r in runs):
-        for claim, better, other, metrics in CLAIMS:
-            rows = [compare(groups.get((dataset, better)), groups.get((dataset, other)), m) for m in metrics]
-            details = []
-            for metric, c in zip(metrics, rows):
-                name, digits, _ = SUMMARY_COLS[metric]
-                if c["difference"] is None:
-                    details.append(f"{name}: {c['verdict']}")
-                    lines.append(f"| {claim} | {dataset} | {better} vs {other} | {name} | - | - | - | {c['verdict']} |")
-                    continue
-                diff, n = f"{c['difference']:+.{digits}f}", f"{c['n'][0]} vs {c['n'][1]}"
-                if c["pooled"] is None:
-                    units, said = "no std (n=1)", "no std (n=1)"
-                elif c["pooled"] == 0:
-                    units, said = "pooled std 0", "pooled std 0"
-                else:
-                    units = f"{c['difference'] / c['pooled']:+.2f}"
-                    said = f"{units} pooled std"
-                    with_std += 1
-                    small += abs(c["difference"]) < c["pooled"]
-                details.append(f"{name}: {c['verdict']}, {diff}, {said}")
-                lines.append(
-                    f"| {claim} | {dataset} | {better} vs {other} | {name} | {diff} | {units} | {n} | {c['verdict']} |"
+    summary = []
+    for block in blocks or default_block():
+        for dataset in dict.fromkeys(r["dataset"] for r in runs):
+            for claim, better, other, metrics in CLAIMS:
+                gb, go = block["groups"].get(better), block["groups"].get(other)
+                rows = [compare(groups.get((dataset, gb)), groups.get((dataset, go)), m) for m in metrics]
+                details = []
+                for metric, c in zip(metrics, rows):
+                    name, digits, _ = SUMMARY_COLS[metric]
+                    head = f"| {block['name']} | {claim} | {dataset} | {gb} vs {go} | {name}"
+                    if c["difference"] is None:
+                        details.append(f"{name}: {c['verdict']}")
+                        lines.append(f"{head} | - | - | - | {c['verdict']} |")
+                        continue
+                    diff, n = f"{c['difference']:+.{digits}f}", f"{c['n'][0]} vs {c['n'][1]}"
+                    i = c["interval"]
+                    ci = "no interval (one seed)" if i is None else f"[{i['low']:+.{digits}f}, {i['high']:+.{digits}f}]"
+                    details.append(f"{name}: {c['verdict']}, {diff} {ci}")
+                    lines.append(f"{head} | {diff} | {ci} | {n} | {c['verdict']} |")
+                summary.append(
+                    f"- {block['name']}, {claim} ({dataset}): **{claim_verdict(rows)}** ({'; '.join(details)})."
                 )
-            summary.append(f"- {claim} ({dataset}): **{claim_verdict(rows)}** ({'; '.join(details)}).")
-    lines += [""] + summary + [""]
-    if with_std:
-        lines.append(
-            f"Of the {with_std} measured differences with a pooled std, {small} are smaller than one pooled "
-            "standard deviation (within the spread over seeds)."
-        )
-    else:
-        lines.append(
-            "No difference has a pooled standard deviation (one seed per variant): the verdicts do not "
-            "separate the variants from seed-to-seed noise."
-        )
+    return lines + [""] + summary
+
+
+def selection_section(choices) -> list[str]:
+    """Each swept variant's trials on the validation sequences and the setting chosen (choose_setting's files)."""
+    lines = [
+        "Each variant's own weight was chosen on the validation sequences alone (seed 0), before any test "
+        "sequence was scored; the test figures above are of the chosen settings.",
+        "",
+        "| variant | trial | validation sequences | metric | value | chosen |",
+        "|---|---|---|---|---|---|",
+    ]
+    for c in choices:
+        digits = SUMMARY_COLS[c["metric"]][1]
+        for t in c["candidates"]:
+            lines.append(
+                f"| {c['variant']} | {t['run']} | {', '.join(t['sequences'])} | {c['metric_name']} | "
+                f"{t['value']:.{digits}f} | {'**yes**' if t['run'] == c['chosen'] else ''} |"
+            )
     return lines
 
 
@@ -676,7 +697,18 @@ def depth_figure(run, preds, caches, path: Path) -> str | None:
     return save_figure(fig, path)
 
 
-def build(out: Path, run_dirs, caches, weak_files, external, title="Report", default_run=None, ablation=False) -> str:
+def build(
+    out: Path,
+    run_dirs,
+    caches,
+    weak_files,
+    external,
+    title="Report",
+    default_run=None,
+    ablation=False,
+    blocks=None,
+    choices=(),
+) -> str:
     runs = []
     evals, preds, split_evals = {}, {}, {}
     for d in map(Path, run_dirs):
@@ -806,7 +838,9 @@ def build(out: Path, run_dirs, caches, weak_files, external, title="Report", def
             "",
         ]
         lines += seed_tables(runs, evals) + [""]
-        lines += ["## Claims", ""] + claims_section(runs, evals) + [""]
+        if choices:
+            lines += ["## Settings chosen on validation", ""] + selection_section(choices) + [""]
+        lines += ["## Claims", ""] + claims_section(runs, evals, blocks) + [""]
     if traj_png:
         lines += [f"![trajectories]({traj_png})", ""]
     if depth_png:
@@ -827,6 +861,14 @@ def read_json(path: Path) -> dict:
     return d
 
 
+def read_choice(path: Path) -> dict:
+    """A choice file of ``choose_setting``; one without the chosen run among its candidates is a DataError."""
+    d = read_json(path)
+    if not isinstance(d.get("candidates"), list) or d.get("chosen") not in {c.get("run") for c in d["candidates"]}:
+        raise DataError(path, "not a choice file of train.evaluation.choose_setting (no chosen candidate)")
+    return d
+
+
 @cli_entry
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -843,12 +885,29 @@ def main(argv=None):
     p.add_argument("--title", default="Report", help="report title")
     p.add_argument("--default-run", help="run of Table II and the depth figure (default: the first of --runs)")
     p.add_argument("--ablation", action="store_true", help="add the runs grouped over seeds and the claims")
+    p.add_argument(
+        "--block",
+        nargs="+",
+        action="append",
+        default=[],
+        metavar="NAME VARIANT=RUN",
+        help="an ablation block: its name, then each variant's run name without @seed=N (default: one block of "
+        "the plain variant names)",
+    )
+    p.add_argument("--choices", nargs="*", default=[], type=Path, help="choice files of choose_setting")
     a = p.parse_args(argv)
+    blocks = []
+    for name, *pairs in a.block:
+        bad = [x for x in pairs if "=" not in x or x.split("=", 1)[0] not in VARIANTS]
+        if bad or not pairs:
+            p.error(f"--block {name}: expected VARIANT=RUN pairs of known variants, got {bad or 'none'}")
+        blocks.append(dict(name=name, groups=dict(x.split("=", 1) for x in pairs)))
     bad = [e for e in a.external if "=" not in e or not e.split("=", 1)[0]]
     if bad:
         p.error(f"--external: expected NAME=KITTI_FILE, got {bad[0]!r}")
     ext = dict(e.split("=", 1) for e in a.external)
-    build(a.out, a.runs, a.caches, a.weak, ext, a.title, a.default_run, a.ablation)
+    choices = [read_choice(c) for c in a.choices]
+    build(a.out, a.runs, a.caches, a.weak, ext, a.title, a.default_run, a.ablation, blocks or None, choices)
 
 
 if __name__ == "__main__":

@@ -8,22 +8,26 @@ datasets:
   synthetic_mono:
     format: synthetic
     root: ../../resources/synthetic
-    sequences: ["00", "01", "02", "03"]
+    sequences: ['00', '01', '02', '03', '04', '05', '06', '07']
     camera: image_2
     weak_pose_source: mono
-    # training size of the caches: half the paper's 128 x 416, so that `all` trains 2000 steps within its
-    # CPU budget (the learning curves at both sizes are in the README, "Training")
     cache: {height: 64, width: 208}
     splits:
-      train: ["00", "01"]
-      val: ["02"]
-      test: ["03"]
+      train: ['00', '01', '02', '03']
+      val: ['04', '05']
+      test: ['06', '07']
     synthetic:
       seed: 0
-      width: 832
-      height: 256
+      width: 416
+      height: 128
       num_frames: 100
-      speed: 1.0
+      speed_profile: driving
+      max_speed: 1.5
+      stop_probability: 0.3
+      camera_mount_deg: [2.0, 1.0]
+      camera_ahead_m: 1.5
+      alternate_turns: true
+      turn_radius_m: [8.0, 25.0]
       exposure_changes: true
       vignetting: true
       specular: true

@@ -71,8 +71,8 @@ def as_json(obj):
 def dataset_entry(wildcards):
     """The manifest entry of a dataset, as JSON: a change to it reruns that dataset's jobs. Its training size
     (``cache``) is left out: build_cache has it as a parameter of its own, so changing it reruns the caches and
-    what follows them, not the features and matches."""
-    entry = {k: v for k, v in MANIFEST["datasets"][wildcards.dataset].items() if k != "cache"}
+    what follows them, not the features and matches; so are its splits, which the training jobs' inputs name."""
+    entry = {k: v for k, v in MANIFEST["datasets"][wildcards.dataset].items() if k not in ("cache", "splits")}
     return as_json(entry)
 
 
@@ -215,18 +215,22 @@ def split_name(dataset):
     return Path(f).stem if f else None
 
 
-def split_evaluations(run):
+def split_evaluations(run, tree="train"):
     """The depth evaluations on the datasets' test split files (the Eigen split of KITTI raw)."""
-    return [f"results/train/{d}/{run}/split_eval/{split_name(d)}.json" for d in DATASETS if trainable(d) and split_name(d)]
-
-
-def trained_evaluations(run):
     return [
-        f"results/train/{d}/{run}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)
-    ] + split_evaluations(run)
+        f"results/{tree}/{d}/{run}/split_eval/{split_name(d)}.json" for d in DATASETS if trainable(d) and split_name(d)
+    ]
+
+
+def trained_evaluations(run, tree="train"):
+    return [
+        f"results/{tree}/{d}/{run}/eval/{s}.json" for d in DATASETS if trainable(d) for s in test_sequences(d)
+    ] + split_evaluations(run, tree)
 
 
 VARIANT_NAMES = "|".join(VARIANTS)
+# the two run trees: `all`'s runs, and the ablation's, which train with ablation.options on top (their own steps)
+TREES = ("train", "ablation/train")
 
 
 def parse_run(run):
@@ -244,42 +248,127 @@ def option_flag(key, value):
 
 
 _OPTION_NAMES = set(Options().to_dict())
-_bad_options = sorted(set(config["train"].get("options", {})) - _OPTION_NAMES)
-if _bad_options:
-    raise WorkflowError(f"config train.options: unknown training options {_bad_options} (see train/options.py)")
+for _where, _options in (
+    ("train.options", config["train"].get("options", {})),
+    ("ablation.options", config["ablation"].get("options", {})),
+    ("ablation.paper", config["ablation"].get("paper", {})),
+    *((f"ablation.sweeps.{v}", sw) for v, sw in config["ablation"].get("sweeps", {}).items()),
+):
+    _bad_options = sorted(set(_options) - _OPTION_NAMES)
+    if _bad_options:
+        raise WorkflowError(f"config {_where}: unknown training options {_bad_options} (see train/options.py)")
+
+
+def train_threads(wildcards):
+    """Threads of a training job: 2 for `all`'s runs; ablation.threads for the ablation's, so that with --cores 2
+    two of its runs train side by side (more steps per second in all than one run on both cores)."""
+    return 2 if wildcards.tree == "train" else ABLATION.get("threads", 1)
 
 
 def run_flags(wildcards):
     """The trainer's flags of a run: its variant, then ``train.options`` of the config (on top of the setting
-    file), then the run's own ``@key=value`` settings, which win."""
+    file), then ``ablation.options`` for the ablation's runs, then the run's own ``@key=value`` settings, which
+    win."""
     variant, override = parse_run(wildcards.run)
-    options = {**config["train"].get("options", {}), **override}
+    options = dict(config["train"].get("options", {}))
+    if wildcards.tree != "train":
+        options.update(config["ablation"].get("options", {}))
+    options.update(override)
     return ["--variant", variant] + [word for k, v in options.items() for word in option_flag(k, v)]
 
 
 DEFAULT_SEED = Options().seed  # the seed of a run named without @seed=N
 
 
-def seeded_runs(run):
-    """``run`` with each ablation seed: the name itself for the first seed where that seed is the default one,
-    ``run@seed=N`` for the others."""
-    seeds = config["ablation"]["seeds"]
-    return [run if k == 0 and seed == DEFAULT_SEED else f"{run}@seed={seed}" for k, seed in enumerate(seeds)]
+def seeded(run, seeds):
+    """``run`` with each seed: the name itself where the seed is the default one, ``run@seed=N`` otherwise."""
+    return [run if seed == DEFAULT_SEED else f"{run}@seed={seed}" for seed in seeds]
 
 
-def ablation_runs():
-    """Runs of the ablation: every configured variant, plus each sweep value applied to the default variant,
-    each trained with every seed of ``ablation.seeds``."""
-    runs = list(config["train"]["variants"])
-    for key, values in config["ablation"].get("sweeps", {}).items():
-        runs += [f"{config['train']['default_variant']}@{key}={v}" for v in values]
-    return [seeded for run in runs for seeded in seeded_runs(run)]
+def run_name(variant, settings):
+    """A run's name: the variant, then each setting as @key=value in the order of the keys (``settings``: a
+    mapping; sorted, so that a name does not depend on how config files were merged)."""
+    return "@".join([variant, *(f"{k}={settings[k]}" for k in sorted(settings))])
 
 
+# ---- the ablation (`snakemake ablation`): two blocks, each choice made on the validation sequences
+ABLATION = config["ablation"]
+ABLATION_VARIANTS = list(config["train"]["variants"])
+_unknown_sweeps = sorted(set(ABLATION.get("sweeps", {})) - set(VARIANTS))
+if _unknown_sweeps:
+    raise WorkflowError(f"config ablation.sweeps: unknown variants {_unknown_sweeps} (see train/options.py)")
+# the sweeps of the trained variants (a config file that trains fewer variants keeps the others' entries)
+_sweeps = {v: sw for v, sw in ABLATION.get("sweeps", {}).items() if v in ABLATION_VARIANTS}
+_trials = {v: len(next(iter(sw.values()))) for v, sw in _sweeps.items()}
+if len(set(_trials.values())) > 1:
+    raise WorkflowError(
+        f"config ablation.sweeps: every swept variant needs the same number of trials, got {_trials}"
+    )
 TRAINED_DATASETS = [d for d in DATASETS if trainable(d)]
+_no_val = [d for d in TRAINED_DATASETS if not MANIFEST["datasets"][d]["splits"].get("val")]
 # one ablation report per set of trained datasets: the default and the mono-weak-pose manifests keep their own
 ABLATION_NAME = "+".join(TRAINED_DATASETS)
 ABLATION_DIR = f"results/ablation/{ABLATION_NAME}"
+
+
+def ablation_seeds(variant):
+    """The test seeds of a variant: ablation.central_seeds for the central comparison, ablation.seeds else."""
+    return ABLATION["central_seeds"] if variant in ABLATION.get("central", []) else ABLATION["seeds"]
+
+
+def sweep_candidates(variant):
+    """The runs of a variant's sweep on validation (its own weight, one value each, the first seed)."""
+    (key, values), = _sweeps[variant].items()
+    return [run_name(variant, {key: v}) for v in values]
+
+
+def validation_evaluations(tree, run):
+    return [
+        f"results/{tree}/{d}/{run}/validation/eval/{s}.json"
+        for d in TRAINED_DATASETS
+        for s in MANIFEST["datasets"][d]["splits"]["val"]
+    ]
+
+
+def choice_inputs(wildcards):
+    if _no_val:
+        raise WorkflowError(f"the ablation's sweeps choose on validation sequences: {_no_val} have no val split")
+    runs = sweep_candidates(wildcards.variant)
+    return {f"candidate{k}": validation_evaluations("ablation/train", run) for k, run in enumerate(runs)}
+
+
+def choice_flags(wildcards, input):
+    runs = sweep_candidates(wildcards.variant)
+    return [w for k, run in enumerate(runs) for w in ("--candidate", run, *input[f"candidate{k}"])]
+
+
+def validation_cache(wildcards):
+    """The cache of a validation sequence; any other sequence is refused (validation scores choose settings)."""
+    if wildcards.sequence not in MANIFEST["datasets"][wildcards.dataset]["splits"].get("val", []):
+        raise WorkflowError(f"{wildcards.dataset}/{wildcards.sequence} is not a validation sequence")
+    return results(wildcards.dataset, wildcards.sequence, "train_cache.h5")
+
+
+def ablation_blocks():
+    """The ablation's blocks: (name, variant -> the run name it trains, without @seed=N). The first trains
+    every variant in the setting file with its own weight chosen on validation (the chosen run read from the
+    checkpoint's choice file); the second with the paper's weights unchanged (ablation.paper on top)."""
+    tuned = {}
+    for v in ABLATION_VARIANTS:
+        if v in _sweeps:
+            with open(checkpoints.choose_setting.get(variant=v).output[0]) as fh:
+                tuned[v] = json.load(fh)["chosen"]
+        else:
+            tuned[v] = v
+    blocks = [("own weight chosen on validation", tuned)]
+    if ABLATION.get("paper"):
+        blocks.append(("paper weights", {v: run_name(v, ABLATION["paper"]) for v in ABLATION_VARIANTS}))
+    return blocks
+
+
+def ablation_runs():
+    """Every run of the ablation's blocks with its test seeds (each name once)."""
+    return list(dict.fromkeys(r for _, groups in ablation_blocks() for v, run in groups.items() for r in seeded(run, ablation_seeds(v))))
 
 
 # code versions (preprocess.utils.code_version): each module and every project module it imports
@@ -288,30 +377,40 @@ PREDICT_CODE = code_version("train.evaluation.infer")
 EVAL_CODE = code_version("train.evaluation.evaluate")
 SPLIT_EVAL_CODE = code_version("train.evaluation.evaluate_depth_split")
 REPORT_CODE = code_version("train.evaluation.report")
+CHOOSE_CODE = code_version("train.evaluation.choose_setting")
 
 
-
-def report_inputs(runs):
-    def inputs(wildcards):
-        out = dict(evals=[], weights=[], caches=[], weak=[], weak_eval=[])
-        for d in DATASETS:
-            if not trainable(d):
-                continue
-            for run in runs:
-                out["evals"] += [f"results/train/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
-                if split_name(d):
-                    out["evals"].append(f"results/train/{d}/{run}/split_eval/{split_name(d)}.json")
-                out["weights"].append(f"results/train/{d}/{run}/weights.pt")  # the report reads steps and options
-            out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
-            out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
-            out["weak_eval"] += [results(d, s, "weak_poses_eval.json") for s in test_sequences(d)]
-        return out
-
-    return inputs
+def report_inputs(runs, tree):
+    out = dict(evals=[], weights=[], caches=[], weak=[], weak_eval=[])
+    for d in TRAINED_DATASETS:
+        for run in runs:
+            out["evals"] += [f"results/{tree}/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
+            if split_name(d):
+                out["evals"].append(f"results/{tree}/{d}/{run}/split_eval/{split_name(d)}.json")
+            out["weights"].append(f"results/{tree}/{d}/{run}/weights.pt")  # the report reads steps and options
+        out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
+        out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
+        out["weak_eval"] += [results(d, s, "weak_poses_eval.json") for s in test_sequences(d)]
+    return out
 
 
-def run_dirs(runs):
-    return [f"results/train/{d}/{r}" for d in DATASETS if trainable(d) for r in runs]
+def ablation_report_inputs(wildcards):
+    out = report_inputs(ablation_runs(), "ablation/train")
+    out["choices"] = [f"{ABLATION_DIR}/choices/{v}.json" for v in ABLATION_VARIANTS if v in _sweeps]
+    return out
+
+
+def report_flags(wildcards, input):
+    """The report's input flags: the run folders (from the weights inputs), the test caches and weak poses, and
+    for the ablation its choice files and blocks. While a checkpoint before the ablation report is pending its
+    inputs are not known yet, and neither are these flags (the job waits)."""
+    if not hasattr(input, "weights"):
+        return []
+    flags = ["--runs", *(str(Path(w).parent) for w in input.weights), "--caches", *input.caches, "--weak", *input.weak]
+    if hasattr(input, "choices"):
+        flags += ["--ablation", "--choices", *input.choices]
+        flags += [w for name, groups in ablation_blocks() for w in ("--block", name, *(f"{v}={r}" for v, r in groups.items()))]
+    return flags
 
 
 def external_args():
@@ -319,10 +418,3 @@ def external_args():
     return ["--external", *(f"{k}={v}" for k, v in ext.items())] if ext else []
 
 
-# the two reports: `all`'s (the default variant) and `ablation`'s (every run with every seed)
-REPORTS = {
-    "results": dict(runs=[config["train"]["default_variant"]], ablation=False,
-                    title=f"Report ({config['train']['default_variant']}, `snakemake all`)"),
-    ABLATION_DIR: dict(runs=ablation_runs(), ablation=True,
-                       title=f"Ablation report ({', '.join(TRAINED_DATASETS)}, `snakemake ablation`)"),
-}

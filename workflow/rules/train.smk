@@ -7,22 +7,22 @@ rule train:
         unpack(train_inputs),
         setting=config["train"]["setting"],
     output:
-        weights="results/train/{dataset}/{run}/weights.pt",
-        options="results/train/{dataset}/{run}/options.yaml",
-        log_csv="results/train/{dataset}/{run}/log.csv",
+        weights="results/{tree}/{dataset}/{run}/weights.pt",
+        options="results/{tree}/{dataset}/{run}/options.yaml",
+        log_csv="results/{tree}/{dataset}/{run}/log.csv",
     params:
         py=PY,
         val=val_arg,
         flags=run_flags,
-        out_dir=lambda wildcards: f"results/train/{wildcards.dataset}/{wildcards.run}",
+        out_dir=lambda wildcards: f"results/{wildcards.tree}/{wildcards.dataset}/{wildcards.run}",
         code=TRAIN_CODE,
     log:
-        "logs/train/{dataset}/{run}.log",
+        "logs/{tree}/{dataset}/{run}.log",
     benchmark:
-        "benchmarks/train/{dataset}/{run}.tsv"
+        "benchmarks/{tree}/{dataset}/{run}.tsv"
     conda:
         "../envs/deepmatchvo.yaml"
-    threads: 2
+    threads: train_threads
     resources:
         mem_mb=4000,
         runtime=600,
@@ -37,16 +37,16 @@ rule train:
 
 rule predict:
     input:
-        weights="results/train/{dataset}/{run}/weights.pt",
+        weights="results/{tree}/{dataset}/{run}/weights.pt",
         cache="results/{dataset}/{sequence}/train_cache.h5",
     output:
-        trained="results/train/{dataset}/{run}/predictions/{sequence}.npz",
-        untrained="results/train/{dataset}/{run}/predictions_untrained/{sequence}.npz",
+        trained="results/{tree}/{dataset}/{run}/predictions/{sequence}.npz",
+        untrained="results/{tree}/{dataset}/{run}/predictions_untrained/{sequence}.npz",
     params:
         py=PY,
         code=PREDICT_CODE,
     log:
-        "logs/train/{dataset}/{run}/predict_{sequence}.log",
+        "logs/{tree}/{dataset}/{run}/predict_{sequence}.log",
     conda:
         "../envs/deepmatchvo.yaml"
     threads: 2
@@ -64,16 +64,16 @@ rule predict:
 rule evaluate:
     input:
         cache="results/{dataset}/{sequence}/train_cache.h5",
-        trained="results/train/{dataset}/{run}/predictions/{sequence}.npz",
-        untrained="results/train/{dataset}/{run}/predictions_untrained/{sequence}.npz",
+        trained="results/{tree}/{dataset}/{run}/predictions/{sequence}.npz",
+        untrained="results/{tree}/{dataset}/{run}/predictions_untrained/{sequence}.npz",
     output:
-        "results/train/{dataset}/{run}/eval/{sequence}.json",
+        "results/{tree}/{dataset}/{run}/eval/{sequence}.json",
     params:
         py=PY,
         manifest=MANIFEST_PATH,
         code=EVAL_CODE,
     log:
-        "logs/train/{dataset}/{run}/evaluate_{sequence}.log",
+        "logs/{tree}/{dataset}/{run}/evaluate_{sequence}.log",
     conda:
         "../envs/deepmatchvo.yaml"
     threads: 1
@@ -89,17 +89,17 @@ rule evaluate:
 
 rule evaluate_split:
     input:
-        weights="results/train/{dataset}/{run}/weights.pt",
+        weights="results/{tree}/{dataset}/{run}/weights.pt",
         split=lambda wildcards: MANIFEST["datasets"][wildcards.dataset]["split_files"]["test"],
     output:
-        "results/train/{dataset}/{run}/split_eval/{split}.json",
+        "results/{tree}/{dataset}/{run}/split_eval/{split}.json",
     params:
         py=PY,
         manifest=MANIFEST_PATH,
         code=SPLIT_EVAL_CODE,
         entry=dataset_entry,
     log:
-        "logs/train/{dataset}/{run}/evaluate_split_{split}.log",
+        "logs/{tree}/{dataset}/{run}/evaluate_split_{split}.log",
     conda:
         "../envs/deepmatchvo.yaml"
     threads: 2
@@ -113,25 +113,41 @@ rule evaluate_split:
         )
 
 
-rule report:
+rule predict_validation:
     input:
-        unpack(lambda wildcards: report_inputs(REPORTS[wildcards.report_dir]["runs"])(wildcards)),
+        weights="results/{tree}/{dataset}/{run}/weights.pt",
+        cache=validation_cache,
     output:
-        md="{report_dir}/report.md",
-        traj="{report_dir}/report_trajectories.png",
-        depth="{report_dir}/report_depth.png",
-    wildcard_constraints:
-        report_dir="|".join(re.escape(d) for d in REPORTS),
+        "results/{tree}/{dataset}/{run}/validation/predictions/{sequence}.npz",
     params:
         py=PY,
-        default_run=config["train"]["default_variant"],
-        runs=lambda wildcards: run_dirs(REPORTS[wildcards.report_dir]["runs"]),
-        title=lambda wildcards: REPORTS[wildcards.report_dir]["title"],
-        ablation=lambda wildcards: "--ablation" if REPORTS[wildcards.report_dir]["ablation"] else "",
-        external=external_args(),
-        code=REPORT_CODE,
+        code=PREDICT_CODE,
     log:
-        "logs/{report_dir}/report.log",
+        "logs/{tree}/{dataset}/{run}/predict_validation_{sequence}.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
+    threads: 2
+    resources:
+        mem_mb=3000,
+        runtime=30,
+    shell:
+        logged(
+            "{params.py:q} -m train.evaluation.infer --weights {input.weights:q} --cache {input.cache:q} --out {output:q} --threads {threads}"
+        )
+
+
+rule evaluate_validation:
+    input:
+        cache=validation_cache,
+        trained="results/{tree}/{dataset}/{run}/validation/predictions/{sequence}.npz",
+    output:
+        "results/{tree}/{dataset}/{run}/validation/eval/{sequence}.json",
+    params:
+        py=PY,
+        manifest=MANIFEST_PATH,
+        code=EVAL_CODE,
+    log:
+        "logs/{tree}/{dataset}/{run}/evaluate_validation_{sequence}.log",
     conda:
         "../envs/deepmatchvo.yaml"
     threads: 1
@@ -140,9 +156,91 @@ rule report:
         runtime=10,
     shell:
         logged(
-            "{params.py:q} -m train.evaluation.report --out {output.md:q} --runs {params.runs:q} --caches {input.caches:q}"
-            " --weak {input.weak:q} {params.external:q} --title {params.title:q}"
-            " --default-run {params.default_run:q} {params.ablation:q}"
+            "{params.py:q} -m train.evaluation.evaluate --cache {input.cache:q} --pred {input.trained:q}"
+            " --out {output:q} --manifest {params.manifest:q} --dataset {wildcards.dataset:q} --sequence {wildcards.sequence:q}"
+        )
+
+
+checkpoint choose_setting:
+    input:
+        unpack(choice_inputs),
+    output:
+        f"{ABLATION_DIR}/choices/{{variant}}.json",
+    params:
+        py=PY,
+        metric=ABLATION["selection_metric"],
+        candidates=choice_flags,
+        code=CHOOSE_CODE,
+    log:
+        f"logs/{ABLATION_DIR}/choose_{{variant}}.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    shell:
+        logged(
+            "{params.py:q} -m train.evaluation.choose_setting --variant {wildcards.variant:q} --metric {params.metric:q}"
+            " {params.candidates:q} --out {output:q}"
+        )
+
+
+rule report:
+    input:
+        unpack(lambda wildcards: report_inputs([config["train"]["default_variant"]], "train")),
+    output:
+        md="results/report.md",
+        traj="results/report_trajectories.png",
+        depth="results/report_depth.png",
+    params:
+        py=PY,
+        default_run=config["train"]["default_variant"],
+        inputs=report_flags,
+        title=f"Report ({config['train']['default_variant']}, `snakemake all`)",
+        external=external_args(),
+        code=REPORT_CODE,
+    log:
+        "logs/results/report.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        logged(
+            "{params.py:q} -m train.evaluation.report --out {output.md:q} {params.inputs:q} {params.external:q}"
+            " --title {params.title:q} --default-run {params.default_run:q}"
+        )
+
+
+rule ablation_report:
+    input:
+        unpack(ablation_report_inputs),
+    output:
+        md=f"{ABLATION_DIR}/report.md",
+        traj=f"{ABLATION_DIR}/report_trajectories.png",
+        depth=f"{ABLATION_DIR}/report_depth.png",
+    params:
+        py=PY,
+        default_run=config["train"]["default_variant"],
+        inputs=report_flags,
+        title=f"Ablation report ({', '.join(TRAINED_DATASETS)}, `snakemake ablation`)",
+        external=external_args(),
+        code=REPORT_CODE,
+    log:
+        f"logs/{ABLATION_DIR}/report.log",
+    conda:
+        "../envs/deepmatchvo.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    shell:
+        logged(
+            "{params.py:q} -m train.evaluation.report --out {output.md:q} {params.inputs:q} {params.external:q}"
+            " --title {params.title:q} --default-run {params.default_run:q}"
         )
 
 
