@@ -291,3 +291,25 @@ def test_import_statements_equal_a_full_parse_of_every_module():
         n for n in ast.walk(ast.parse(tricky)) if isinstance(n, (ast.Import, ast.ImportFrom))
     )
     assert len(list(import_statements(tricky))) == 4
+
+
+def test_no_dates_or_sessions_in_the_code():
+    """Code, comments, docstrings and config headers give the reason, not the history: no calendar date and no
+    "session" in preprocess/, train/, workflow/ or the Snakefile (KITTI raw's own timestamps and drive names
+    excepted: they are data formats)."""
+    import re
+
+    date = re.compile(r"\b20\d\d-[01]\d-[0-3]\d\b")
+    allowed = re.compile(r"2011_09_\d\d|2011-09-26 13:02")  # KITTI raw drive names and timestamp format
+    found = []
+    files = [REPO / "Snakefile"] + [
+        p
+        for folder in ("preprocess", "train", "workflow")
+        for p in sorted((REPO / folder).rglob("*"))
+        if p.suffix in (".py", ".smk", ".yaml", ".sh") and "__pycache__" not in p.parts
+    ]
+    for p in files:
+        for n, line in enumerate(p.read_text().splitlines(), 1):
+            if date.search(allowed.sub("", line)) or re.search(r"\bsessions?\b", line):
+                found.append(f"{p.relative_to(REPO)}:{n}: {line.strip()}")
+    assert not found, "\n".join(found)

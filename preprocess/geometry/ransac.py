@@ -211,7 +211,7 @@ def ransac_fundamental(
         return _unverified(n, f"RANSAC found no model with 8 or more inliers in {iterations} hypotheses", iterations)
     # local optimisation from the best minimal model: Levenberg-Marquardt on the Sampson error of its inliers,
     # then the inliers of the result, for as long as the MSAC score improves and the inlier set changes. (A
-    # linear 8-point refit on the inliers before the LM, as this function did until 2026-12-15, is biased on
+    # linear 8-point refit on the inliers before the LM, which an earlier version of this function ran, is biased on
     # low-parallax pairs and led the LM into a worse basin: 0.5-0.7 deg rotation error on the slow first frames
     # of KITTI 07, where LM from the minimal model reaches 0.01-0.02 deg.)
     F = _unit(best_F)
@@ -306,7 +306,7 @@ LM_RELATIVE_GAIN = 1e-6
 # Marquardt's damping (times the diagonal of J^T J) of the first trial step: nearly Gauss-Newton. The Sampson
 # cost is ill-conditioned along F's weakly observed directions (forward motion), where a damping of 1e-3 times
 # the diagonal already dominates the curvature and each step gained little: on the KITTI sample 14 iterations a
-# pair against 8 from 1e-9, to the same optimum (2026-12-18). A step that raises the cost is retried 10x damped.
+# pair against 8 from 1e-9, to the same optimum. A step that raises the cost is retried 10x damped.
 LM_INITIAL_DAMPING = 1e-9
 
 

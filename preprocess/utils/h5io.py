@@ -226,7 +226,7 @@ def read_array(f: h5py.File | h5py.Group, path: str) -> np.ndarray:
 
 def _read_attribute(g: h5py.Group, name: str):
     """An attribute of ``g``: numbers and booleans by the low-level API (about 90 against 110 us for
-    ``g.attrs[name]``, measured 2026-12-18), strings through h5py's attribute manager."""
+    ``g.attrs[name]``), strings through h5py's attribute manager."""
     a = h5py.h5a.open(g.id, name.encode())
     if a.dtype.kind in "biuf":
         out = np.empty(a.shape, a.dtype)

@@ -18,7 +18,7 @@ alone, the cameras held at the trial (embedded point iterations): each point's s
 lowers that point's cost. Without them, a joint step moves the weakly triangulated points along their depths
 by its linearisation and overshoots, and the damping that saves those points holds back the whole system (the
 self-calibrating adjustment of the KITTI sample needed 31 iterations and 54 solves; with one point step each,
-11 and 11, on the caches of the first session of 2026-12-18). The damping is divided by 10 after a step that
+11 and 11). The damping is divided by 10 after a step that
 lowers the cost and multiplied by 10 after one that does not, or (``gain_ratio_damping``) set by the ratio of
 the decrease to the one the damped model predicts (Nielsen's rule: times max(1/3, 1 - (2 rho - 1)^3), or
 times 2, 4, 8, ... after failures), which spares the failed trials of a step that keeps overshooting.
