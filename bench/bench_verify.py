@@ -8,7 +8,12 @@ embedded dataset (rendered here), in this process:
   the baseline revision only; LM = the Levenberg-Marquardt Sampson refinement);
 - ours at ``--baseline-rev`` (default: the commit before the verification speed-up): the same function of
   that git revision, loaded from ``git show`` into this process under another module name;
-- pycolmap's ``estimate_fundamental_matrix`` and OpenCV's ``findFundamentalMat(FM_RANSAC)``, 1 px.
+- pycolmap's ``estimate_fundamental_matrix`` with options matched to ours (1 px, confidence 0.999, no minimum
+  of trials, the plain adaptive stopping rule, at most 20,000 trials: ``MATCHED_COLMAP``), and with its own
+  defaults (confidence 0.9999, at least 1,000 trials, 3x the adaptive count) for reference;
+- OpenCV's ``findFundamentalMat`` with ``FM_RANSAC`` and with ``USAC_ACCURATE`` (1 px, confidence 0.999).
+
+The ratios compare like with like against pycolmap with matched options.
 
 Accuracy: median rotation / translation-direction error (deg) of the pose recovered from each F against the
 ground truth. Medians over the pairs, milliseconds per pair.
@@ -133,6 +138,12 @@ def run(name, seq, pairs, estimators, reps):
     return rows
 
 
+# pycolmap's RANSAC with the options of ours (preprocess.geometry.ransac.ransac_fundamental's defaults)
+MATCHED_COLMAP = dict(
+    max_error=1.0, confidence=0.999, min_num_trials=0, dyn_num_trials_multiplier=1.0, max_num_trials=20000
+)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=1, help="OpenCV threads (BLAS runs one, as in the match stage)")
@@ -158,20 +169,29 @@ def main():
 
         return fn
 
-    def colmap(xi, xj, i):
-        r = pycolmap.estimate_fundamental_matrix(xi, xj, pycolmap.RANSACOptions(max_error=1.0, random_seed=0))
-        return r["F"], np.asarray(r["inlier_mask"]).ravel().astype(bool)
+    def colmap(**options):
+        def fn(xi, xj, i):
+            opts = pycolmap.RANSACOptions(random_seed=0, **options)
+            r = pycolmap.estimate_fundamental_matrix(xi, xj, opts)
+            return r["F"], np.asarray(r["inlier_mask"]).ravel().astype(bool)
 
-    def opencv(xi, xj, i):
-        F, mask = cv2.findFundamentalMat(xi, xj, cv2.FM_RANSAC, 1.0, 0.999)
-        return F, mask.ravel().astype(bool)
+        return fn
+
+    def opencv(method):
+        def fn(xi, xj, i):
+            F, mask = cv2.findFundamentalMat(xi, xj, method, 1.0, 0.999)
+            return F, mask.ravel().astype(bool)
+
+        return fn
 
     refine = {"LM": "refine_sampson"}
     estimators = [
         (f"ours at {a.baseline_rev}", ours(old), (old, {"refit": "eight_point", "LM": "refine_sampson"})),
         ("ours", ours(ransac), (ransac, refine)),
-        ("pycolmap", colmap, None),
-        ("OpenCV FM_RANSAC", opencv, None),
+        ("pycolmap", colmap(**MATCHED_COLMAP), None),
+        ("pycolmap, its defaults", colmap(max_error=1.0), None),
+        ("OpenCV FM_RANSAC", opencv(cv2.FM_RANSAC), None),
+        ("OpenCV USAC_ACCURATE", opencv(cv2.USAC_ACCURATE), None),
     ]
     rows = []
 
@@ -188,9 +208,9 @@ def main():
     print(f"threads {a.threads}; medians over pairs of the fastest of {a.reps} runs, ms per pair\n")
     print(
         "| data | method | matches' inliers | hypotheses ms | refit ms | LM ms | total ms | vs baseline "
-        "| rot err deg | t-dir err deg | rot err vs pycolmap |"
+        "| rot err deg | t-dir err deg | rot err vs pycolmap | time vs pycolmap |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for data in dict.fromkeys(r["data"] for r in rows):
         group = [r for r in rows if r["data"] == data]
         base, col = group[0], next(r for r in group if r["method"] == "pycolmap")
@@ -199,7 +219,8 @@ def main():
             cells = [f"{ph[k]:.2f}" if k in ph else "" for k in ("hypotheses", "refit", "LM")]
             print(
                 f"| {data} | {r['method']} | {r['inl']:.0f} | {' | '.join(cells)} | {r['total']:.2f} | "
-                f"{base['total'] / r['total']:.2f}x | {r['rot']:.4f} | {r['tdir']:.3f} | {r['rot'] / col['rot']:.2f} |"
+                f"{base['total'] / r['total']:.2f}x | {r['rot']:.4f} | {r['tdir']:.3f} | {r['rot'] / col['rot']:.2f} | "
+                f"{r['total'] / col['total']:.2f} |"
             )
 
 

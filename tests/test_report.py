@@ -478,3 +478,42 @@ def test_a_test_split_without_ground_truth_depth_or_poses_says_so_in_one_line(tm
     assert "No ground-truth depth in the test split of cam: depth is not evaluated." in text
     assert "No ground-truth poses in the test split of cam: poses are not evaluated." in text
     assert "| run | dataset |" not in text and "| trajectory |" not in text  # no empty tables
+
+
+def test_choose_setting_cli_writes_the_choice_and_refuses_what_it_cannot_score(tmp_path, monkeypatch, capsys):
+    from train.evaluation import choose_setting
+
+    monkeypatch.chdir(tmp_path)
+    files = {}
+    for run, ate in (("baseline_mask@mask_percentile=0.95", 0.04), ("baseline_mask@mask_percentile=0.99", 0.03)):
+        f = tmp_path / "results" / run / "04.json"
+        f.parent.mkdir(parents=True)
+        f.write_text(json.dumps(dict(trained=evaluation(0.3, 0.6, ate, 1.0))))
+        files[run] = f
+    out = tmp_path / "results" / "choices" / "baseline_mask.json"
+    args = ["--variant", "baseline_mask", "--out", str(out)]
+    for run, f in files.items():
+        args += ["--candidate", run, str(f)]
+    choose_setting.main(args)
+    choice = report.read_choice(out)
+    assert choice["chosen"] == "baseline_mask@mask_percentile=0.99" and choice["metric"] == "snippet_ate"
+    assert "<- chosen" in capsys.readouterr().out
+    # a validation sequence without poses cannot score the snippet ATE: one line naming the file, exit 2
+    no_pose = tmp_path / "results" / "no_pose" / "04.json"
+    no_pose.parent.mkdir(parents=True)
+    no_pose.write_text(json.dumps(dict(trained=evaluation(0.3, 0.6, 0.02, 1.0, pose=False))))
+    with pytest.raises(SystemExit) as e:
+        choose_setting.main(["--variant", "baseline_mask", "--out", str(out), "--candidate", "x", str(no_pose)])
+    assert e.value.code == 2 and "snippet ATE (m) is not measured" in capsys.readouterr().err
+    assert report.read_choice(out)["chosen"] == "baseline_mask@mask_percentile=0.99"  # the earlier choice intact
+    with pytest.raises(SystemExit) as e:
+        choose_setting.main(
+            ["--variant", "baseline_mask", "--out", str(tmp_path / "elsewhere.json"), "--candidate", "x", str(no_pose)]
+        )
+    assert e.value.code == 2
+    with pytest.raises(SystemExit):
+        choose_setting.main(["--variant", "baseline_mask", "--out", str(out), "--candidate", "x"])  # no files
+    bad = tmp_path / "results" / "bad.json"
+    bad.write_text(json.dumps(dict(candidates=[], chosen="y")))
+    with pytest.raises(report.DataError, match="not a choice file"):
+        report.read_choice(bad)

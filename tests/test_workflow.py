@@ -492,3 +492,7 @@ def test_ablation_refuses_unequal_trials_and_unknown_options(workdir, tmp_path):
     bad.write_text(ABLATION_CONFIG.replace("w_trans: 1.0}", "w_tran: 1.0}"))
     code, out = snakemake(workdir, "-n", "ablation", *TINY, str(bad))
     assert code != 0 and "ablation.paper: unknown training options ['w_tran']" in out, out[-2000:]
+    # a test sequence is never scored as a validation one (validation scores choose the settings)
+    target = "results/ablation/train/tiny/baseline_mask/validation/eval/01.json"
+    code, out = snakemake(workdir, "-n", target, *TINY)
+    assert code != 0 and "tiny/01 is not a validation sequence" in out, out[-2000:]
