@@ -5,10 +5,15 @@ import pytest
 
 from train.evaluation.seed_statistics import t_quantile_975, verdict, welch_interval
 
-stats = pytest.importorskip("scipy.stats")  # installed with evo, the test-time reference
+
+def scipy_stats():
+    """scipy's statistics, installed with evo (the test-time reference); the tests that compare with it skip
+    without it."""
+    return pytest.importorskip("scipy.stats")
 
 
 def test_t_quantiles_match_scipy():
+    stats = scipy_stats()
     for df in range(1, 31):
         assert t_quantile_975(df) == pytest.approx(stats.t.ppf(0.975, df), abs=6e-4), df
         assert t_quantile_975(df + 0.7) == t_quantile_975(df)  # rounded down: never narrower than exact
@@ -20,6 +25,7 @@ def test_t_quantiles_match_scipy():
 
 def test_welch_interval_matches_scipy_at_integer_degrees_of_freedom():
     """Groups of equal size and spread give Welch an integer df (2 n - 2): the interval is scipy's."""
+    stats = scipy_stats()
     rng = np.random.default_rng(0)
     for n in (2, 3, 5, 8):
         a = rng.normal(0.0, 1.0, n)

@@ -458,10 +458,7 @@ def seed_groups(runs, evals, which="trained") -> dict:
         per = [run_summary(evals[r["path"]], which) for r in rs]
         values = {c: [p[c] for p in per if p[c] is not None] for c in SUMMARY_COLS}
         out[key] = dict(
-            runs=rs,
-            seeds=[r["seed"] for r in rs],
-            values=values,
-            **{c: seed_stats([p[c] for p in per]) for c in SUMMARY_COLS},
+            runs=rs, seeds=[r["seed"] for r in rs], values=values, **{c: seed_stats(values[c]) for c in SUMMARY_COLS}
         )
     return out
 

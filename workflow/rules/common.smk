@@ -382,12 +382,10 @@ CHOOSE_CODE = code_version("train.evaluation.choose_setting")
 
 def report_inputs(runs, tree):
     out = dict(evals=[], weights=[], caches=[], weak=[], weak_eval=[])
+    for run in runs:
+        out["evals"] += trained_evaluations(run, tree)
     for d in TRAINED_DATASETS:
-        for run in runs:
-            out["evals"] += [f"results/{tree}/{d}/{run}/eval/{s}.json" for s in test_sequences(d)]
-            if split_name(d):
-                out["evals"].append(f"results/{tree}/{d}/{run}/split_eval/{split_name(d)}.json")
-            out["weights"].append(f"results/{tree}/{d}/{run}/weights.pt")  # the report reads steps and options
+        out["weights"] += [f"results/{tree}/{d}/{run}/weights.pt" for run in runs]  # the report reads the options
         out["caches"] += [results(d, s, "train_cache.h5") for s in test_sequences(d)]
         out["weak"] += [results(d, s, "weak_poses.txt") for s in test_sequences(d)]
         out["weak_eval"] += [results(d, s, "weak_poses_eval.json") for s in test_sequences(d)]
