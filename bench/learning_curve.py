@@ -1,18 +1,19 @@
-"""Learning curve of one training setting: depth and pose metrics on a validation sequence against steps.
+"""Learning curve of one training setting: depth and pose metrics on validation sequences against steps.
 
-Every choice of a training setting is made on validation sequences: the tool reads the scored cache's dataset and
+Every choice of a training setting is made on validation sequences: the tool reads each scored cache's dataset and
 sequence and refuses one that the manifest (``--manifest``) puts in a test split; test sequences are scored once,
 by the workflow, after the choice.
 
-Trains in stages (the trainer resumes exactly from its checkpoint), and after each stage predicts the test
-sequence and evaluates it with the workflow's own metrics (``train.evaluation.evaluate``): Abs Rel and delta < 1.25
-(median scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE and the full trajectory's
-median error after Sim(3). Prints one table row per stage, the references first (constant depth with constant forward motion, and
-the untrained networks),
-and writes ``curve.json`` and ``curve.png`` in --out.
+Trains in stages (the trainer resumes exactly from its checkpoint; with ``lr_schedule: step`` each stage has its
+own drop, so compare settings at one stage count), and after each stage predicts every scored sequence and
+evaluates it with the workflow's own metrics (``train.evaluation.evaluate``): Abs Rel and delta < 1.25 (median
+scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE over the cache's snippets and over every
+window, and the full trajectory's median error after Sim(3). Prints one row per scored sequence and stage and, for
+several, their mean; the references first (constant depth with constant forward motion, the mean-odometry floor,
+the untrained networks). Writes ``curve.json`` and ``curve.png`` (the mean) in --out.
 
     python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
-        --train-caches results/synthetic/0{0,1}/train_cache.h5 --score-cache results/synthetic/02/train_cache.h5 \\
+        --train-caches results/synthetic/0{0,1,2,3}/train_cache.h5 --score-caches results/synthetic/0{4,5}/train_cache.h5 \\
         -- --config train/configs/cpu_small.yaml --variant pairwise_matching
 """
 
@@ -84,12 +85,13 @@ def constant_forward_snippets(snippets: np.ndarray) -> np.ndarray:
     return out
 
 
-def row(name, steps, seconds, m, rot=None):
+def row(name, scored, steps, seconds, m, rot=None):
     d, b = m.get("depth", {}), m.get("depth_border", {})
     sn, full = m.get("snippet_ate", {}), m.get("full_trajectory", {})
     every = m.get("snippet_ate_all", {})
     return dict(
         name=name,
+        scored=scored,
         steps=steps,
         seconds=seconds,
         abs_rel=d.get("abs_rel"),
@@ -104,7 +106,7 @@ def row(name, steps, seconds, m, rot=None):
 
 
 def fmt(r):
-    cells = [f"{r['name']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
+    cells = [f"{r['name']:>12}", f"{r['scored']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
     keys = (
         "abs_rel",
         "a1",
@@ -143,6 +145,35 @@ def refuse_test_sequence(cache: Path, manifest_path: Path) -> str:
     return f"{dataset}/{sequence}"
 
 
+COLUMNS = (
+    ("what", 12),
+    ("scored", 12),
+    ("steps", 6),
+    ("seconds", 7),
+    ("abs_rel", 10),
+    ("d<1.25", 10),
+    ("border", 10),
+    ("interior", 10),
+    ("snippetATE", 10),
+    ("ATE_every", 10),
+    ("full_med_m", 10),
+    ("rot_deg", 10),
+    ("rot_err_deg", 10),
+    ("yaw_corr", 10),
+    ("yaw_slope", 10),
+)
+MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "full_median")
+
+
+def mean_row(rows: list[dict]) -> dict:
+    """The mean over the scored sequences of one stage's rows (the figure a choice is made on)."""
+    out = dict(rows[0], scored="mean")
+    for k in MEAN_KEYS + ("rot_pred", "rot_err", "yaw_corr", "yaw_slope"):
+        vals = [r.get(k) for r in rows]
+        out[k] = float(np.mean(vals)) if all(v is not None for v in vals) else None
+    return out
+
+
 @cli_entry
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
@@ -153,46 +184,37 @@ def main(argv=None):
     p.add_argument("--train-caches", nargs="+", required=True, help="train_cache.h5 files to train on")
     p.add_argument("--val-caches", nargs="*", default=[], help="train_cache.h5 files to validate on")
     p.add_argument(
-        "--score-cache", type=Path, required=True, help="train_cache.h5 of the validation sequence scored at each stage"
+        "--score-caches",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="train_cache.h5 of the validation sequences scored at each stage (each, and their mean)",
     )
     p.add_argument(
         "--manifest",
         type=Path,
         default=Path("data_manifest.yaml"),
-        help="manifest whose splits the scored cache must not be a test of",
+        help="manifest whose splits no scored cache may be a test of",
     )
     a = p.parse_args(own)
-    scored = refuse_test_sequence(a.score_cache, a.manifest)
-    gt = load_cache_arrays(a.score_cache)
+    scored = [refuse_test_sequence(c, a.manifest) for c in a.score_caches]
+    gts = [load_cache_arrays(c) for c in a.score_caches]
     rows = []
-    header = " ".join(
-        f"{h:>{w}}"
-        for h, w in (
-            ("what", 12),
-            ("steps", 6),
-            ("seconds", 7),
-            ("abs_rel", 10),
-            ("d<1.25", 10),
-            ("border", 10),
-            ("interior", 10),
-            ("snippetATE", 10),
-            ("ATE_every", 10),
-            ("full_med_m", 10),
-            ("rot_deg", 10),
-            ("rot_err_deg", 10),
-            ("yaw_corr", 10),
-            ("yaw_slope", 10),
-        )
-    )
-    print(header, flush=True)
-    const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
-    const["snippet_ate"] = snippet_ate(constant_forward_snippets(gt["snippets"]), gt["gt_poses"], gt["snippets"])
-    rows.append(row("constant", 0, 0.0, const))
-    print(fmt(rows[-1]), flush=True)
-    # SfMLearner's mean-odometry floor over every window (the report's row): the floor the pose must beat
-    floor = window_ate(mean_odometry(gt["gt_poses"]), gt["gt_poses"], gt["snippets"].shape[1])
-    rows.append(row("mean_odom", 0, 0.0, dict(snippet_ate_all=floor)))
-    print(fmt(rows[-1]), flush=True)
+
+    def show(r):
+        rows.append(r)
+        print(fmt(r), flush=True)
+
+    print(" ".join(f"{h:>{w}}" for h, w in COLUMNS), flush=True)
+    for name, gt in zip(scored, gts):
+        const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
+        const["snippet_ate"] = snippet_ate(constant_forward_snippets(gt["snippets"]), gt["gt_poses"], gt["snippets"])
+        show(row("constant", name, 0, 0.0, const))
+        # SfMLearner's mean-odometry floor over every window (the report's row): the floor the pose must beat
+        floor = window_ate(mean_odometry(gt["gt_poses"]), gt["gt_poses"], gt["snippets"].shape[1])
+        show(row("mean_odom", name, 0, 0.0, dict(snippet_ate_all=floor)))
+    if len(scored) > 1:
+        show(mean_row([r for r in rows if r["name"] == "mean_odom"]))
     t0 = time.perf_counter()
     for k, steps in enumerate(sorted(a.steps)):
         opts = parse_options(
@@ -204,43 +226,49 @@ def main(argv=None):
             torch.manual_seed(opts.seed)
             untrained = DepthPoseModel(opts, 2).eval()
             untrained.precision = resolve_precision(opts.precision, torch.device("cpu"))
-            p0 = predict(untrained, a.score_cache)
-            rows.append(row("untrained", 0, 0.0, evaluate_predictions(p0, gt), rotation_stats(p0, gt["gt_poses"])))
-            print(f"ground-truth rotation per pair, median {rows[-1].get('rot_gt', float('nan')):.3f} deg", flush=True)
-            print(fmt(rows[-1]), flush=True)
+            for name, cache, gt in zip(scored, a.score_caches, gts):
+                p0 = predict(untrained, cache)
+                show(row("untrained", name, 0, 0.0, evaluate_predictions(p0, gt), rotation_stats(p0, gt["gt_poses"])))
         train(opts, log=lambda m: None)
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(opts.precision, torch.device("cpu"))
-        pred = predict(model, a.score_cache)
-        rows.append(
-            row(
-                "trained",
-                steps,
-                time.perf_counter() - t0,
-                evaluate_predictions(pred, gt),
-                rotation_stats(pred, gt["gt_poses"]),
+        seconds = time.perf_counter() - t0
+        stage = []
+        for name, cache, gt in zip(scored, a.score_caches, gts):
+            pred = predict(model, cache)
+            stage.append(
+                row(
+                    "trained",
+                    name,
+                    steps,
+                    seconds,
+                    evaluate_predictions(pred, gt),
+                    rotation_stats(pred, gt["gt_poses"]),
+                )
             )
-        )
-        print(fmt(rows[-1]), flush=True)
+            show(stage[-1])
+        if len(stage) > 1:
+            show(mean_row(stage))
     (a.out / "curve.json").write_text(json.dumps(dict(options=rest, scored=scored, rows=rows), indent=1) + "\n")
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tr = [r for r in rows if r["name"] == "trained"]
+    label = scored[0] if len(scored) == 1 else "mean"
+    tr = [r for r in rows if r["name"] == "trained" and r["scored"] == label]
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
     for axis, key, title in (
-        (ax[0], "abs_rel", f"Abs Rel ({scored})"),
-        (ax[1], "snippet_ate", "snippet ATE, m"),
+        (ax[0], "abs_rel", f"Abs Rel ({', '.join(scored)})"),
+        (ax[1], "ate_all", "snippet ATE over every window, m"),
         (ax[2], "full_median", "full trajectory median, m"),
     ):
         axis.plot([r["steps"] for r in tr], [r[key] for r in tr], "o-", label="trained")
-        for ref, style in (("constant", "k--"), ("untrained", "r:")):
-            v = next((r[key] for r in rows if r["name"] == ref), None)
-            if v is not None:
-                axis.axhline(v, color=style[0], linestyle=style[1:], label=ref)
-        axis.set_title(title)
+        for ref, style in (("mean_odom", "g-."), ("constant", "k--"), ("untrained", "r:")):
+            refs = [r[key] for r in rows if r["name"] == ref and r.get(key) is not None]
+            if refs:
+                axis.axhline(float(np.mean(refs)), color=style[0], linestyle=style[1:], label=ref)
+        axis.set_title(title, fontsize=9)
         axis.set_xlabel("steps")
         axis.legend(fontsize=7)
     fig.tight_layout()

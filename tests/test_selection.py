@@ -35,10 +35,10 @@ def fake_cache(path, dataset, sequence):
     return path
 
 
-def learning_curve(tmp_path, man, cache):
+def learning_curve(tmp_path, man, *caches):
     return subprocess.run(
         [sys.executable, str(REPO / "bench" / "learning_curve.py"), "--out", str(tmp_path / "curve"), "--steps", "1"]
-        + ["--train-caches", str(cache), "--score-cache", str(cache), "--manifest", str(man)],
+        + ["--train-caches", str(caches[0]), "--score-caches", *map(str, caches), "--manifest", str(man)],
         capture_output=True,
         text=True,
         cwd=tmp_path,
@@ -50,6 +50,10 @@ def test_the_learning_curve_refuses_a_test_sequence(tmp_path, odometry_root):
     r = learning_curve(tmp_path, man, fake_cache(tmp_path / "c02.h5", "o", "02"))
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
     assert "o/02 is a test sequence" in r.stderr and "score a validation sequence" in r.stderr
+    assert not (tmp_path / "curve").exists()
+    # a test sequence among validation ones is refused as well
+    r = learning_curve(tmp_path, man, fake_cache(tmp_path / "c01.h5", "o", "01"), tmp_path / "c02.h5")
+    assert r.returncode == 2 and "o/02 is a test sequence" in r.stderr, r.stderr[-2000:]
     assert not (tmp_path / "curve").exists()
     r = learning_curve(tmp_path, man, fake_cache(tmp_path / "cx.h5", "other", "00"))
     assert r.returncode == 2 and "cannot tell its split" in r.stderr, r.stderr[-2000:]
