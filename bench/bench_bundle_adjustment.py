@@ -37,9 +37,9 @@ def record_problems(man, tmp, frames):
     match_pairs.main({}, tmp / "f.h5", tmp / "m.h5", threads=2)
     problems, solve = [], monocular.bundle_adjust
 
-    def recording(*args):
-        problems.append(args)
-        return solve(*args)
+    def recording(*args, **kwargs):
+        problems.append((args, kwargs))
+        return solve(*args, **kwargs)
 
     monocular.bundle_adjust = recording
     try:
@@ -60,15 +60,17 @@ def main():
             sys.exit("../shared/data/kitti_odometry_07_first160: the KITTI sample is not there")
         problems = record_problems(man, tmp, a.frames)
     rows = {}
-    for T, X, obs, mask, K, fixed, conf in problems:
-        kind = "window" if mask.shape[1] <= 7 else "global"
+    for (T, X, obs, K, fixed, conf), kwargs in problems:
+        if kwargs.get("k1") is not None:  # the self-calibrating adjustment: pycolmap's pinhole adjuster is no baseline
+            continue
+        kind = "window" if len(T) <= 7 else "global"
         t = time.perf_counter()
-        _, _, info = bundle_adjustment.bundle_adjust(T, X, obs, mask, K, fixed, conf)
+        _, _, info = bundle_adjustment.bundle_adjust(T, X, obs, K, fixed, conf)
         t_ours = time.perf_counter() - t
         t = time.perf_counter()
-        T2, X2, _ = bundle_adjust_colmap(T, X, obs, mask, K, fixed, conf["huber_px"], conf["max_iterations"])
+        T2, X2, _ = bundle_adjust_colmap(T, X, obs, K, fixed, conf["huber_px"], conf["max_iterations"])
         t_colmap = time.perf_counter() - t
-        cost_colmap = bundle_adjustment.bundle_adjust(T2, X2, obs, mask, K, fixed, dict(max_iterations=0))[2]["cost"]
+        cost_colmap = bundle_adjustment.bundle_adjust(T2, X2, obs, K, fixed, dict(max_iterations=0))[2]["cost"]
         r = rows.setdefault(kind, dict(n=0, obs=0, ours=0.0, colmap=0.0, cost0=0.0, cost=0.0, cost_colmap=0.0))
         r["n"] += 1
         r["obs"] += info["observations"]

@@ -8,12 +8,15 @@ import pytest
 
 from preprocess.vo import radial
 from preprocess.vo.bundle_adjustment import (
+    Observations,
     bundle_adjust,
+    dense_from_band,
     jacobians,
     k1_wald_statistic,
     perturb,
     project,
     reprojection_errors,
+    solve_block_banded,
 )
 from preprocess.vo.colmap_bundle_adjustment import bundle_adjust_colmap
 from preprocess.vo.tracks import build_tracks
@@ -97,6 +100,102 @@ def window_problem(seed, N=6, m=400, noise=0.5):
     return T, X, obs, mask, rng
 
 
+def drive_problem(seed, N=24, per_frame=60, noise=0.3):
+    """A long forward drive: N cameras 1 m apart turning 1 deg per frame, every point seen only by the few
+    cameras near the one it was made for (a VO's keyframes: a block-banded reduced system)."""
+    rng = np.random.default_rng(seed)
+    T = np.tile(np.eye(4), (N, 1, 1))
+    c, yaw = np.zeros(3), 0.0
+    for n in range(N):
+        R = cv2.Rodrigues(np.array([0.01 * rng.normal(), yaw, 0.01 * rng.normal()]))[0].T
+        T[n, :3, :3], T[n, :3, 3] = R, -R @ c
+        c = c + R.T @ np.array([0.0, 0.0, 1.0])
+        yaw += np.radians(1.0)
+    home = np.repeat(np.arange(N), per_frame)
+    local = np.c_[rng.uniform(-12, 12, len(home)), rng.uniform(-3, 2, len(home)), rng.uniform(6, 25, len(home))]
+    X = np.einsum("nji,nj->ni", T[home, :3, :3], local - T[home, :3, 3])  # R^T (x - t): world points
+    uv, z, _ = project(T, X, K)
+    span = rng.integers(2, 6, len(home))  # seen by cameras home .. home + span
+    reach = (np.arange(N)[None] >= home[:, None]) & (np.arange(N)[None] <= (home + span)[:, None])
+    mask = reach & (z > 0.5) & np.all((uv > 0) & (uv < [1226, 370]), -1)
+    keep = mask.sum(1) >= 2
+    return T, X[keep], uv[keep] + rng.normal(0, noise, uv[keep].shape), mask[keep], rng
+
+
+@pytest.mark.parametrize("F,w,r", [(1, 0, 1), (7, 0, 2), (30, 3, 1), (30, 3, 2), (12, 11, 1), (9, 15, 2)])
+def test_block_banded_solve_equals_numpys_dense_solve(F, w, r):
+    """Independent reference: ``np.linalg.solve`` of the full matrix, built here from a random block-banded
+    factor (S = M M^T + I, M block-lower with w / 2 blocks below the diagonal, so S has w); the band read off
+    the full matrix block by block. A wrong window shift, a dropped update or a transposed block fails."""
+    rng = np.random.default_rng(F * 100 + w)
+    n, h = 6, w // 2
+    M = np.zeros((F * n, F * n))
+    for i in range(F):
+        for j in range(max(0, i - h), i + 1):
+            M[i * n : (i + 1) * n, j * n : (j + 1) * n] = rng.normal(size=(n, n))
+    S = M @ M.T + np.eye(F * n)
+    band = np.zeros((F, w + 1, n, n))
+    for i in range(F):
+        for d in range(min(w + 1, F - i)):
+            band[i, d] = S[(i + d) * n : (i + d + 1) * n, i * n : (i + 1) * n]
+    np.testing.assert_array_equal(
+        dense_from_band(band), S * (np.abs(np.subtract.outer(*[np.arange(F * n) // n] * 2)) <= w)
+    )
+    rhs = rng.normal(size=(F, n, r))
+    x = solve_block_banded(band, rhs)
+    ref = np.linalg.solve(S, rhs.transpose(0, 1, 2).reshape(F * n, r)).reshape(F, n, r)
+    np.testing.assert_allclose(x, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    bad = band.copy()
+    bad[F // 2, 0] = -np.eye(n)  # not positive definite
+    with pytest.raises(np.linalg.LinAlgError):
+        solve_block_banded(bad, rhs)
+
+
+@pytest.mark.parametrize("k1", [None, 0.0])
+def test_ba_banded_solve_equals_the_dense_one_on_a_long_drive(k1):
+    """The same adjustment (24 cameras of a drive, each point seen by 2-6 neighbouring cameras, 3 % gross
+    outliers) solved with the reduced system dense and block-banded (``dense_max_cameras``) ends at the same
+    poses, points, cost and iteration count; with k1, the same k1 and standard deviation. The band is narrow:
+    the block-banded path is the one a long sequence takes."""
+    T, X, obs, mask, rng = drive_problem(1)
+    if k1 is not None:
+        obs = radial.distort(obs, K, 0.02)
+    obs = obs + (rng.random(mask.shape) < 0.03)[..., None] * rng.normal(0, 30, obs.shape)
+    o = Observations.from_table(obs, mask)
+    fixed = np.arange(len(T)) < 2
+    step = np.zeros((len(T), 6))
+    step[2:, :3] = rng.normal(0, np.radians(0.2), (len(T) - 2, 3))
+    step[2:, 3:] = rng.normal(0, 0.05, (len(T) - 2, 3))
+    T0, X0 = perturb(T, step), X * rng.uniform(0.95, 1.05, (len(X), 1))
+    conf = dict(max_iterations=15, point_iterations=1)
+    dense = bundle_adjust(T0, X0, o, K, fixed, conf, k1=k1)
+    banded = bundle_adjust(T0, X0, o, K, fixed, dict(conf, dense_max_cameras=0), k1=k1)
+    assert dense[2]["cost"] < 0.2 * dense[2]["initial_cost"]
+    assert banded[2]["iterations"] == dense[2]["iterations"]
+    np.testing.assert_allclose(banded[2]["cost"], dense[2]["cost"], rtol=1e-9)
+    np.testing.assert_allclose(banded[0], dense[0], atol=1e-8)
+    np.testing.assert_allclose(banded[1], dense[1], atol=1e-6)
+    if k1 is not None:
+        assert abs(dense[2]["k1"] - 0.02) < 0.01  # found (15 iterations from 0), not converged
+        np.testing.assert_allclose(banded[2]["k1"], dense[2]["k1"], atol=1e-10)
+        np.testing.assert_allclose(banded[2]["k1_sigma_per_px"], dense[2]["k1_sigma_per_px"], rtol=1e-6)
+
+
+def test_observations_are_sorted_point_major_and_refuse_a_point_seen_twice_by_a_camera():
+    o = Observations([2, 0, 2, 1], [1, 3, 0, 1], [[5, 5], [1, 1], [4, 4], [3, 3]])
+    assert o.point.tolist() == [0, 1, 2, 2] and o.camera.tolist() == [3, 1, 0, 1]
+    assert o.uv[:, 0].tolist() == [1, 3, 4, 5] and o.per_point(4).tolist() == [1, 1, 2, 0]
+    sub = o.of_points(np.array([0, 2]))
+    assert sub.point.tolist() == [0, 1, 1] and sub.camera.tolist() == [3, 0, 1] and sub.uv[:, 0].tolist() == [1, 4, 5]
+    mask = np.array([[True, False], [True, True]])
+    t = Observations.from_table(np.arange(8.0).reshape(2, 2, 2), mask)
+    assert t.point.tolist() == [0, 1, 1] and t.uv.tolist() == [[0, 1], [4, 5], [6, 7]]
+    with pytest.raises(ValueError, match="seen twice"):
+        Observations([0, 0], [1, 1], [[0, 0], [1, 1]])
+    with pytest.raises(ValueError, match="outside"):
+        bundle_adjust(np.tile(np.eye(4), (2, 1, 1)), np.zeros((1, 3)), Observations([0], [2], [[0, 0]]), K, [1, 1])
+
+
 def test_ba_jacobians_match_finite_differences():
     T, X, obs, mask, rng = window_problem(0, N=4, m=30)
     T = perturb(T, rng.normal(0, 0.01, (len(T), 6)))
@@ -128,37 +227,16 @@ def test_ba_brings_noisy_window_back_and_holds_the_gauge(seed):
     step[2:, :3] = rng.normal(0, np.radians(0.5), (len(T) - 2, 3))
     step[2:, 3:] = rng.normal(0, 0.15, (len(T) - 2, 3))
     T0, X0 = perturb(T, step), X * rng.uniform(0.9, 1.1, (len(X), 1))
-    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=30))
-    e0 = reprojection_errors(T0, X0, obs, mask, K)[mask & ~outliers]
-    e1 = reprojection_errors(T1, X1, obs, mask, K)[mask & ~outliers]
+    T1, X1, info = bundle_adjust(T0, X0, Observations.from_table(obs, mask), K, fixed, dict(max_iterations=30))
+    o, inlier = Observations.from_table(obs, mask), (~outliers)[mask]
+    e0 = reprojection_errors(T0, X0, o, K)[inlier]
+    e1 = reprojection_errors(T1, X1, o, K)[inlier]
     assert info["cost"] < info["initial_cost"] and np.median(e1) < 0.6 < 10 * 0.6 < np.median(e0)
     np.testing.assert_array_equal(T1[fixed], T0[fixed])  # the gauge: the fixed poses do not move at all
     centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
     ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
     assert max(ang) < 0.05 and np.abs(centre(T1) - centre(T)).max() < 0.03, (ang, centre(T1) - centre(T))
     assert np.abs(centre(T0) - centre(T)).max() > 0.1  # it had something to correct
-
-
-def test_ba_with_held_centres_moves_only_rotations_back_to_the_truth():
-    """``hold_centres``: the cameras keep their (true) centres to rounding and their rotations, started 0.5 deg
-    off, come back within 0.02 deg; without the hold the same start also moves the centres."""
-    T, X, obs, mask, rng = window_problem(5, noise=0.3)
-    fixed = np.arange(len(T)) < 1
-    step = np.zeros((len(T), 6))
-    step[1:, :3] = rng.normal(0, np.radians(0.5), (len(T) - 1, 3))
-    Rw = np.stack([cv2.Rodrigues(w.reshape(3, 1))[0] for w in step[:, :3]])
-    T0 = T.copy()
-    T0[:, :3, :3] = Rw @ T[:, :3, :3]
-    T0[:, :3, 3] = np.einsum("nij,nj->ni", Rw, T[:, :3, 3])  # the same centres, turned cameras
-    centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
-    np.testing.assert_allclose(centre(T0), centre(T), atol=1e-12)
-    held = np.ones(len(T), bool)
-    T1, X1, info = bundle_adjust(T0, X, obs, mask, K, fixed, dict(max_iterations=30), hold_centres=held)
-    np.testing.assert_allclose(centre(T1), centre(T), atol=1e-9)
-    ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
-    assert info["cost"] < info["initial_cost"] and max(ang) < 0.02, ang
-    T2, _, _ = bundle_adjust(T0, X, obs, mask, K, fixed, dict(max_iterations=30))
-    assert np.abs(centre(T2) - centre(T)).max() > 1e-4
 
 
 def test_ba_step_equals_the_dense_damped_gauss_newton_step():
@@ -171,7 +249,9 @@ def test_ba_step_equals_the_dense_damped_gauss_newton_step():
     T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (3, 6))])
     X0 = X + rng.normal(0, 0.1, X.shape)
     lam = 1e-3
-    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=1, huber_px=1e9, initial_lambda=lam))
+    T1, X1, info = bundle_adjust(
+        T0, X0, Observations.from_table(obs, mask), K, fixed, dict(max_iterations=1, huber_px=1e9, initial_lambda=lam)
+    )
     assert info["iterations"] == 1 and info["cost"] < info["initial_cost"]
     free = np.nonzero(~fixed)[0]
 
@@ -205,7 +285,7 @@ def test_ba_step_with_radial_self_calibration_equals_the_dense_damped_gauss_newt
     obs = radial.distort(obs, K, 0.03)
     k0, lam = 0.01, 1e-3
     conf = dict(max_iterations=1, huber_px=1e9, initial_lambda=lam)
-    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf, k1=k0)
+    T1, X1, info = bundle_adjust(T0, X0, Observations.from_table(obs, mask), K, fixed, conf, k1=k0)
     assert info["iterations"] == 1 and info["cost"] < info["initial_cost"]
     free = np.nonzero(~fixed)[0]
     nc = 6 * len(free)
@@ -249,21 +329,25 @@ def test_ba_self_calibrates_a_radial_distortion(seed):
     step[2:, 3:] = rng.normal(0, 0.1, (len(T) - 2, 3))
     T0 = perturb(T, step)
     conf = dict(max_iterations=40)
-    T1, X1, info = bundle_adjust(T0, X, obs, mask, K, fixed, conf, k1=0.0)
+    T1, X1, info = bundle_adjust(T0, X, Observations.from_table(obs, mask), K, fixed, conf, k1=0.0)
     assert abs(info["k1"] - 0.03) < 0.002, info["k1"]
     centre = lambda A: np.einsum("nji,nj->ni", A[:, :3, :3], -A[:, :3, 3])  # noqa: E731
     ang = [np.degrees(np.linalg.norm(cv2.Rodrigues(a[:3, :3] @ b[:3, :3].T)[0])) for a, b in zip(T1, T)]
     err = np.abs(centre(T1) - centre(T)).max()
     assert max(ang) < 0.05 and err < 0.01, (ang, centre(T1) - centre(T))
     # the Wald statistic of the stage's test: k1 over its standard deviation, far beyond 10.8
-    chi2, sigma = k1_wald_statistic(T1, X1, radial.undistort(obs, K, info["k1"]), mask, K, fixed, info)
+    chi2, sigma = k1_wald_statistic(
+        T1, X1, Observations.from_table(radial.undistort(obs, K, info["k1"]), mask), K, fixed, info
+    )
     assert 0 < sigma < 0.004 and chi2 > 100, (chi2, sigma)
-    T2, _, info2 = bundle_adjust(T0, X, obs, mask, K, fixed, conf)
+    T2, _, info2 = bundle_adjust(T0, X, Observations.from_table(obs, mask), K, fixed, conf)
     assert info2["k1"] is None and np.abs(centre(T2) - centre(T)).max() > 5 * err
     # a pinhole camera's observations: the estimate is not significant
     pin = radial.undistort(obs, K, 0.03)
-    T3, X3, info3 = bundle_adjust(T0, X, pin, mask, K, fixed, conf, k1=0.0)
-    chi2, _ = k1_wald_statistic(T3, X3, radial.undistort(pin, K, info3["k1"]), mask, K, fixed, info3)
+    T3, X3, info3 = bundle_adjust(T0, X, Observations.from_table(pin, mask), K, fixed, conf, k1=0.0)
+    chi2, _ = k1_wald_statistic(
+        T3, X3, Observations.from_table(radial.undistort(pin, K, info3["k1"]), mask), K, fixed, info3
+    )
     assert chi2 < 10.8, (chi2, info3["k1"])
 
 
@@ -288,7 +372,10 @@ def test_embedded_point_iterations_reach_the_same_optimum_in_fewer_iterations(se
     step[2:, 3:] = rng.normal(0, 0.1, (len(T) - 2, 3))
     T0, X0 = perturb(T, step), X * rng.uniform(0.9, 1.1, (len(X), 1))
     runs = [
-        bundle_adjust(T0, X0, obs, mask, K, fixed, dict(max_iterations=40, point_iterations=p), k1=0.0) for p in (0, 1)
+        bundle_adjust(
+            T0, X0, Observations.from_table(obs, mask), K, fixed, dict(max_iterations=40, point_iterations=p), k1=0.0
+        )
+        for p in (0, 1)
     ]
     (T1, _, plain), (T2, _, embedded) = runs
     assert embedded["iterations"] < plain["iterations"] < 40, (embedded["iterations"], plain["iterations"])
@@ -322,7 +409,9 @@ def colmap_problem(seed):
 
 
 def in_front(T, X, obs, mask):
-    return np.isfinite(np.where(mask, reprojection_errors(T, X, obs, mask, K), 0)).all(1)
+    """Whether every observation of each point is in front of its camera (m,)."""
+    o = Observations.from_table(obs, mask)
+    return np.bincount(o.point, ~np.isfinite(reprojection_errors(T, X, o, K)), len(X)) == 0
 
 
 @pytest.mark.parametrize(
@@ -341,10 +430,12 @@ def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iteratio
         point_iterations=point_iterations,
         gain_ratio_damping=gain_ratio,
     )
-    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
-    T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
+    T1, X1, info = bundle_adjust(T0, X0, Observations.from_table(obs, mask), K, fixed, conf)
+    T2, X2, _ = bundle_adjust_colmap(
+        T0, X0, Observations.from_table(obs, mask), K, fixed, huber_px=1.0, max_iterations=100
+    )
     assert in_front(T2, X2, obs, mask).all()
-    cost_colmap = bundle_adjust(T2, X2, obs, mask, K, fixed, dict(max_iterations=0))[2]["cost"]
+    cost_colmap = bundle_adjust(T2, X2, Observations.from_table(obs, mask), K, fixed, dict(max_iterations=0))[2]["cost"]
     assert info["cost"] < 0.5 * info["initial_cost"]
     assert abs(info["cost"] - cost_colmap) <= 1e-6 * cost_colmap
     np.testing.assert_allclose(T1, T2, atol=1e-6)
@@ -359,23 +450,27 @@ def test_ba_keeps_every_observation_in_front_of_its_camera(seed, point_iteration
     crosses a camera's plane is no descent), and still brings the cost below half of the start's."""
     T0, X0, obs, mask, fixed = colmap_problem(seed)
     assert in_front(T0, X0, obs, mask).all()
-    T2, X2, _ = bundle_adjust_colmap(T0, X0, obs, mask, K, fixed, huber_px=1.0, max_iterations=100)
+    T2, X2, _ = bundle_adjust_colmap(
+        T0, X0, Observations.from_table(obs, mask), K, fixed, huber_px=1.0, max_iterations=100
+    )
     assert not in_front(T2, X2, obs, mask).all()  # the reference does cross
     conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=point_iterations)
-    T1, X1, info = bundle_adjust(T0, X0, obs, mask, K, fixed, conf)
+    T1, X1, info = bundle_adjust(T0, X0, Observations.from_table(obs, mask), K, fixed, conf)
     assert in_front(T1, X1, obs, mask).all()
     assert np.isfinite(info["cost"]) and info["cost"] < 0.5 * info["initial_cost"]
     # from Ceres' result, its observations behind a camera are no terms of the cost: a finite start, no rise
-    T3, X3, info3 = bundle_adjust(T2, X2, obs, mask, K, fixed, conf)
+    T3, X3, info3 = bundle_adjust(T2, X2, Observations.from_table(obs, mask), K, fixed, conf)
     assert np.isfinite(info3["initial_cost"]) and info3["cost"] <= info3["initial_cost"]
     assert (in_front(T3, X3, obs, mask) | ~in_front(T2, X2, obs, mask)).all()
 
 
 def test_ba_without_fixed_cameras_and_empty_windows():
     T, X, obs, mask, _ = window_problem(5, N=3, m=50)
-    T1, X1, info = bundle_adjust(T, X[:0], obs[:0], mask[:0], K, np.zeros(3, bool))
+    T1, X1, info = bundle_adjust(T, X[:0], Observations.from_table(obs[:0], mask[:0]), K, np.zeros(3, bool))
     assert info["iterations"] == 0 and np.array_equal(T1, T)
-    T2, X2, info = bundle_adjust(T, X, obs, mask, K, np.ones(3, bool))  # every pose fixed: points only
+    T2, X2, info = bundle_adjust(
+        T, X, Observations.from_table(obs, mask), K, np.ones(3, bool)
+    )  # every pose fixed: points only
     np.testing.assert_array_equal(T2, T)
     assert info["cost"] <= info["initial_cost"]
 

@@ -2,12 +2,14 @@
 solved by Levenberg-Marquardt on the Schur complement of the points (numpy, float64).
 
 Poses are world-to-camera ``T_cw`` (X_c = R X_w + t), points are world coordinates, observations are pixels of
-a pinhole camera K (no distortion: the images are rectified or undistorted upstream). The observations are a
-dense (points, cameras) table with a mask (a point is seen at most once by each keyframe); inside, only the
-observed entries are linearised, and the normal equations' blocks are sums grouped by point, by camera (one
-matrix product over the camera's stacked Jacobian rows) and, for the reduced camera system, by the (camera,
-camera) pairs that share points (one product per pair), so the cost grows with the observations, not with
-points x cameras. Pose update: left perturbation,
+a pinhole camera K (no distortion: the images are rectified or undistorted upstream). The observations are flat
+(``Observations``: point index, camera index, pixel; a point is seen at most once by each camera), and the normal
+equations' blocks are sums grouped by point, by camera (one matrix product over the camera's stacked Jacobian
+rows) and, for the reduced camera system, by the (camera, camera) pairs that share points (one product per
+pair). The reduced system is stored block-banded (the cameras in their order; a VO's keyframes share points
+with their neighbours only) and solved by block Cholesky, in time linear in the cameras and cubic in the band's
+width; up to ``dense_max_cameras`` cameras it is solved dense. So memory and time grow with the observations
+and the camera pairs, not with points x cameras or cameras^2. Pose update: left perturbation,
 R <- Exp(w) R, t <- Exp(w) t + v, for the step (w, v); point update X <- X + dX. Cameras marked ``fixed``
 keep their pose and hold the gauge: two fixed cameras fix the frame and the scale of the window. Optionally
 the camera's radial distortion k1 (``radial.py``) is one more unknown, shared by all cameras (self-calibration:
@@ -26,6 +28,8 @@ times 2, 4, 8, ... after failures), which spares the failed trials of a step tha
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -38,7 +42,107 @@ DEFAULT_CONF = dict(
     initial_lambda=1e-4,
     point_iterations=0,
     gain_ratio_damping=False,
+    dense_max_cameras=64,
 )
+
+
+@dataclass(frozen=True)
+class Observations:
+    """A bundle adjustment's observations, flat and point-major: ``point`` (k,) indices into the points,
+    ``camera`` (k,) indices into the cameras, ``uv`` (k, 2) pixels; a point is seen at most once by each camera
+    (a ValueError otherwise). Built in any order, kept sorted by point, then camera."""
+
+    point: np.ndarray
+    camera: np.ndarray
+    uv: np.ndarray
+
+    def __post_init__(self):
+        point = np.asarray(self.point, np.int64).reshape(-1)
+        camera = np.asarray(self.camera, np.int64).reshape(-1)
+        uv = np.asarray(self.uv, np.float64).reshape(-1, 2)
+        if not len(point) == len(camera) == len(uv):
+            raise ValueError(f"observations: {len(point)} points, {len(camera)} cameras and {len(uv)} pixels")
+        order = np.lexsort((camera, point))
+        point, camera, uv = point[order], camera[order], uv[order]
+        if np.any((point[1:] == point[:-1]) & (camera[1:] == camera[:-1])):
+            raise ValueError("observations: a point seen twice by one camera")
+        object.__setattr__(self, "point", point)
+        object.__setattr__(self, "camera", camera)
+        object.__setattr__(self, "uv", uv)
+
+    @classmethod
+    def from_table(cls, obs: np.ndarray, mask: np.ndarray) -> "Observations":
+        """From a dense table: pixels ``obs`` (m, N, 2) where ``mask`` (m, N)."""
+        point, camera = np.nonzero(mask)
+        return cls(point, camera, np.asarray(obs, np.float64)[point, camera])
+
+    def __len__(self) -> int:
+        return len(self.point)
+
+    def per_point(self, m: int) -> np.ndarray:
+        """How many cameras see each of m points (m,)."""
+        return np.bincount(self.point, minlength=m)
+
+    def of_points(self, keep: np.ndarray) -> "Observations":
+        """The observations of the points ``keep`` (indices, increasing), renumbered 0..len(keep)-1."""
+        new = np.full(max(int(self.point.max(initial=-1)) + 1, int(np.max(keep, initial=-1)) + 1), -1)
+        new[keep] = np.arange(len(keep))
+        sel = new[self.point] >= 0
+        return Observations(new[self.point[sel]], self.camera[sel], self.uv[sel])
+
+    def with_uv(self, uv: np.ndarray) -> "Observations":
+        """The same observations with other pixels (k, 2), in this order."""
+        return Observations(self.point, self.camera, uv)
+
+
+def solve_block_banded(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """x (F, n, r) with S x = rhs (F, n, r) for a symmetric positive definite block-banded S given by its lower
+    blocks by diagonal: ``band`` (F, w + 1, n, n), band[i, d] = S[i + d, i] (entries past the last block row are
+    ignored). Block Cholesky over a sliding (w + 1)-block window: time linear in F and cubic in w n, memory
+    linear in F. A LinAlgError where S is not positive definite."""
+    F, w1, n, _ = band.shape
+    w, r = w1 - 1, rhs.shape[-1]
+    pad = np.zeros((F + w, w1, n, n))  # rows past F: decoupled identity blocks, never factored
+    pad[:F] = band
+    pad[F:, 0] = np.eye(n)
+    for d in range(1, w1):
+        pad[max(F - d, 0) : F, d] = 0.0
+    size = w1 * n
+    win = np.zeros((size, size))  # lower blocks of block rows and columns j .. j + w, updated by the columns before
+    for a in range(w1):
+        for b in range(a + 1):
+            win[a * n : (a + 1) * n, b * n : (b + 1) * n] = pad[b, a - b]
+    L_inv = np.empty((F, n, n))  # inverses of the diagonal factors
+    P = np.empty((F, w * n, n))  # the factor's blocks below each diagonal one, L[j + 1 .. j + w, j]
+    ramp = np.arange(w1)
+    for j in range(F):
+        L_inv[j] = np.linalg.inv(np.linalg.cholesky(win[:n, :n]))
+        P[j] = win[n:, :n] @ L_inv[j].T
+        nxt = np.zeros((size, size))
+        nxt[:-n, :-n] = win[n:, n:] - P[j] @ P[j].T
+        if j + w1 < F + w:  # block row j + w + 1 enters: S[j + w + 1, j + 1 + b] = pad[j + 1 + b, w - b]
+            nxt[-n:, :] = pad[j + 1 + ramp, w - ramp].transpose(1, 0, 2).reshape(n, size)
+        win = nxt
+    x = np.zeros((F + w, n, r))
+    x[:F] = rhs
+    for j in range(F):  # L y = rhs, column by column
+        x[j] = L_inv[j] @ x[j]
+        x[j + 1 : j + w1] -= (P[j] @ x[j]).reshape(w, n, r)
+    for j in range(F - 1, -1, -1):  # L^T x = y
+        x[j] = L_inv[j].T @ (x[j] - P[j].T @ x[j + 1 : j + w1].reshape(w * n, r))
+    return x[:F]
+
+
+def dense_from_band(band: np.ndarray) -> np.ndarray:
+    """The full symmetric (F n, F n) matrix of a block band (``solve_block_banded``'s layout)."""
+    F, w1, n, _ = band.shape
+    S = np.zeros((F, n, F, n))
+    for d in range(min(w1, F)):
+        i = np.arange(F - d)
+        S[i + d, :, i, :] = band[i, d]
+        if d:
+            S[i, :, i + d, :] = band[i, d].transpose(0, 2, 1)
+    return S.reshape(F * n, F * n)
 
 
 def project(T_cw: np.ndarray, X: np.ndarray, K: np.ndarray):
@@ -104,13 +208,10 @@ def _huber_cost(r2: np.ndarray, ok: np.ndarray, delta: float) -> float:
     return float(np.sum(_huber_rho(r2, delta)[ok]))
 
 
-def reprojection_errors(T_cw, X, obs, mask, K) -> np.ndarray:
-    """Pixel distance (m, N) of every observation to the projection (inf where behind the camera or masked)."""
-    point, cam = np.nonzero(mask)
-    Xc, uv = _project_by_camera(T_cw, X, point, _groups(cam, mask.shape[1]), K)
-    out = np.full(mask.shape, np.inf)
-    out[point, cam] = np.where(Xc[:, 2] > 1e-6, np.linalg.norm(uv - obs[point, cam], axis=-1), np.inf)
-    return out
+def reprojection_errors(T_cw, X, obs: Observations, K) -> np.ndarray:
+    """Pixel distance (k,) of every observation to its point's projection (inf where behind the camera)."""
+    Xc, uv = _project_by_camera(T_cw, X, obs.point, _groups(obs.camera, len(T_cw)), K)
+    return np.where(Xc[:, 2] > 1e-6, np.linalg.norm(uv - obs.uv, axis=-1), np.inf)
 
 
 def _exp_so3(w: np.ndarray) -> np.ndarray:
@@ -176,11 +277,9 @@ def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
     return out
 
 
-def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_centres=None, k1=None):
+def bundle_adjust(T_cw, X, obs: Observations, K, fixed, conf: dict | None = None, k1=None):
     """Refine poses T_cw (N, 4, 4) and points X (m, 3) to minimise the Huber cost of the reprojection errors
-    of ``obs`` (m, N, 2) pixels where ``mask`` (m, N); ``fixed`` (N,) bool cameras are held; ``hold_centres``
-    (N,) bool cameras keep their centre and move only their rotation (v = 0 in the step: with t <- Exp(w) t
-    the centre -R^T t stays; the probes ask what rotations and points a given trajectory needs). ``k1``: None
+    of the observations ``obs`` (pixels); ``fixed`` (N,) bool cameras are held. ``k1``: None
     for a pinhole camera; a number to self-calibrate the camera's radial distortion from it (``radial.py``:
     the observations are the recorded pixels, the projections are distorted by k1, and k1 is one more unknown
     of the reduced system, shared by all cameras). Returns (T_cw, X, info) with info = iterations, initial and
@@ -192,11 +291,11 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     X = np.array(X, np.float64)
     K = np.asarray(K, np.float64)
     fixed = np.asarray(fixed, bool)
-    held = np.zeros(len(fixed), bool) if hold_centres is None else np.asarray(hold_centres, bool)
     delta = float(c["huber_px"])
-    m, N = mask.shape
-    point, cam = np.nonzero(mask)  # the observations, point-major
-    uv_obs = np.asarray(obs, np.float64)[point, cam]
+    m, N = len(X), len(T)
+    point, cam, uv_obs = obs.point, obs.camera, obs.uv  # point-major
+    if len(point) and (point[-1] >= m or cam.max() >= N or min(point[0], cam.min()) < 0):
+        raise ValueError(f"observations name points or cameras outside {m} points and {N} cameras")
     free = np.nonzero(~fixed)[0]
     F = len(free)
     slot = np.full(N, -1)
@@ -205,9 +304,14 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     pf, cf = point[of], slot[cam[of]]
     by_camera = _groups(cf, F)  # positions in ``of`` of each free camera's observations
     a, b = _point_pairs(pf, m)  # positions in ``of``
+    upper = cf[a] <= cf[b]  # the upper triangle's blocks (the reduced system is symmetric)
+    a, b = a[upper], b[upper]
     block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
-    # the upper triangle's blocks (the reduced system is symmetric: the lower ones are their transposes)
-    blocks = [(q // F, q % F, a[g], b[g]) for q, g in enumerate(_groups(block, F * F)) if len(g) and q // F <= q % F]
+    order = np.argsort(block, kind="stable")
+    keys, starts = np.unique(block[order], return_index=True)
+    blocks = [(q // F, q % F, a[g], b[g]) for q, g in zip(keys, np.split(order, starts[1:]))]
+    bandwidth = int((keys % F - keys // F).max()) if len(keys) else 0  # in cameras
+    dense = F <= int(c["dense_max_cameras"])
 
     by_view = _groups(cam, N)  # each camera's observations (all cameras)
     calibrate = k1 is not None
@@ -293,10 +397,6 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
         wJpT, Hpp, gp = point_normal_equations(w, Jp, r)  # (k, 3, 2), (m, 3, 3), (m, 3)
         # the free cameras' blocks, each one product over its observations' stacked rows
         Jcf, wJcf, rf, Jpf = Jc[of], wJc[of], r[of], Jp[of]
-        if held.any():  # no translation step for the held centres: their v columns are zero, so v solves to 0
-            keep_v = ~held[cam[of]][:, None, None]
-            Jcf = np.concatenate([Jcf[..., :3], Jcf[..., 3:] * keep_v], -1)
-            wJcf = np.concatenate([wJcf[..., :3], wJcf[..., 3:] * keep_v], -1)
         Hf = np.zeros((F, 6, 6))
         gf = np.zeros((F, 6))
         for n, g in enumerate(by_camera):
@@ -320,34 +420,50 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
             return lam * diag_p + 1e-9, lam * diag_f + 1e-9
 
         def reduced_system(lam):
-            """The damped point blocks' inverses and the reduced system over the free cameras' steps (and k1's,
-            last) at this linearisation: (Hpp_inv, S, rhs)."""
+            """The damped point blocks' inverses and the reduced system over the free cameras' steps at this
+            linearisation: (Hpp_inv, band, rhs, border). ``band`` holds its lower blocks by diagonal
+            (``solve_block_banded``'s layout), rhs (F, 6); ``border`` is k1's column (F, 6), diagonal and
+            right-hand side, or None without k1."""
             damp_p, damp_f = damping(lam)
             Hpp_inv = inverse_3x3(Hpp + damp_p[..., None] * np.eye(3))
-            nk = int(calibrate)
-            S = np.zeros((6 * F + nk, 6 * F + nk))
-            rhs = np.zeros(6 * F + nk)
+            band = np.zeros((F, bandwidth + 1, 6, 6))
+            rhs = np.zeros((F, 6))
             if F:
                 W = B @ Hpp_inv[pf]  # B Hpp^-1 of every observation by a free camera
                 Wt = np.ascontiguousarray(W.transpose(1, 0, 2))  # (6, k_free, 3)
-                Scc = np.zeros((F, 6, F, 6))
-                for i, j, ga, gb in blocks:  # sum over the points the two cameras share of W_a B_b^T
-                    Scc[i, :, j, :] = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
-                    if i != j:
-                        Scc[j, :, i, :] = Scc[i, :, j, :].T
-                Hf_d = Hf + damp_f[..., None] * np.eye(6)
-                Scc[np.arange(F), :, np.arange(F), :] += Hf_d
-                S[: 6 * F, : 6 * F] = Scc.reshape(6 * F, 6 * F)
+                for i, j, ga, gb in blocks:  # S[i, j]: minus the sum over the points they share of W_a B_b^T
+                    block_ij = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
+                    band[i, j - i] = block_ij if i == j else block_ij.T  # stored as S[j, i]
+                band[:, 0] += Hf + damp_f[..., None] * np.eye(6)
                 gW = np.stack([Wt[:, g].reshape(6, -1) @ gp[pf[g]].reshape(-1) for g in by_camera])
-                rhs[: 6 * F] = (-gf + gW).reshape(-1)
+                rhs = -gf + gW
+            border = None
             if calibrate:
                 HinvHpk = (Hpp_inv @ Hpk[..., None])[..., 0]  # (m, 3)
-                S[-1, -1] = Hkk + lam * Hkk + 1e-9 - float((Hpk * HinvHpk).sum())
-                rhs[-1] = -gk + float((HinvHpk * gp).sum())
+                Sck = np.zeros((F, 6))
                 if F:
                     Sck = Hck - np.stack([Wt[:, g].reshape(6, -1) @ Hpk[pf[g]].reshape(-1) for g in by_camera])
-                    S[: 6 * F, -1] = S[-1, : 6 * F] = Sck.reshape(-1)
-            return Hpp_inv, S, rhs
+                border = (Sck, Hkk + lam * Hkk + 1e-9 - float((Hpk * HinvHpk).sum()), -gk + float((HinvHpk * gp).sum()))
+            return Hpp_inv, band, rhs, border
+
+        def solve_reduced(band, rhs, border):
+            """The free cameras' steps (F, 6) and k1's (0 without it): the whole system dense up to
+            ``dense_max_cameras`` cameras, else the band by block Cholesky with k1 eliminated last (its Schur
+            complement, a scalar). A LinAlgError where the system is singular."""
+            if dense:
+                S, b = dense_from_band(band), rhs.reshape(-1)
+                if border is not None:
+                    Sck, skk, rk = border
+                    S = np.block([[S, Sck.reshape(-1, 1)], [Sck.reshape(1, -1), np.array([[skk]])]])
+                    b = np.r_[b, rk]
+                sol = np.linalg.solve(S, b)
+                return sol[: 6 * F].reshape(-1, 6), (float(sol[-1]) if border is not None else 0.0)
+            if border is None:
+                return solve_block_banded(band, rhs[..., None])[..., 0], 0.0
+            Sck, skk, rk = border
+            x = solve_block_banded(band, np.stack([rhs, Sck], -1))
+            dk = (rk - float((Sck * x[..., 0]).sum())) / (skk - float((Sck * x[..., 1]).sum()))
+            return x[..., 0] - x[..., 1] * dk, float(dk)
 
         def predicted_decrease(lam, dc, dp, dk):
             """The cost's decrease (sum of squares) the damped linear model predicts for the step: -2 g.h - h.H h
@@ -360,14 +476,12 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
             return hDh - gh
 
         while True:
-            Hpp_inv, S, rhs = reduced_system(lam)
+            Hpp_inv, band, rhs, border = reduced_system(lam)
             dc = np.zeros((N, 6))
             dk = 0.0
-            if len(S):
+            if F or calibrate:
                 try:
-                    sol = np.linalg.solve(S, rhs)
-                    dc[free] = sol[: 6 * F].reshape(-1, 6)
-                    dk = float(sol[-1]) if calibrate else 0.0
+                    dc[free], dk = solve_reduced(band, rhs, border)
                 except np.linalg.LinAlgError:
                     pass
             BTdc = np.zeros((len(of), 3))
@@ -413,23 +527,29 @@ def bundle_adjust(T_cw, X, obs, mask, K, fixed, conf: dict | None = None, hold_c
     if calibrate and info["iterations"]:
         # k1's standard deviation per pixel of residual noise: sqrt of (S^-1)_kk, S the undamped reduced system
         # of the last linearisation (the points eliminated, the cameras' steps in it: the marginal of k1)
-        reduced = reduced_system(0.0)[1]
-        e = np.zeros(len(reduced))
-        e[-1] = 1.0
+        # ((S^-1)_kk = 1 / (skk - s^T Scc^-1 s), k1's Schur complement, with s k1's column)
+        _, band, _, (Sck, skk, _) = reduced_system(0.0)
         try:
-            info["k1_sigma_per_px"] = float(np.sqrt(max(np.linalg.solve(reduced, e)[-1], 0.0)))
+            if dense:
+                S = np.block([[dense_from_band(band), Sck.reshape(-1, 1)], [Sck.reshape(1, -1), np.array([[skk]])]])
+                e = np.zeros(len(S))
+                e[-1] = 1.0
+                var = np.linalg.solve(S, e)[-1]
+            else:
+                var = 1.0 / (skk - float((Sck * solve_block_banded(band, Sck[..., None])[..., 0]).sum()))
+            info["k1_sigma_per_px"] = float(np.sqrt(max(var, 0.0)))
         except np.linalg.LinAlgError:
             info["k1_sigma_per_px"] = float("inf")
     return T, X, info
 
 
-def k1_wald_statistic(T_cw, X, obs_undistorted, mask, K, fixed, info: dict) -> tuple[float, float]:
+def k1_wald_statistic(T_cw, X, obs_undistorted: Observations, K, fixed, info: dict) -> tuple[float, float]:
     """(k1 / sigma_k1)^2 and sigma_k1 of a self-calibrating adjustment's result (``bundle_adjust(..., k1=)``;
     ``obs_undistorted``: its observations undistorted by the k1 it found): the residual noise per axis estimated robustly from the median observation error (a 2D Gaussian's is
     1.177 sigma; gross outliers do not inflate it) and corrected for the degrees of freedom the fit takes (3 a
     point, 6 a free camera), times ``k1_sigma_per_px``. Compare the statistic with a chi-square of one degree
     of freedom (10.8: p = 0.001)."""
-    e = reprojection_errors(T_cw, X, obs_undistorted, mask, K)[mask]
+    e = reprojection_errors(T_cw, X, obs_undistorted, K)
     e = e[np.isfinite(e)]
     dof = 2 * len(e) - 3 * len(X) - 6 * int((~np.asarray(fixed, bool)).sum())
     if len(e) == 0 or dof <= 0:

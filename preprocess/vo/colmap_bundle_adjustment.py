@@ -3,7 +3,8 @@
 Not used by the pipeline: it is the independent reference of ``tests/test_vo.py`` (the same Huber cost reached
 from the same start) and the baseline of ``bench/bench_bundle_adjustment.py`` (ours is faster on the mono VO's
 windows: building the reconstruction from Python costs more than Ceres saves). Same conventions: world-to-camera
-``T_cw`` (N, 4, 4), world points X (m, 3), pixels ``obs`` (m, N, 2) where ``mask`` (m, N), a pinhole K.
+``T_cw`` (N, 4, 4), world points X (m, 3), the observations ``obs`` (``bundle_adjustment.Observations``), a
+pinhole K.
 """
 
 from __future__ import annotations
@@ -11,13 +12,13 @@ from __future__ import annotations
 import numpy as np
 
 
-def bundle_adjust_colmap(T_cw, X, obs, mask, K, fixed, huber_px: float = 1.0, max_iterations: int = 10):
+def bundle_adjust_colmap(T_cw, X, obs, K, fixed, huber_px: float = 1.0, max_iterations: int = 10):
     """(T_cw, X, summary): poses and points after Ceres' Levenberg-Marquardt on the Huber (``huber_px``)
     reprojection error, the ``fixed`` cameras and the intrinsics held constant, one thread."""
     import pycolmap
 
     pycolmap.logging.minloglevel = 2
-    m, N = mask.shape
+    m, N = len(X), len(T_cw)
     rec = pycolmap.Reconstruction()
     rec.add_camera_with_trivial_rig(
         pycolmap.Camera(
@@ -28,19 +29,20 @@ def bundle_adjust_colmap(T_cw, X, obs, mask, K, fixed, huber_px: float = 1.0, ma
             camera_id=1,
         )
     )
-    slot = np.cumsum(mask, 0) - 1  # each observation's index among its image's 2D points
-    for n in range(N):
+    by_camera = [np.nonzero(obs.camera == n)[0] for n in range(N)]
+    slot = np.empty(len(obs), np.int64)  # each observation's index among its image's 2D points
+    for n, g in enumerate(by_camera):
+        slot[g] = np.arange(len(g))
         image = pycolmap.Image(
-            name=str(n),
-            points2D=[pycolmap.Point2D(xy=xy) for xy in np.asarray(obs, np.float64)[mask[:, n], n]],
-            camera_id=1,
-            image_id=n + 1,
+            name=str(n), points2D=[pycolmap.Point2D(xy=xy) for xy in obs.uv[g]], camera_id=1, image_id=n + 1
         )
         rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(T_cw[n, :3, :3]), T_cw[n, :3, 3]))
     ids = []
+    bounds = np.searchsorted(obs.point, np.arange(m + 1))
     for p in range(m):
         track = pycolmap.Track()
-        track.add_elements([pycolmap.TrackElement(int(n) + 1, int(slot[p, n])) for n in np.nonzero(mask[p])[0]])
+        seen = range(bounds[p], bounds[p + 1])
+        track.add_elements([pycolmap.TrackElement(int(obs.camera[k]) + 1, int(slot[k])) for k in seen])
         ids.append(rec.add_point3D(np.asarray(X[p], np.float64), track))
     config = pycolmap.BundleAdjustmentConfig()
     config.set_constant_cam_intrinsics(1)

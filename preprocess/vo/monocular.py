@@ -42,7 +42,7 @@ from preprocess.geometry import ransac, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view
 from preprocess.vo import radial
-from preprocess.vo.bundle_adjustment import bundle_adjust, k1_wald_statistic, project, reprojection_errors
+from preprocess.vo.bundle_adjustment import Observations, bundle_adjust, k1_wald_statistic, project, reprojection_errors
 from preprocess.vo.tracks import Tracks
 
 DEFAULT_CONF = dict(
@@ -389,22 +389,18 @@ class MonocularVO:
         ):
             self.T[f] = r["T"]
 
-    def observation_table(self, frames: list[int]):
-        """(track ids (m,), pixels (m, N, 2), mask (m, N)) of the tracks with a 3D point that at least two of
-        the N ``frames`` see: the dense table of ``bundle_adjust``."""
-        N = len(frames)
+    def observation_table(self, frames: list[int]) -> tuple[np.ndarray, Observations]:
+        """(track ids (m,), their observations) of the tracks with a 3D point that at least two of the N
+        ``frames`` see: the points of ``bundle_adjust`` are those ids in order, its cameras the frames'."""
         obs_ids = [self.observed(f) for f in frames]
-        ids = np.unique(np.concatenate([t for t, _ in obs_ids]))
-        ids = ids[np.isfinite(self.X[ids, 0])]
-        mask = np.zeros((len(ids), N), bool)
-        obs = np.zeros((len(ids), N, 2))
-        for n, (t, x) in enumerate(obs_ids):
-            pos = np.searchsorted(ids, t)
-            hit = (pos < len(ids)) & (ids[np.minimum(pos, len(ids) - 1)] == t)
-            mask[pos[hit], n] = True
-            obs[pos[hit], n] = x[hit]
-        multi = mask.sum(1) >= 2
-        return ids[multi], obs[multi], mask[multi]
+        track = np.concatenate([t for t, _ in obs_ids])
+        camera = np.concatenate([np.full(len(t), n) for n, (t, _) in enumerate(obs_ids)])
+        uv = np.concatenate([x for _, x in obs_ids]).reshape(-1, 2)
+        mapped = np.isfinite(self.X[track, 0])
+        ids, point = np.unique(track[mapped], return_inverse=True)
+        obs = Observations(point, camera[mapped], uv[mapped])
+        multi = np.nonzero(obs.per_point(len(ids)) >= 2)[0]
+        return ids[multi], obs.of_points(multi)
 
     def bundle_adjust(self, frames: list[int] | None = None, iterations: int | None = None) -> None:
         """Bundle adjustment of the last ``window`` keyframes (the newest ``window_free`` move) and their
@@ -413,12 +409,12 @@ class MonocularVO:
         c = self.c
         window = self.keyframes[-c["window"] :] if frames is None else frames
         N = len(window)
-        ids, obs, mask = self.observation_table(window)
+        ids, obs = self.observation_table(window)
         cap = c["max_points_per_window"] if frames is None else len(ids)
         if len(ids) > cap:  # keep the longest-observed points
-            order = np.argsort(-mask.sum(1), kind="stable")[:cap]
+            order = np.argsort(-obs.per_point(len(ids)), kind="stable")[:cap]
             order.sort()
-            ids, obs, mask = ids[order], obs[order], mask[order]
+            ids, obs = ids[order], obs.of_points(order)
         if len(ids) == 0:
             return
         fixed = np.arange(N) < (max(2, N - c["window_free"]) if frames is None else 2)
@@ -426,7 +422,6 @@ class MonocularVO:
             self.T[window],
             self.X[ids],
             obs,
-            mask,
             self.K,
             fixed,
             # the final adjustment of all keyframes as the self-calibrating one: point steps, gain-ratio damping
@@ -439,14 +434,14 @@ class MonocularVO:
         )
         self.ba_iterations += info["iterations"]
         self.ba_runs += 1
-        self._store_adjusted(window, ids, T, X, obs, mask)
+        self._store_adjusted(window, ids, T, X, obs)
 
-    def _store_adjusted(self, frames, ids, T, X, obs, mask) -> None:
+    def _store_adjusted(self, frames, ids, T, X, obs: Observations) -> None:
         """An adjustment's poses of ``frames`` and points ``ids`` into the map, the points with an observation
-        farther off than ``outlier_px`` dropped (obs: the pixels the adjustment fitted)."""
+        farther off than ``outlier_px`` (or behind its camera) dropped (obs: the pixels the adjustment fitted)."""
         self.T[frames] = T
-        err = reprojection_errors(T, X, obs, mask, self.K)
-        X[np.any(mask & (err > self.c["outlier_px"]), 1)] = np.nan
+        err = reprojection_errors(T, X, obs, self.K)
+        X[np.bincount(obs.point[err > self.c["outlier_px"]], minlength=len(X)) > 0] = np.nan
         self.X[ids] = X
 
     def calibrate_radial(self) -> None:
@@ -460,7 +455,7 @@ class MonocularVO:
         are undistorted for what follows (the other frames' placement)."""
         c = self.c
         kfs = self.keyframes
-        ids, obs, mask = self.observation_table(kfs)
+        ids, obs = self.observation_table(kfs)
         if len(ids) == 0:
             return
         fixed = np.arange(len(kfs)) < 2
@@ -475,12 +470,11 @@ class MonocularVO:
                 point_iterations=1,
                 gain_ratio_damping=True,
             )
-            T, X, info = bundle_adjust(self.T[kfs], self.X[ids], obs, mask, self.K, fixed, conf, k1=0.0)
+            T, X, info = bundle_adjust(self.T[kfs], self.X[ids], obs, self.K, fixed, conf, k1=0.0)
             self.ba_iterations += info["iterations"]
             self.ba_runs += 1
-            obs_u = obs.copy()
-            obs_u[mask] = radial.undistort(obs[mask], self.K, info["k1"])
-            chi2, sigma = k1_wald_statistic(T, X, obs_u, mask, self.K, fixed, info)
+            obs_u = obs.with_uv(radial.undistort(obs.uv, self.K, info["k1"]))
+            chi2, sigma = k1_wald_statistic(T, X, obs_u, self.K, fixed, info)
             self.calibration = dict(
                 k1=info["k1"], k1_sigma=float(sigma), chi2=round(float(chi2), 1), iterations=info["iterations"]
             )
@@ -488,7 +482,7 @@ class MonocularVO:
                 self.radial_k1 = float(info["k1"])
                 flat = radial.undistort(np.concatenate(self.kp), self.K, self.radial_k1).astype(np.float32)
                 self.kp = np.split(flat, np.cumsum([len(k) for k in self.kp])[:-1])
-                self._store_adjusted(kfs, ids, T, X, obs_u, mask)
+                self._store_adjusted(kfs, ids, T, X, obs_u)
                 return
         if c["global_ba_iterations"] > 0:
             self.bundle_adjust(kfs, c["global_ba_iterations"])
