@@ -32,6 +32,7 @@ include: "workflow/rules/train.smk"
 localrules:
     all,
     ablation,
+    colmap_models,
 
 
 rule all:
@@ -47,3 +48,8 @@ rule all:
         [results(d, s, "train_cache.h5") for d, s in SEQUENCES],
         trained_evaluations(config["train"]["default_variant"]),
         ["results/report.md"] if any(trainable(d) for d in DATASETS) else [],
+
+
+rule colmap_models:
+    input:
+        [results(d, s, "colmap") for d, s in SEQUENCES],

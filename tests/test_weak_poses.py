@@ -10,7 +10,8 @@ from helpers import KITTI_SAMPLE, needs_kitti_sample, synthetic_pipeline
 from test_ransac import K, rotation
 
 from preprocess.data.datasets import load_sequence, read_image
-from preprocess.geometry import stereo
+from preprocess.geometry import stereo, two_view
+from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.stereo import stereo_points
 from preprocess.geometry.two_view import rotation_angle_deg
 from preprocess.stages import features, match_pairs, weak_poses
@@ -27,7 +28,7 @@ def test_epnp_with_outliers_recovers_pose(seed):
     x = x[:, :2] / x[:, 2:] + rng.normal(0, 0.3, (n, 2))
     out = rng.choice(n, int(0.3 * n), replace=False)
     x[out] = np.c_[rng.uniform(0, 1241, len(out)), rng.uniform(0, 376, len(out))]
-    res = weak_poses.solve_pnp(X, x, K, weak_poses.DEFAULT_CONF)
+    res = solve_pnp(X, x, K, weak_poses.DEFAULT_CONF)
     assert res["ok"]
     assert rotation_angle_deg(res["T"][:3, :3] @ R.T) < 0.1
     assert np.linalg.norm(res["T"][:3, 3] - t) < 0.01 * np.linalg.norm(t)
@@ -55,14 +56,14 @@ def test_pose_refinement_reaches_opencvs_optimum(seed):
 
 
 def test_pnp_too_few_points_fails_cleanly():
-    res = weak_poses.solve_pnp(np.zeros((5, 3)), np.zeros((5, 2)), K, weak_poses.DEFAULT_CONF)
+    res = solve_pnp(np.zeros((5, 3)), np.zeros((5, 2)), K, weak_poses.DEFAULT_CONF)
     assert not res["ok"] and "2D-3D" in res["reason"]
 
 
 def test_interpolate_half_composes_to_the_whole():
     rng = np.random.default_rng(3)
-    T = weak_poses.to_matrix(rotation(rng, 10.0), [0.3, 0.1, 2.0])
-    h = weak_poses.interpolate_half(T)
+    T = two_view.to_matrix(rotation(rng, 10.0), [0.3, 0.1, 2.0])
+    h = two_view.interpolate_half(T)
     np.testing.assert_allclose((h @ h)[:3, :3], T[:3, :3], atol=1e-9)  # rotation: exactly half the angle
     assert rotation_angle_deg(h[:3, :3]) == pytest.approx(rotation_angle_deg(T[:3, :3]) / 2)
     np.testing.assert_allclose(h[:3, 3], T[:3, 3] / 2)
@@ -349,3 +350,62 @@ def test_mono_vo_self_calibrates_a_distorted_camera(tmp_path):
     assert vo_p["radial_k1"] == 0.0 and vo_p["radial_calibration"]["chi2"] < 100, vo_p["radial_calibration"]
     assert abs(vo_d["radial_k1"] - 0.03) < 0.005 and vo_d["radial_calibration"]["chi2"] > 100, vo_d
     assert ate_d < 1.5 * ate_p + 0.01, (ate_d, ate_p)
+
+
+def test_the_mono_vos_map_opens_as_a_colmap_model(tmp_path):
+    """``colmap_model`` writes the VO's keyframes, points and observations; ``pycolmap.Reconstruction`` reads
+    them back: one image per keyframe at the weak poses' pose of that frame (a separate output of the same VO:
+    1e-9), every map point seen by at least two keyframes, and COLMAP's own projection (its camera model, not
+    ours) of the points within 1.5 px of the keypoints they are linked to (95 %), in the median below 0.5 px. On keypoints
+    a camera with k1 = 0.03 records, the camera is OPENCV with the VO's k1 and the projections agree as well:
+    a wrong distortion convention, a keypoint linked to the wrong point or a pose in the wrong direction fails."""
+    import shutil
+
+    import h5py
+    import pycolmap
+
+    from preprocess.stages import colmap_model
+    from preprocess.vo import radial
+
+    root, man = synthetic_pipeline(
+        tmp_path / "render", dict(seed=5, width=832, height=256, num_frames=30), until="matches"
+    )
+    seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"] | {"root": str(root / "data")}, "s", "00")
+    shutil.copy(root / "features.h5", tmp_path / "features.h5")
+    with h5py.File(tmp_path / "features.h5", "r+") as f:
+        for g in f.values():
+            if isinstance(g, h5py.Group) and "keypoints" in g:
+                kp = g["keypoints"][()].astype(np.float64)
+                g["keypoints"][...] = radial.distort(kp, seq.K, 0.03).astype(np.float32)
+    for name, feats, model in (
+        ("pinhole", root / "features.h5", "PINHOLE"),
+        ("k1", tmp_path / "features.h5", "OPENCV"),
+    ):
+        out = tmp_path / name
+        counts = colmap_model.main({}, man, "s", "00", feats, root / "matches.h5", out)
+        w = weak_poses.main(
+            dict(source="mono"), man, "s", "00", feats, root / "matches.h5", out / "..w.h5", out / "..w.txt"
+        )
+        rec = pycolmap.Reconstruction(str(out))
+        assert rec.num_images() == counts["images"] == w["result"]["vo"]["keyframes"] > 3
+        assert rec.num_points3D() == counts["points3D"] > 500 and rec.camera(1).model.name == model
+        if model == "OPENCV":
+            assert (
+                abs(rec.camera(1).params[4] - w["result"]["vo"]["radial_k1"]) < 1e-12 != w["result"]["vo"]["radial_k1"]
+            )
+        names = [p.name for p in seq.image_paths]
+        errors = []
+        with h5py.File(feats) as f:
+            for image in rec.images.values():
+                frame = names.index(image.name)
+                T = np.linalg.inv(w["result"]["absolute"][frame])
+                np.testing.assert_allclose(image.cam_from_world().matrix(), T[:3], atol=1e-9)
+                kp = f[seq.frame_ids[frame]]["keypoints"][()].astype(np.float64)
+                assert len(image.points2D) == len(kp)
+                linked = [(k, p.point3D_id) for k, p in enumerate(image.points2D) if p.has_point3D()]
+                xyz = np.array([rec.point3D(pid).xyz for _, pid in linked])
+                cam = xyz @ T[:3, :3].T + T[:3, 3]
+                errors.append(np.linalg.norm(rec.camera(1).img_from_cam(cam) - kp[[k for k, _ in linked]], axis=1))
+        assert all(len(rec.point3D(pid).track.elements) >= 2 for pid in rec.point3D_ids())
+        errors = np.concatenate(errors)
+        assert np.median(errors) < 0.5 and np.percentile(errors, 95) < 1.5, (name, np.percentile(errors, [50, 95, 100]))

@@ -35,6 +35,37 @@ rule weak_poses:
         )
 
 
+rule colmap_model:
+    """The mono VO's keyframes, points and observations as a COLMAP model (preprocess.stages.colmap_model),
+    whatever the sequence's weak-pose source: `snakemake --cores 2 colmap_models`."""
+    input:
+        features="results/{dataset}/{sequence}/features.h5",
+        matches="results/{dataset}/{sequence}/matches.h5",
+    output:
+        directory("results/{dataset}/{sequence}/colmap"),
+    params:
+        py=PY,
+        manifest=MANIFEST_PATH,
+        conf=as_json(config["weak_poses"]),
+        code=code_version("preprocess.stages.colmap_model"),
+    log:
+        "logs/{dataset}/{sequence}/colmap_model.log",
+    benchmark:
+        "benchmarks/{dataset}/{sequence}/colmap_model.tsv"
+    conda:
+        "../envs/deepmatchvo.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=60,
+    shell:
+        logged(
+            "{params.py:q} -m preprocess.stages.colmap_model --manifest {params.manifest:q} --dataset {wildcards.dataset:q}"
+            " --sequence {wildcards.sequence:q} --features {input.features:q} --matches {input.matches:q}"
+            " --out {output:q} --conf {params.conf:q}"
+        )
+
+
 rule build_cache:
     input:
         features="results/{dataset}/{sequence}/features.h5",
