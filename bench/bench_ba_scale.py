@@ -80,7 +80,7 @@ def child(n, solver, a) -> dict:
     if solver == "pycolmap":
         from preprocess.vo.colmap_bundle_adjustment import bundle_adjust_colmap
 
-        T1, X1, _ = bundle_adjust_colmap(T0, X0, obs, K, fixed, huber_px=1.0, max_iterations=a.iterations)
+        T1, X1, _, _ = bundle_adjust_colmap(T0, X0, obs, K, fixed, huber_px=1.0, max_iterations=a.iterations)
         seconds = time.perf_counter() - t
         cost = bundle_adjust(T1, X1, obs, K, fixed, dict(max_iterations=0))[2]["cost"]
     else:

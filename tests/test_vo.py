@@ -431,7 +431,7 @@ def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iteratio
         gain_ratio_damping=gain_ratio,
     )
     T1, X1, info = bundle_adjust(T0, X0, Observations.from_table(obs, mask), K, fixed, conf)
-    T2, X2, _ = bundle_adjust_colmap(
+    T2, X2, _, _ = bundle_adjust_colmap(
         T0, X0, Observations.from_table(obs, mask), K, fixed, huber_px=1.0, max_iterations=100
     )
     assert in_front(T2, X2, obs, mask).all()
@@ -443,6 +443,37 @@ def test_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed, point_iteratio
     assert np.abs(T0 - T2).max() > 1e-2  # the start was not the optimum
 
 
+@pytest.mark.parametrize("seed", range(2))
+def test_self_calibrating_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(seed):
+    """Independent reference of the self-calibration: pycolmap's adjuster with a SIMPLE_RADIAL camera whose
+    k1 alone is refined (Huber 1 px, inner iterations), from the same start as ours (k1 = 0, perturbed poses,
+    points 5 % off in depth) on a window a k1 = 0.03 camera records (0.3 px noise; gross outliers are left out:
+    with them Ceres moves points behind cameras, which ours refuses, tested below): both end at the same cost,
+    k1 and poses. A wrong distortion Jacobian or k1 block would stop ours elsewhere."""
+    T, X, obs, mask, rng = window_problem(seed, N=8, m=800, noise=0.3)
+    obs = radial.distort(obs, K, 0.03)
+    mask &= np.all((obs >= 0) & (obs < [1226, 370]), -1)  # what a KITTI-sized image records
+    keep = mask.sum(1) >= 2
+    X, obs, mask = X[keep], obs[keep], mask[keep]
+    o = Observations.from_table(obs, mask)
+    fixed = np.arange(len(T)) < 2
+    step = np.zeros((len(T), 6))
+    step[2:, :3] = rng.normal(0, np.radians(0.2), (len(T) - 2, 3))
+    step[2:, 3:] = rng.normal(0, 0.05, (len(T) - 2, 3))
+    T0, X0 = perturb(T, step), X * rng.uniform(0.95, 1.05, (len(X), 1))
+    conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=1, gain_ratio_damping=True)
+    T1, X1, info = bundle_adjust(T0, X0, o, K, fixed, conf, k1=0.0)
+    T2, X2, _, k1_colmap = bundle_adjust_colmap(T0, X0, o, K, fixed, huber_px=1.0, max_iterations=100, k1=0.0)
+    assert in_front(T2, X2, obs, mask).all()
+    cost_colmap = bundle_adjust(T2, X2, o, K, fixed, dict(max_iterations=0), k1=k1_colmap)[2]["cost"]
+    # the same optimum; the truth within 4 of its standard deviations (0.3 px noise: sigma about 0.003)
+    assert abs(info["k1"] - k1_colmap) < 1e-6, (info["k1"], k1_colmap)
+    assert abs(info["k1"] - 0.03) < 4 * 0.3 * info["k1_sigma_per_px"], info
+    assert abs(info["cost"] - cost_colmap) <= 1e-6 * cost_colmap, (info["cost"], cost_colmap)
+    np.testing.assert_allclose(T1, T2, atol=1e-6)
+    assert info["cost"] < 0.5 * info["initial_cost"]
+
+
 @pytest.mark.parametrize("seed,point_iterations", [(3, 0), (5, 0), (3, 1), (5, 1)])
 def test_ba_keeps_every_observation_in_front_of_its_camera(seed, point_iterations):
     """The same problems where Ceres moves an outlier-held point behind a camera (its observation then has no
@@ -450,7 +481,7 @@ def test_ba_keeps_every_observation_in_front_of_its_camera(seed, point_iteration
     crosses a camera's plane is no descent), and still brings the cost below half of the start's."""
     T0, X0, obs, mask, fixed = colmap_problem(seed)
     assert in_front(T0, X0, obs, mask).all()
-    T2, X2, _ = bundle_adjust_colmap(
+    T2, X2, _, _ = bundle_adjust_colmap(
         T0, X0, Observations.from_table(obs, mask), K, fixed, huber_px=1.0, max_iterations=100
     )
     assert not in_front(T2, X2, obs, mask).all()  # the reference does cross
