@@ -178,9 +178,10 @@ def test_weak_trajectory_of_embedded_sequence(synth, source):
     assert json.loads((root / f"{source}.json").read_text())["source"] == source
 
 
-def doctored_copy(synth, tmp_path, black, copies, cameras):
+def doctored_copy(synth, tmp_path, black, copies, cameras, allow_fallbacks=1.0):
     """A copy of the fixture's frames with the frames in ``black`` set to black and frame k replaced by frame
-    copies[k], in the given cameras; returns its manifest."""
+    copies[k], in the given cameras; returns its manifest, which allows that share of fallback pairs (the
+    doctored frames are what these tests bridge: 2 of 11 pairs for one black frame)."""
     import shutil
 
     root, man = synth
@@ -193,7 +194,10 @@ def doctored_copy(synth, tmp_path, black, copies, cameras):
         for k, src in copies.items():
             shutil.copy(d / f"{src:06d}.png", d / f"{k:06d}.png")
     m2 = tmp_path / "m.yaml"
-    m2.write_text(man.read_text().replace(str(root / "data"), str(data)))
+    doc = yaml.safe_load(man.read_text().replace(str(root / "data"), str(data)))
+    if allow_fallbacks is not None:
+        doc["datasets"]["s"]["weak_pose_max_fallback_share"] = allow_fallbacks
+    m2.write_text(yaml.safe_dump(doc))
     return m2
 
 
@@ -229,6 +233,23 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
     np.testing.assert_allclose(res["relative"][8], np.eye(4), atol=0.02)
     ev = json.loads((tmp_path / "w.json").read_text())
     assert ev["fallbacks"]["skip_pair"] == 2
+
+
+def test_too_many_fallbacks_fail_the_stage_unless_the_manifest_allows_them(synth, tmp_path):
+    """One black frame in 12 leaves 2 of 11 pairs bridged (18 %): over the default 10 % the stage stops with a
+    DataError that names the counts and the manifest setting, and writes nothing (an earlier output stays);
+    with weak_pose_max_fallback_share 0.2 the same input passes."""
+    from preprocess.utils.errors import DataError
+
+    m2 = doctored_copy(synth, tmp_path, black=[5], copies={}, cameras=("image_2", "image_3"), allow_fallbacks=None)
+    (tmp_path / "w.txt").write_text("earlier\n")
+    with pytest.raises(DataError, match=r"2 of 11 pairs \(18 %\).*weak_pose_max_fallback_share"):
+        run_weak_poses(m2, tmp_path, {}, stereo=True)
+    assert (tmp_path / "w.txt").read_text() == "earlier\n" and not (tmp_path / "w.h5").exists()
+    doc = yaml.safe_load(m2.read_text())
+    doc["datasets"]["s"]["weak_pose_max_fallback_share"] = 0.2
+    m2.write_text(yaml.safe_dump(doc))
+    assert run_weak_poses(m2, tmp_path, {}, stereo=True)["result"]["counts"]["skip_pair"] == 2
 
 
 def test_mono_vo_survives_a_black_frame_and_a_static_stretch(synth, tmp_path):

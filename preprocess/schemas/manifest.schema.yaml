@@ -106,6 +106,11 @@ $defs:
       weak_pose_source:
         enum: [stereo, depth, mono]
         description: where the weak-pose stage takes 3D points from (default stereo if a stereo camera is given, else depth for synthetic, else mono)
+      weak_pose_max_fallback_share:
+        type: number
+        minimum: 0
+        maximum: 1
+        description: the share of pairs the weak-pose stage may bridge by a fallback (constant velocity, a skipped pair) before it fails (default 0.1); raise it to accept a sequence whose weak poses are mostly extrapolated
       synthetic:
         $ref: "#/$defs/synthetic"
       cache:

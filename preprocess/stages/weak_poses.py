@@ -41,6 +41,28 @@ def default_source(ds: dict, seq: Sequence) -> str:
     return "mono"
 
 
+# the share of pairs a sequence's weak poses may bridge by a fallback, unless its manifest entry allows more
+MAX_FALLBACK_SHARE = 0.1
+
+
+def check_fallbacks(result: dict, ds: dict, manifest_path, dataset: str, sequence: str) -> None:
+    """A DataError when more pairs than ``weak_pose_max_fallback_share`` of the manifest's dataset (default
+    MAX_FALLBACK_SHARE) took the previous motion or were bridged over a skipped frame: such weak poses are
+    mostly extrapolated (a VO that lost its map), not measured, and would train the networks on made-up
+    motion. Nothing is written then; the message names the counts and the setting that accepts them."""
+    counts = result["counts"]
+    pairs = max(len(result["method"]), 1)
+    bridged = counts.get("constant_velocity", 0) + counts.get("skip_pair", 0)
+    limit = float(ds.get("weak_pose_max_fallback_share", MAX_FALLBACK_SHARE))
+    if bridged > limit * pairs:
+        raise DataError(
+            manifest_path,
+            f"datasets.{dataset}, sequence {sequence}: {bridged} of {pairs} pairs ({100 * bridged / pairs:.0f} %) "
+            f"have no weak pose of their own (fallbacks {counts}), more than {100 * limit:.0f} %; check the "
+            f"matches or the weak-pose source, or set datasets.{dataset}.weak_pose_max_fallback_share to accept them",
+        )
+
+
 def evaluate(result: dict, seq: Sequence) -> dict | None:
     """ATE after Sim(3) alignment, relative rotation errors, KITTI t_rel / r_rel where long enough."""
     if seq.poses is None:
@@ -156,6 +178,7 @@ def main(
         if sf is not None:
             sf.close()
     result["source"] = source
+    check_fallbacks(result, ds, manifest_path, dataset, sequence)
     write_outputs(result, seq, source, conf, out_h5, out_txt)
     ev = evaluate(result, seq)
     if eval_json:
