@@ -430,3 +430,23 @@ def test_the_mono_vos_map_opens_as_a_colmap_model(tmp_path):
         assert all(len(rec.point3D(pid).track.elements) >= 2 for pid in rec.point3D_ids())
         errors = np.concatenate(errors)
         assert np.median(errors) < 0.5 and np.percentile(errors, 95) < 1.5, (name, np.percentile(errors, [50, 95, 100]))
+
+
+def test_mono_kitti_errors_are_taken_after_the_least_squares_scale():
+    """The KITTI devkit's t_rel of a mono trajectory (no metric scale) is taken after the least-squares scale:
+    the ground truth of a 150 m drive at half its size scores 0 % as mono, and its 50 % as a metric source."""
+    from types import SimpleNamespace
+
+    n = 151
+    gt = np.tile(np.eye(4), (n, 1, 1))
+    yaw = np.radians(np.linspace(0, 30, n))
+    gt[:, :3, :3] = np.stack([cv2.Rodrigues(np.array([0.0, a, 0.0]))[0] for a in yaw])
+    gt[:, 0, 3], gt[:, 2, 3] = np.cumsum(np.sin(yaw)), np.cumsum(np.cos(yaw))  # 1 m a frame
+    half = gt.copy()
+    half[:, :3, 3] *= 0.5
+    seq = SimpleNamespace(poses=gt)
+    counts = dict(pnp=n - 1)
+    mono = weak_poses.evaluate(dict(absolute=half, source="mono", counts=counts), seq)
+    metric = weak_poses.evaluate(dict(absolute=half, source="stereo", counts=counts), seq)
+    assert mono["kitti_alignment"] == "scale" and mono["kitti"]["t_rel_percent"] < 1e-6
+    assert metric["kitti_alignment"] == "none" and abs(metric["kitti"]["t_rel_percent"] - 50) < 1

@@ -64,17 +64,25 @@ def check_fallbacks(result: dict, ds: dict, manifest_path, dataset: str, sequenc
 
 
 def evaluate(result: dict, seq: Sequence) -> dict | None:
-    """ATE after Sim(3) alignment, relative rotation errors, KITTI t_rel / r_rel where long enough."""
+    """ATE after Sim(3) alignment, relative rotation errors, KITTI t_rel / r_rel where long enough: for
+    ``mono`` (no metric scale) after the least-squares scale, as the devkit's monocular results are scored
+    (``kitti_alignment``), else as estimated."""
     if seq.poses is None:
         return None
     gt = np.linalg.inv(seq.poses[0]) @ seq.poses
     est = result["absolute"]
     rre = trajectory.relative_rotation_errors(est, gt)
+    mono = result.get("source") == "mono"
+    try:
+        kitti_est = trajectory.align(est, gt, "scale")[0] if mono else est
+    except ValueError:  # a static ground-truth path: no scale to fit (and no 100 m segment either)
+        kitti_est = est
     out = dict(
         frames=len(gt),
         path_length_m=float(trajectory.path_lengths(gt)[-1]),
         relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
-        kitti=trajectory.kitti_odometry_errors(est, gt),
+        kitti=trajectory.kitti_odometry_errors(kitti_est, gt),
+        kitti_alignment="scale" if mono else "none",
         relative_1=trajectory.relative_errors_per_distance(est, gt, 1),
         relative_10=trajectory.relative_errors_per_distance(est, gt, 10),
         scale_drift=trajectory.scale_drift(est, gt),
