@@ -130,6 +130,7 @@ class MonocularVO:
         self.keyframes: list[int] = []
         self.ba_iterations = 0
         self.ba_runs = 0
+        self.reinits = 0  # frames placed by re-initialising the map from their pair (``reinitialise``)
         self.radial_k1 = 0.0  # the radial distortion found by the final self-calibrating adjustment
         self.calibration: dict[str, float] = {}  # the self-calibration's k1, its sigma and statistic, iterations
 
@@ -236,7 +237,10 @@ class MonocularVO:
                 return f"step: PnP step {ratio:.2f} x the recent steps (guard)"
         return ""
 
-    def track(self, f: int, guard: bool = True) -> bool:
+    def track(self, f: int, guard: bool = True, reinit: bool = False) -> bool:
+        """Place frame f by PnP on the map (checked by ``guard``), else by its pair's F direction where only
+        the translation or step is in doubt; where the map cannot place it, re-initialise from its pair
+        (``reinit``, the sequence loop only) or take the previous motion. True where placed."""
         r = self.solve_pnp(f)
         if r["ok"]:
             why = self.guard(f, r["T"]) if guard else ""
@@ -252,8 +256,30 @@ class MonocularVO:
                 self.tracked[f], self.method[f], self.reason[f] = True, "f_direction", why
                 return True
             r = dict(ok=False, reason=why)
+        if reinit and self.reinitialise(f, r["reason"]):
+            return True
         self.fallback(f, r["reason"])
         return False
+
+    def reinitialise(self, f: int, reason: str) -> bool:
+        """Frame f, which the map cannot place, from its verified pair (f - 1, f): the F's rotation and
+        translation direction, the length of the recent steps; then a keyframe, whose points are triangulated
+        against the window's keyframes, so the map goes on past a turn that took its points out of view (and
+        the windowed adjustment refines f with them). False where the pair has no verified F, f - 1 no
+        tracked pose or no recent step length is known: the caller takes the previous motion."""
+        p = self.pm[f - 1]
+        length = self.recent_step(f)
+        if p.get("R") is None or not self.tracked[f - 1] or length is None or not self.keyframes:
+            return False
+        if self.keyframes[-1] != f - 1:  # the shortest baseline: f - 1 joins the map first
+            self.add_keyframe(f - 1)
+        self.T[f] = to_matrix(p["R"], length * p["t"]) @ self.T[f - 1]
+        self.tracked[f], self.method[f], self.reason[f] = True, "reinit", reason
+        self.reinits += 1
+        self.add_keyframe(f)
+        if self.log:
+            self.log.info("frame %d: map lost (%s), re-initialised from its pair's F", f, reason)
+        return True
 
     def fallback(self, f: int, reason: str) -> None:
         """Constant velocity from the previous two poses (or the previous pose)."""
@@ -507,7 +533,9 @@ class MonocularVO:
             if p.get("static"):
                 self.T[f], self.tracked[f], self.method[f] = self.T[f - 1], self.tracked[f - 1], "static"
                 continue
-            if self.track(f):
+            if self.track(f, reinit=True):
+                if self.method[f] == "reinit":
+                    continue  # a keyframe already
                 if self.search_map_points(f) and self.method[f] == "pnp":
                     self.replace(f)  # placed again with the points found
                 if not self.tracked[f - 1] and f >= 2 and self.tracked[f - 2] and self.method[f - 1] != "static":
@@ -549,6 +577,7 @@ class MonocularVO:
             ba_iterations=self.ba_iterations,
             initial_pair=(f0, k),
             search_found=self.found,
+            reinits=self.reinits,
             radial_k1=self.radial_k1,
             radial_calibration=self.calibration,
         )

@@ -407,7 +407,7 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
     valid = np.array(
         [r["tracked"][i] and r["tracked"][i + 1] and method[i] in ("pnp", "f_direction") for i in range(n - 1)]
     )
-    counts = {m: method.count(m) for m in ("pnp", "f_direction", "static", "skip_pair", "constant_velocity")}
+    counts = {m: method.count(m) for m in ("pnp", "f_direction", "reinit", "static", "skip_pair", "constant_velocity")}
     return dict(
         relative=r["relative"],
         absolute=r["absolute"],
@@ -426,6 +426,7 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
             ba_runs=r["ba_runs"],
             ba_iterations=r["ba_iterations"],
             search_found=r["search_found"],
+            reinits=r["reinits"],
             radial_k1=r["radial_k1"],
             radial_calibration=r["radial_calibration"],
         ),
