@@ -180,14 +180,13 @@ def main(argv=None):
     own, _, rest = (argv[: argv.index("--")], None, argv[argv.index("--") + 1 :]) if "--" in argv else (argv, None, [])
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="folder of the run, curve.json and curve.png")
-    p.add_argument("--steps", type=int, nargs="+", required=True, help="evaluate after these step counts")
-    p.add_argument("--train-caches", nargs="+", required=True, help="train_cache.h5 files to train on")
+    p.add_argument("--steps", type=int, nargs="+", help="evaluate after these step counts")
+    p.add_argument("--train-caches", nargs="+", help="train_cache.h5 files to train on")
     p.add_argument("--val-caches", nargs="*", default=[], help="train_cache.h5 files to validate on")
     p.add_argument(
         "--score-caches",
         type=Path,
         nargs="+",
-        required=True,
         help="train_cache.h5 of the validation sequences scored at each stage (each, and their mean)",
     )
     p.add_argument(
@@ -196,7 +195,14 @@ def main(argv=None):
         default=Path("data_manifest.yaml"),
         help="manifest whose splits no scored cache may be a test of",
     )
+    p.add_argument("--plot-only", action="store_true", help="redraw curve.png from --out's curve.json, no training")
     a = p.parse_args(own)
+    if a.plot_only:
+        curve = json.loads((a.out / "curve.json").read_text())
+        plot(curve["rows"], curve["scored"], a.out / "curve.png")
+        return
+    if not (a.steps and a.train_caches and a.score_caches):
+        p.error("--steps, --train-caches and --score-caches are required (unless --plot-only)")
     scored = [refuse_test_sequence(c, a.manifest) for c in a.score_caches]
     gts = [load_cache_arrays(c) for c in a.score_caches]
     rows = []
@@ -250,6 +256,13 @@ def main(argv=None):
         if len(stage) > 1:
             show(mean_row(stage))
     (a.out / "curve.json").write_text(json.dumps(dict(options=rest, scored=scored, rows=rows), indent=1) + "\n")
+    plot(rows, scored, a.out / "curve.png")
+
+
+def plot(rows: list[dict], scored: list[str], path: Path) -> None:
+    """curve.png: Abs Rel, snippet ATE over every window and the full trajectory's median against steps (the
+    mean over the scored sequences where several), with the references; the pose panels on a log scale, the
+    ATE panel with the mean-odometry floor and half of it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -265,14 +278,19 @@ def main(argv=None):
     ):
         axis.plot([r["steps"] for r in tr], [r[key] for r in tr], "o-", label="trained")
         for ref, style in (("mean_odom", "g-."), ("constant", "k--"), ("untrained", "r:")):
-            refs = [r[key] for r in rows if r["name"] == ref and r.get(key) is not None]
+            refs = [r[key] for r in rows if r["name"] == ref and r.get(key) is not None and r["scored"] != "mean"]
             if refs:
                 axis.axhline(float(np.mean(refs)), color=style[0], linestyle=style[1:], label=ref)
+        if key == "ate_all":
+            floor = [r[key] for r in rows if r["name"] == "mean_odom" and r["scored"] != "mean"]
+            axis.axhline(float(np.mean(floor)) / 2, color="g", linestyle=":", label="half the floor")
+        if key != "abs_rel":
+            axis.set_yscale("log")
         axis.set_title(title, fontsize=9)
         axis.set_xlabel("steps")
         axis.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(a.out / "curve.png", dpi=90)
+    fig.savefig(path, dpi=90)
 
 
 if __name__ == "__main__":

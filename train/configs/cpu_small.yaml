@@ -1,19 +1,22 @@
 # The small CPU setting for the embedded dataset (`snakemake all`): ResNet-18 at the embedded set's cache size
 # (64 x 208, data_manifest.yaml), the paper's learning rate, batch and loss weights, 2000 steps, the networks in
-# bfloat16 where the CPU has bfloat16 units (warp, mask and losses stay float32). Three additions to the paper's:
-# a yaw augmentation of +-1 deg with horizontal flips (the weak pose turned with the image, so every variant may
-# train with it); the weak-pose prior's Euler angles weighed 100x (w_rot: radians are 100x smaller than unit
-# translations); the learning rate x 0.1 over the last 20 % of the steps (`lr_schedule: step`).
-# Which sequences chose it: the three additions were chosen on sequence 03 of the constant-speed embedded set,
-# its test sequence, and are not yet re-chosen on validation sequences. `snakemake ablation` chooses w_rot
-# (and each other variant's own weight) on the validation sequences 04 and 05 alone.
-# The paper's setting is the Options defaults (ResNet-50, 200k steps, a constant learning rate).
+# bfloat16 where the CPU has bfloat16 units (warp, mask and losses stay float32). Its additions to the paper's:
+# a yaw augmentation of +-1 deg (the weak pose turned with the image, so every variant may train with it); the
+# weak-pose prior's Euler angles weighed 100x (w_rot: radians are 100x smaller than unit translations); the
+# learning rate x 0.1 over the last 20 % of the steps (`lr_schedule: step`); no horizontal flips.
+# Which sequences chose it: the validation sequences 04 and 05 of the default dataset, by
+# bench/learning_curve.py (--score-caches, which refuses a test sequence), one change at a time from the
+# earlier setting, prior_weak_pose, seed 0, 2000 steps, on the mean snippet ATE over every window (the
+# ablation's selection_metric): flips off 0.0321 m against 0.0348 m with them; the yaw augmentation kept
+# (0.0397 m without); w_rot 100 kept (0.0370 m with 1); the step schedule kept (0.0442 m constant). The cache
+# size and the 2000 steps are set by the 20-minute budget of `all` on 2 cores, not chosen on any sequence.
+# Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
 batch_size: 4
 max_steps: 2000
 lr_schedule: step
 precision: auto
-flip: true
+flip: false
 yaw_augment_deg: 1.0
 w_rot: 100.0
 log_every: 10
