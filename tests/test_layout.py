@@ -313,3 +313,19 @@ def test_no_dates_or_sessions_in_the_code():
             if date.search(allowed.sub("", line)) or re.search(r"\bsessions?\b", line):
                 found.append(f"{p.relative_to(REPO)}:{n}: {line.strip()}")
     assert not found, "\n".join(found)
+
+
+def test_console_scripts_name_callables_that_print_their_help():
+    """Every [project.scripts] entry of pyproject.toml resolves to a function, and running it with --help
+    prints its usage and exits 0 (the command a user gets after `pip install -e .`)."""
+    import importlib
+
+    tomllib = pytest.importorskip("tomllib")  # the standard library's from Python 3.11
+    scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+    assert {"deepmatchvo-predict-depth", "deepmatchvo-predict-poses", "deepmatchvo-evaluate-trajectory"} <= set(scripts)
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        assert callable(getattr(importlib.import_module(module), func)), name
+        code = f"import sys; sys.argv = [{name!r}, '--help']; from {module} import {func}; {func}()"
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+        assert r.returncode == 0 and "usage:" in r.stdout, (name, r.stderr[-500:])
