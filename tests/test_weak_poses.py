@@ -468,3 +468,26 @@ def test_mono_vo_keeps_its_way_through_the_driving_benchmarks_turns(tmp_path):
     assert counts["reinit"] >= 1 and out["result"]["vo"]["reinits"] == counts["reinit"], counts
     assert counts["constant_velocity"] + counts["skip_pair"] <= 0.02 * 59, counts
     assert ev["ate_sim3"]["rmse"] <= 0.01 * ev["path_length_m"], (ev["ate_sim3"], ev["path_length_m"])
+
+
+def test_the_depth_cap_has_one_home(synth):
+    """``weak_poses.max_depth`` caps the stereo points (fewer 2D-3D points per pair at 8 m than at 80 m, none
+    beyond the cap), and ``weak_poses.stereo.max_depth``, which the stage used to overwrite silently, is refused."""
+    from preprocess.utils.conf import merge_conf
+    from preprocess.vo import relative_poses
+
+    root, man = synth
+    args = (man, "s", "00", root / "features.h5", root / "matches.h5", root / "cap.h5", root / "cap.txt")
+    near = weak_poses.main(dict(source="stereo", max_depth=8.0), *args, stereo_h5=root / "features_stereo.h5")
+    far = weak_poses.main(dict(source="stereo"), *args, stereo_h5=root / "features_stereo.h5")
+    assert np.sum(near["result"]["points"]) < 0.8 * np.sum(far["result"]["points"])
+    seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"], "s", "00")
+    import h5py
+
+    with h5py.File(root / "features.h5") as f, h5py.File(root / "matches.h5") as m:
+        conf = merge_conf(relative_poses.DEFAULT_CONF, dict(source="stereo", max_depth=8.0))
+        est = relative_poses.WeakPoseEstimator(seq, f, m, h5py.File(root / "features_stereo.h5"), "stereo", conf, {})
+        X = est.points3d(0, np.arange(len(est.keypoints(seq.frame_ids[0]))))[0]
+        assert len(X) > 10 and np.all(X[:, 2] < 8.0)
+    with pytest.raises(Exception, match="max_depth"):
+        weak_poses.main(dict(source="stereo", stereo=dict(max_depth=8.0)), *args, stereo_h5=root / "features_stereo.h5")

@@ -90,7 +90,6 @@ properties:
           row_tolerance: {type: number, minimum: 0, description: max row difference of a rectified stereo match, px}
           min_disparity: {type: number, exclusiveMinimum: 0, description: px}
           ratio: {type: number, exclusiveMinimum: 0, maximum: 1}
-          max_depth: {type: number, exclusiveMinimum: 0, description: stereo points farther than this (metres) are dropped}
           band_rows: {type: integer, minimum: 1, description: left image rows per descriptor product (speed only; the matches are the same for any value)}
   cache:
     type: object

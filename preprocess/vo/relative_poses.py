@@ -53,7 +53,8 @@ DEFAULT_CONF = dict(
     min_parallax_deg=0.2,
     static_match_px=2.0,
     **monocular.DEFAULT_CONF,
-    stereo=dict(stereo.DEFAULT_CONF),
+    # the stereo matcher's settings but its depth cap, which is max_depth above (one home for every source)
+    stereo={k: v for k, v in stereo.DEFAULT_CONF.items() if k != "max_depth"},
 )
 
 
