@@ -81,16 +81,23 @@ def test_track_with_two_keypoints_in_one_frame_drops_that_frame():
     assert list(tr.track_of[1]) == [-1, -1]
 
 
-def window_problem(seed, N=6, m=400, noise=0.5):
-    """A forward-driving window: N cameras 1 m apart turning 1.5 deg per frame, m points seen by most."""
-    rng = np.random.default_rng(seed)
+def driving_cameras(rng, N, turn_deg, sideways):
+    """World-to-camera poses (N, 4, 4) of a camera driving 1 m a frame along its axis, turning ``turn_deg`` a
+    frame, with small random pitch and roll and a random sideways step of std ``sideways`` metres."""
     T = np.tile(np.eye(4), (N, 1, 1))
     c, yaw = np.zeros(3), 0.0
     for n in range(N):
         R = cv2.Rodrigues(np.array([0.01 * rng.normal(), yaw, 0.01 * rng.normal()]))[0].T
         T[n, :3, :3], T[n, :3, 3] = R, -R @ c
-        c = c + R.T @ np.array([0.05 * rng.normal(), 0.0, 1.0])
-        yaw += np.radians(1.5)
+        c = c + R.T @ np.array([sideways * rng.normal(), 0.0, 1.0])
+        yaw += np.radians(turn_deg)
+    return T
+
+
+def window_problem(seed, N=6, m=400, noise=0.5):
+    """A forward-driving window: N cameras 1 m apart turning 1.5 deg per frame, m points seen by most."""
+    rng = np.random.default_rng(seed)
+    T = driving_cameras(rng, N, turn_deg=1.5, sideways=0.05)
     X = np.c_[rng.uniform(-15, 15, m), rng.uniform(-3, 2, m), rng.uniform(8, 40, m)]
     uv, z, _ = project(T, X, K)
     mask = (z > 0.5) & (rng.random((m, N)) < 0.8)
@@ -104,13 +111,7 @@ def drive_problem(seed, N=24, per_frame=60, noise=0.3):
     """A long forward drive: N cameras 1 m apart turning 1 deg per frame, every point seen only by the few
     cameras near the one it was made for (a VO's keyframes: a block-banded reduced system)."""
     rng = np.random.default_rng(seed)
-    T = np.tile(np.eye(4), (N, 1, 1))
-    c, yaw = np.zeros(3), 0.0
-    for n in range(N):
-        R = cv2.Rodrigues(np.array([0.01 * rng.normal(), yaw, 0.01 * rng.normal()]))[0].T
-        T[n, :3, :3], T[n, :3, 3] = R, -R @ c
-        c = c + R.T @ np.array([0.0, 0.0, 1.0])
-        yaw += np.radians(1.0)
+    T = driving_cameras(rng, N, turn_deg=1.0, sideways=0.0)
     home = np.repeat(np.arange(N), per_frame)
     local = np.c_[rng.uniform(-12, 12, len(home)), rng.uniform(-3, 2, len(home)), rng.uniform(6, 25, len(home))]
     X = np.einsum("nji,nj->ni", T[home, :3, :3], local - T[home, :3, 3])  # R^T (x - t): world points

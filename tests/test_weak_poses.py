@@ -341,28 +341,39 @@ def test_mono_weak_trajectory_of_real_kitti_sample(tmp_path):
     assert pinhole["evaluation"]["ate_sim3"]["rmse"] > 2 * ev["ate_sim3"]["rmse"]
 
 
-def test_mono_vo_self_calibrates_a_distorted_camera(tmp_path):
-    """A 30-frame render's keypoints as a camera with radial distortion k1 = 0.03 records them (the matches
-    kept): the mono VO's final adjustment finds k1 within 0.005 and significant, and the trajectory stays within
-    1.5x of the undistorted run's ATE; on the undistorted keypoints it keeps the pinhole model."""
+@pytest.fixture(scope="module")
+def distorted_render(tmp_path_factory):
+    """A 30-frame render at 832 x 256 with its features and matches, and a copy of its features whose keypoints
+    a camera with radial distortion k1 = 0.03 records (the matches kept): (root, manifest, sequence, the
+    distorted features.h5)."""
     import shutil
 
     import h5py
 
     from preprocess.vo import radial
 
+    tmp_path = tmp_path_factory.mktemp("distorted")
     root, man = synthetic_pipeline(
         tmp_path / "render", dict(seed=5, width=832, height=256, num_frames=30), until="matches"
     )
     seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"] | {"root": str(root / "data")}, "s", "00")
-    shutil.copy(root / "features.h5", tmp_path / "features.h5")
-    with h5py.File(tmp_path / "features.h5", "r+") as f:
+    distorted = tmp_path / "features.h5"
+    shutil.copy(root / "features.h5", distorted)
+    with h5py.File(distorted, "r+") as f:
         for g in f.values():
             if isinstance(g, h5py.Group) and "keypoints" in g:
                 kp = g["keypoints"][()].astype(np.float64)
                 g["keypoints"][...] = radial.distort(kp, seq.K, 0.03).astype(np.float32)
+    return root, man, seq, distorted
+
+
+def test_mono_vo_self_calibrates_a_distorted_camera(distorted_render, tmp_path):
+    """A 30-frame render's keypoints as a camera with radial distortion k1 = 0.03 records them (the matches
+    kept): the mono VO's final adjustment finds k1 within 0.005 and significant, and the trajectory stays within
+    1.5x of the undistorted run's ATE; on the undistorted keypoints it keeps the pinhole model."""
+    root, man, _, distorted = distorted_render
     out = {}
-    for name, feats in (("pinhole", root / "features.h5"), ("distorted", tmp_path / "features.h5")):
+    for name, feats in (("pinhole", root / "features.h5"), ("distorted", distorted)):
         r = weak_poses.main(
             dict(source="mono"), man, "s", "00", feats, root / "matches.h5", tmp_path / "w.h5", tmp_path / "w.txt"
         )
@@ -373,35 +384,20 @@ def test_mono_vo_self_calibrates_a_distorted_camera(tmp_path):
     assert ate_d < 1.5 * ate_p + 0.01, (ate_d, ate_p)
 
 
-def test_the_mono_vos_map_opens_as_a_colmap_model(tmp_path):
+def test_the_mono_vos_map_opens_as_a_colmap_model(distorted_render, tmp_path):
     """``colmap_model`` writes the VO's keyframes, points and observations; ``pycolmap.Reconstruction`` reads
     them back: one image per keyframe at the weak poses' pose of that frame (a separate output of the same VO:
     1e-9), every map point seen by at least two keyframes, and COLMAP's own projection (its camera model, not
     ours) of the points within 1.5 px of the keypoints they are linked to (95 %), in the median below 0.5 px. On keypoints
     a camera with k1 = 0.03 records, the camera is OPENCV with the VO's k1 and the projections agree as well:
     a wrong distortion convention, a keypoint linked to the wrong point or a pose in the wrong direction fails."""
-    import shutil
-
     import h5py
     import pycolmap
 
     from preprocess.stages import colmap_model
-    from preprocess.vo import radial
 
-    root, man = synthetic_pipeline(
-        tmp_path / "render", dict(seed=5, width=832, height=256, num_frames=30), until="matches"
-    )
-    seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"] | {"root": str(root / "data")}, "s", "00")
-    shutil.copy(root / "features.h5", tmp_path / "features.h5")
-    with h5py.File(tmp_path / "features.h5", "r+") as f:
-        for g in f.values():
-            if isinstance(g, h5py.Group) and "keypoints" in g:
-                kp = g["keypoints"][()].astype(np.float64)
-                g["keypoints"][...] = radial.distort(kp, seq.K, 0.03).astype(np.float32)
-    for name, feats, model in (
-        ("pinhole", root / "features.h5", "PINHOLE"),
-        ("k1", tmp_path / "features.h5", "OPENCV"),
-    ):
+    root, man, seq, distorted = distorted_render
+    for name, feats, model in (("pinhole", root / "features.h5", "PINHOLE"), ("k1", distorted, "OPENCV")):
         out = tmp_path / name
         counts = colmap_model.main({}, man, "s", "00", feats, root / "matches.h5", out)
         w = weak_poses.main(
