@@ -236,20 +236,21 @@ def test_lost_tracking_black_and_duplicate_frames(synth, tmp_path):
 
 
 def test_too_many_fallbacks_fail_the_stage_unless_the_manifest_allows_them(synth, tmp_path):
-    """One black frame in 12 leaves 2 of 11 pairs bridged (18 %): over the default 10 % the stage stops with a
-    DataError that names the counts and the manifest setting, and writes nothing (an earlier output stays);
-    with weak_pose_max_fallback_share 0.2 the same input passes."""
+    """Two black frames in 12 leave 4 of 11 pairs bridged (36 %): over the default 10 % (and over the two pairs
+    one black frame bridges, never an error by itself) the stage stops with a DataError that names the counts
+    and the manifest setting, and writes nothing (an earlier output stays); with weak_pose_max_fallback_share
+    0.4 the same input passes."""
     from preprocess.utils.errors import DataError
 
-    m2 = doctored_copy(synth, tmp_path, black=[5], copies={}, cameras=("image_2", "image_3"), allow_fallbacks=None)
+    m2 = doctored_copy(synth, tmp_path, black=[3, 7], copies={}, cameras=("image_2", "image_3"), allow_fallbacks=None)
     (tmp_path / "w.txt").write_text("earlier\n")
-    with pytest.raises(DataError, match=r"2 of 11 pairs \(18 %\).*weak_pose_max_fallback_share"):
+    with pytest.raises(DataError, match=r"4 of 11 pairs \(36 %\).*weak_pose_max_fallback_share"):
         run_weak_poses(m2, tmp_path, {}, stereo=True)
     assert (tmp_path / "w.txt").read_text() == "earlier\n" and not (tmp_path / "w.h5").exists()
     doc = yaml.safe_load(m2.read_text())
-    doc["datasets"]["s"]["weak_pose_max_fallback_share"] = 0.2
+    doc["datasets"]["s"]["weak_pose_max_fallback_share"] = 0.4
     m2.write_text(yaml.safe_dump(doc))
-    assert run_weak_poses(m2, tmp_path, {}, stereo=True)["result"]["counts"]["skip_pair"] == 2
+    assert run_weak_poses(m2, tmp_path, {}, stereo=True)["result"]["counts"]["skip_pair"] == 4
 
 
 def test_mono_vo_survives_a_black_frame_and_a_static_stretch(synth, tmp_path):

@@ -43,18 +43,21 @@ def default_source(ds: dict, seq: Sequence) -> str:
 
 # the share of pairs a sequence's weak poses may bridge by a fallback, unless its manifest entry allows more
 MAX_FALLBACK_SHARE = 0.1
+# bridged pairs that are never an error by themselves: one black or duplicated frame bridges two
+MIN_BRIDGED_PAIRS = 2
 
 
 def check_fallbacks(result: dict, ds: dict, manifest_path, dataset: str, sequence: str) -> None:
     """A DataError when more pairs than ``weak_pose_max_fallback_share`` of the manifest's dataset (default
-    MAX_FALLBACK_SHARE) took the previous motion or were bridged over a skipped frame: such weak poses are
+    MAX_FALLBACK_SHARE), and more than MIN_BRIDGED_PAIRS, took the previous motion or were bridged over a
+    skipped frame: such weak poses are
     mostly extrapolated (a VO that lost its map), not measured, and would train the networks on made-up
     motion. Nothing is written then; the message names the counts and the setting that accepts them."""
     counts = result["counts"]
     pairs = max(len(result["method"]), 1)
     bridged = counts.get("constant_velocity", 0) + counts.get("skip_pair", 0)
     limit = float(ds.get("weak_pose_max_fallback_share", MAX_FALLBACK_SHARE))
-    if bridged > limit * pairs:
+    if bridged > max(limit * pairs, MIN_BRIDGED_PAIRS):
         raise DataError(
             manifest_path,
             f"datasets.{dataset}, sequence {sequence}: {bridged} of {pairs} pairs ({100 * bridged / pairs:.0f} %) "
