@@ -94,6 +94,15 @@ def driving_cameras(rng, N, turn_deg, sideways):
     return T
 
 
+def perturb_free_cameras(T, rng, rot_deg, trans_m):
+    """T (N, 4, 4) with every camera but the first two (the fixed ones) moved by a random left-perturbation step:
+    rotation and translation components of std ``rot_deg`` degrees and ``trans_m`` metres."""
+    step = np.zeros((len(T), 6))
+    step[2:, :3] = rng.normal(0, np.radians(rot_deg), (len(T) - 2, 3))
+    step[2:, 3:] = rng.normal(0, trans_m, (len(T) - 2, 3))
+    return perturb(T, step)
+
+
 def window_problem(seed, N=6, m=400, noise=0.5):
     """A forward-driving window: N cameras 1 m apart turning 1.5 deg per frame, m points seen by most."""
     rng = np.random.default_rng(seed)
@@ -164,10 +173,7 @@ def test_ba_banded_solve_equals_the_dense_one_on_a_long_drive(k1):
     obs = obs + (rng.random(mask.shape) < 0.03)[..., None] * rng.normal(0, 30, obs.shape)
     o = Observations.from_table(obs, mask)
     fixed = np.arange(len(T)) < 2
-    step = np.zeros((len(T), 6))
-    step[2:, :3] = rng.normal(0, np.radians(0.2), (len(T) - 2, 3))
-    step[2:, 3:] = rng.normal(0, 0.05, (len(T) - 2, 3))
-    T0, X0 = perturb(T, step), X * rng.uniform(0.95, 1.05, (len(X), 1))
+    T0, X0 = perturb_free_cameras(T, rng, 0.2, 0.05), X * rng.uniform(0.95, 1.05, (len(X), 1))
     conf = dict(max_iterations=15, point_iterations=1)
     dense = bundle_adjust(T0, X0, o, K, fixed, conf, k1=k1)
     banded = bundle_adjust(T0, X0, o, K, fixed, dict(conf, dense_max_cameras=0), k1=k1)
@@ -224,10 +230,7 @@ def test_ba_brings_noisy_window_back_and_holds_the_gauge(seed):
     outliers = rng.random(mask.shape) < 0.03  # gross outliers the Huber loss must shrug off
     obs = obs + outliers[..., None] * rng.normal(0, 40, obs.shape)
     fixed = np.arange(len(T)) < 2
-    step = np.zeros((len(T), 6))
-    step[2:, :3] = rng.normal(0, np.radians(0.5), (len(T) - 2, 3))
-    step[2:, 3:] = rng.normal(0, 0.15, (len(T) - 2, 3))
-    T0, X0 = perturb(T, step), X * rng.uniform(0.9, 1.1, (len(X), 1))
+    T0, X0 = perturb_free_cameras(T, rng, 0.5, 0.15), X * rng.uniform(0.9, 1.1, (len(X), 1))
     T1, X1, info = bundle_adjust(T0, X0, Observations.from_table(obs, mask), K, fixed, dict(max_iterations=30))
     o, inlier = Observations.from_table(obs, mask), (~outliers)[mask]
     e0 = reprojection_errors(T0, X0, o, K)[inlier]
@@ -325,10 +328,7 @@ def test_ba_self_calibrates_a_radial_distortion(seed):
     outliers = rng.random(mask.shape) < 0.03
     obs = obs + outliers[..., None] * rng.normal(0, 40, obs.shape)
     fixed = np.arange(len(T)) < 2
-    step = np.zeros((len(T), 6))
-    step[2:, :3] = rng.normal(0, np.radians(0.3), (len(T) - 2, 3))
-    step[2:, 3:] = rng.normal(0, 0.1, (len(T) - 2, 3))
-    T0 = perturb(T, step)
+    T0 = perturb_free_cameras(T, rng, 0.3, 0.1)
     conf = dict(max_iterations=40)
     T1, X1, info = bundle_adjust(T0, X, Observations.from_table(obs, mask), K, fixed, conf, k1=0.0)
     assert abs(info["k1"] - 0.03) < 0.002, info["k1"]
@@ -368,10 +368,7 @@ def test_embedded_point_iterations_reach_the_same_optimum_in_fewer_iterations(se
     keep = mask.sum(1) >= 2
     X, obs, mask = X[keep], obs[keep], mask[keep]
     fixed = np.arange(len(T)) < 2
-    step = np.zeros((len(T), 6))
-    step[2:, :3] = rng.normal(0, np.radians(0.3), (len(T) - 2, 3))
-    step[2:, 3:] = rng.normal(0, 0.1, (len(T) - 2, 3))
-    T0, X0 = perturb(T, step), X * rng.uniform(0.9, 1.1, (len(X), 1))
+    T0, X0 = perturb_free_cameras(T, rng, 0.3, 0.1), X * rng.uniform(0.9, 1.1, (len(X), 1))
     runs = [
         bundle_adjust(
             T0, X0, Observations.from_table(obs, mask), K, fixed, dict(max_iterations=40, point_iterations=p), k1=0.0
@@ -458,10 +455,7 @@ def test_self_calibrating_ba_reaches_the_optimum_of_pycolmaps_ceres_adjuster(see
     X, obs, mask = X[keep], obs[keep], mask[keep]
     o = Observations.from_table(obs, mask)
     fixed = np.arange(len(T)) < 2
-    step = np.zeros((len(T), 6))
-    step[2:, :3] = rng.normal(0, np.radians(0.2), (len(T) - 2, 3))
-    step[2:, 3:] = rng.normal(0, 0.05, (len(T) - 2, 3))
-    T0, X0 = perturb(T, step), X * rng.uniform(0.95, 1.05, (len(X), 1))
+    T0, X0 = perturb_free_cameras(T, rng, 0.2, 0.05), X * rng.uniform(0.95, 1.05, (len(X), 1))
     conf = dict(max_iterations=100, min_relative_decrease=1e-12, point_iterations=1, gain_ratio_damping=True)
     T1, X1, info = bundle_adjust(T0, X0, o, K, fixed, conf, k1=0.0)
     T2, X2, _, k1_colmap = bundle_adjust_colmap(T0, X0, o, K, fixed, huber_px=1.0, max_iterations=100, k1=0.0)
@@ -642,10 +636,7 @@ def test_global_bundle_adjustment_moves_all_but_the_first_two_keyframes():
         skip = np.nonzero(mask[:, n] & ~mask[:, n + 1] & mask[:, n + 2])[0]
         edges.append((n, n + 2, np.c_[index[n][skip], index[n + 2][skip]]))
     tr = build_tracks([len(k) for k in kps], edges)
-    step = np.zeros((N, 6))
-    step[2:, :3] = rng.normal(0, np.radians(0.3), (N - 2, 3))
-    step[2:, 3:] = rng.normal(0, 0.1, (N - 2, 3))
-    T0 = perturb(T, step)
+    T0 = perturb_free_cameras(T, rng, 0.3, 0.1)
 
     def vo_at_start():
         vo = MonocularVO(K, kps, tr, [{}] * N, dict(window=4, window_free=2, outlier_px=100.0))
