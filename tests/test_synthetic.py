@@ -300,3 +300,31 @@ def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every
             assert floor >= 0.02, (seq, floor)
     for split, members in ds["splits"].items():
         assert set().union(*(turns[s] for s in members)) == {-1, 1}, (split, turns)
+
+
+def test_culling_leaves_every_rendered_pixel_unchanged(monkeypatch):
+    """The renderer draws only the rectangles whose bounding sphere reaches the view; on a long driving scene it
+    leaves most of them out, and the image, depth and surface index equal a render that tests every rectangle
+    (bit for bit), in straights and turns, for both cameras."""
+    conf = dict(DEFAULT, width=208, height=64, num_frames=400, speed_profile="driving", alternate_turns=True)
+    _, road, poses, (s_min, s_max) = synthetic.sequence_path(conf, "00")
+    rects, movers = synthetic.make_scene(np.random.default_rng(0), road, s_min, s_max, conf)
+    K = synthetic.intrinsics(conf["width"], conf["height"])
+    offset = np.eye(4)
+    offset[0, 3] = synthetic.BASELINE
+    bounds = synthetic.rect_bounds(rects)
+    headings = np.arctan2(poses[:, 0, 2], poses[:, 2, 2])
+    frames = [0, int(np.argmax(np.abs(np.diff(headings))))]  # the start and the sharpest turn
+    frames += [len(poses) - 1]
+    kept = []
+    for t in frames:
+        for pose in (poses[t], poses[t] @ offset):
+            culled = synthetic.render(rects, pose, K, conf["width"], conf["height"], conf, bounds)
+            kept.append(len(synthetic.visible_rects(bounds, pose[:3, :3].T, pose[:3, 3], K, 208, 64)))
+            with monkeypatch.context() as m:
+                m.setattr(synthetic, "visible_rects", lambda b, *_: np.arange(len(b[1])))
+                full = synthetic.render(rects, pose, K, conf["width"], conf["height"], conf)
+            for a, b in zip(culled, full):
+                np.testing.assert_array_equal(a, b)
+            assert (full[2] >= 0).mean() > 0.3  # the view is not all sky
+    assert max(kept) < 0.6 * len(rects) and min(kept) < 0.2 * len(rects), (kept, len(rects))

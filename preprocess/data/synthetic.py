@@ -594,10 +594,56 @@ def _clip_near(P):
     return np.array(out)
 
 
-def render(rects: list[Rect], cam_to_world: np.ndarray, K: np.ndarray, width: int, height: int, conf: dict):
-    """Render linear radiance (H, W, 3) in [0, ~1.3] and z-depth (H, W) metres (0 = sky) for one camera."""
+def rect_bounds(rects: list[Rect]) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding spheres of rectangles: centres (n, 3) and radii (n,), metres, road frame."""
+    if not rects:
+        return np.zeros((0, 3)), np.zeros(0)
+    o = np.array([r.o for r in rects])
+    half_a = np.array([r.a * r.A for r in rects]) / 2
+    half_b = np.array([r.b * r.B for r in rects]) / 2
+    radii = np.maximum(np.linalg.norm(half_a + half_b, axis=1), np.linalg.norm(half_a - half_b, axis=1))
+    return o + half_a + half_b, radii  # the farthest corner from the centre
+
+
+def visible_rects(
+    bounds: tuple[np.ndarray, np.ndarray], R_wc: np.ndarray, C: np.ndarray, K: np.ndarray, width: int, height: int
+) -> np.ndarray:
+    """Indices of the rectangles whose bounding sphere reaches the view: depth between NEAR and FAR and inside
+    the four side planes of the image (pixels -1 to width / height). Conservative: a rectangle left out would
+    have covered no pixel, so the render is the same as with every rectangle, at a cost that depends on the
+    scene near the camera only (not on the length of the sequence)."""
+    centres, radii = bounds
+    c = (centres - C) @ R_wc.T  # camera frame
+    r = radii * (1 + 1e-6) + 1e-6  # rounding margin
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    planes = np.array(
+        [
+            [fx, 0.0, cx + 1.0],  # n . p < 0: left of pixel column -1
+            [-fx, 0.0, width - cx],  # right of column ``width``
+            [0.0, fy, cy + 1.0],  # above row -1
+            [0.0, -fy, height - cy],  # below row ``height``
+        ]
+    )
+    inside = (c @ planes.T + r[:, None] * np.linalg.norm(planes, axis=1) >= 0).all(axis=1)
+    return np.flatnonzero(inside & (c[:, 2] - r <= FAR) & (c[:, 2] + r >= NEAR))
+
+
+def render(
+    rects: list[Rect],
+    cam_to_world: np.ndarray,
+    K: np.ndarray,
+    width: int,
+    height: int,
+    conf: dict,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+):
+    """Render linear radiance (H, W, 3) in [0, ~1.3], z-depth (H, W) metres (0 = sky) and the index into
+    ``rects`` of the surface seen at each pixel (-1 = sky) for one camera. ``bounds``: ``rect_bounds(rects)``,
+    computed once for a scene rendered many times."""
     R_cw, C = cam_to_world[:3, :3], cam_to_world[:3, 3]
     R_wc = R_cw.T
+    index = visible_rects(bounds if bounds is not None else rect_bounds(rects), R_wc, C, K, width, height)
+    rects = [rects[i] for i in index]
     Kinv = np.linalg.inv(K)
     xs, ys = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     rays = np.stack([xs, ys, np.ones_like(xs)], -1) @ Kinv.T  # (H, W, 3), z = 1
@@ -682,7 +728,7 @@ def render(rects: list[Rect], cam_to_world: np.ndarray, K: np.ndarray, width: in
             hl = np.clip(np.sum(refl * viewdir, axis=1), 0, 1) ** 12
             rad = rad + (0.9 * specmask * hl)[:, None]
         img[hit] = rad
-    return img, depth, sid
+    return img, depth, np.where(sid >= 0, index[np.maximum(sid, 0)] if len(index) else -1, -1)
 
 
 def vignette(width: int, height: int, K: np.ndarray, strength: float = 0.35) -> np.ndarray:
@@ -731,10 +777,13 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
         world_from_road = np.linalg.inv(poses[0])
         stereo_offset = np.eye(4)
         stereo_offset[0, 3] = BASELINE
+        static_bounds = rect_bounds(rects)
         for t in tqdm(range(N), desc=f"render {sequence}", disable=None, mininterval=2.0):
-            scene = rects + mover_rects(road, movers, t, speed)
-            left, depth, _ = render(scene, poses[t], K, W, H, conf)
-            right, _, _ = render(scene, poses[t] @ stereo_offset, K, W, H, conf)
+            moving = mover_rects(road, movers, t, speed)
+            scene = rects + moving
+            bounds = tuple(np.concatenate(pair) for pair in zip(static_bounds, rect_bounds(moving)))
+            left, depth, _ = render(scene, poses[t], K, W, H, conf, bounds)
+            right, _, _ = render(scene, poses[t] @ stereo_offset, K, W, H, conf, bounds)
             name = f"{t:06d}.png"
             for sub, rad in (("image_2", left), ("image_3", right)):
                 img = to_uint8(rad, gains[t], vig, float(conf.get("noise_std", 0.0)), noise_rng)
