@@ -328,3 +328,25 @@ def test_culling_leaves_every_rendered_pixel_unchanged(monkeypatch):
                 np.testing.assert_array_equal(a, b)
             assert (full[2] >= 0).mean() > 0.3  # the view is not all sky
     assert max(kept) < 0.6 * len(rects) and min(kept) < 0.2 * len(rects), (kept, len(rects))
+
+
+def test_the_scale_benchmark_renders_the_default_dataset_at_its_lengths(tmp_path):
+    """``bench/bench_scale.py``'s manifest is valid, and its two datasets (stereo and mono weak poses) share one
+    root and the default dataset's generator settings but for the number of frames."""
+    import importlib.util
+
+    import yaml
+
+    from preprocess.data.manifest import load_manifest
+
+    repo = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location("bench_scale", repo / "bench" / "bench_scale.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    (tmp_path / "manifest.yaml").write_text(yaml.safe_dump(tool.manifest(2000)))
+    man = load_manifest(tmp_path / "manifest.yaml")["datasets"]
+    default = load_manifest(repo / "data_manifest.yaml")["datasets"]["synthetic"]["synthetic"]
+    assert man["scale"]["root"] == man["scale_mono"]["root"]
+    assert man["scale_mono"]["weak_pose_source"] == "mono" and "stereo_camera" not in man["scale_mono"]
+    for name in ("scale", "scale_mono"):
+        assert man[name]["synthetic"] == dict(default, num_frames=2000)

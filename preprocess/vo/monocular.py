@@ -133,6 +133,7 @@ class MonocularVO:
         self.reinits = 0  # frames placed by re-initialising the map from their pair (``reinitialise``)
         self.radial_k1 = 0.0  # the radial distortion found by the final self-calibrating adjustment
         self.calibration: dict[str, float] = {}  # the self-calibration's k1, its sigma and statistic, iterations
+        self.global_size = dict(points=0, observations=0)  # the final global adjustment's problem
 
     # ---- observations
     def observed(self, f: int):
@@ -482,6 +483,7 @@ class MonocularVO:
         c = self.c
         kfs = self.keyframes
         ids, obs = self.observation_table(kfs)
+        self.global_size = dict(points=len(ids), observations=len(obs.point))
         if len(ids) == 0:
             return
         fixed = np.arange(len(kfs)) < 2
@@ -580,4 +582,5 @@ class MonocularVO:
             reinits=self.reinits,
             radial_k1=self.radial_k1,
             radial_calibration=self.calibration,
+            global_ba=self.global_size,
         )

@@ -430,5 +430,6 @@ def estimate_sequence_mono(est: WeakPoseEstimator, log=None) -> dict:
             reinits=r["reinits"],
             radial_k1=r["radial_k1"],
             radial_calibration=r["radial_calibration"],
+            global_ba=r["global_ba"],
         ),
     )

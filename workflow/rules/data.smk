@@ -14,6 +14,8 @@ rule generate_synthetic:
         code=code_version("preprocess.data.synthetic"),
     log:
         "logs/generate_synthetic{synroot}/{sequence}.log"  # synroot is absolute: no double slash,
+    benchmark:
+        "benchmarks/generate_synthetic{synroot}/{sequence}.tsv"
     conda:
         "../envs/deepmatchvo.yaml"
     threads: 1
