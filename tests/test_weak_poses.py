@@ -385,6 +385,27 @@ def test_mono_vo_self_calibrates_a_distorted_camera(distorted_render, tmp_path):
     assert ate_d < 1.5 * ate_p + 0.01, (ate_d, ate_p)
 
 
+def test_a_map_too_weak_to_calibrate_a_camera_keeps_the_pinhole_model(distorted_render, tmp_path):
+    """The self-calibration runs only on a healthy map: with more keyframes or more observations asked of it
+    than the 30-frame map has, the distorted camera's k1 (found in the test above) is not estimated, the
+    calibration says why, and the trajectory is the pinhole adjustment's."""
+    root, man, _, distorted = distorted_render
+    for key, value in (("radial_min_keyframes", 10**6), ("radial_min_observations", 10**9)):
+        r = weak_poses.main(
+            {"source": "mono", key: value},
+            man,
+            "s",
+            "00",
+            distorted,
+            root / "matches.h5",
+            tmp_path / "w.h5",
+            tmp_path / "w.txt",
+        )
+        vo = r["result"]["vo"]
+        assert vo["radial_k1"] == 0.0 and key in vo["radial_calibration"]["skipped"], vo["radial_calibration"]
+        assert vo["global_ba"]["observations"] > 1000 and vo["keyframes"] >= 5, vo
+
+
 def test_the_mono_vos_map_opens_as_a_colmap_model(distorted_render, tmp_path):
     """``colmap_model`` writes the VO's keyframes, points and observations; ``pycolmap.Reconstruction`` reads
     them back: one image per keyframe at the weak poses' pose of that frame (a separate output of the same VO:

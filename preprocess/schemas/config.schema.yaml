@@ -77,6 +77,9 @@ properties:
       global_ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final pinhole bundle adjustment of all keyframes, where no radial distortion is found (0 = none)"}
       radial_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final bundle adjustment that self-calibrates a radial distortion k1 (0 = pinhole only)"}
       radial_min_chi2: {type: number, minimum: 0, description: "mono: k1 is kept when its Wald statistic (k1 / its standard deviation)^2 exceeds this"}
+      radial_min_keyframes: {type: integer, minimum: 2, description: "mono: fewest keyframes of a map that self-calibrates k1"}
+      radial_min_observations: {type: integer, minimum: 0, description: "mono: fewest observations of the global adjustment that self-calibrates k1"}
+      radial_min_tracked_share: {type: number, minimum: 0, maximum: 1, description: "mono: smallest share of the frames placed on the map (not bridged by a fallback) for a self-calibration of k1"}
       huber_px: {type: number, exclusiveMinimum: 0, description: "mono: Huber threshold of the reprojection error"}
       outlier_px: {type: number, exclusiveMinimum: 0, description: "mono: a point with an observation this far off after BA is dropped"}
       max_points_per_window: {type: integer, minimum: 1, description: "mono: the longest-observed points kept in one BA"}

@@ -58,6 +58,9 @@ DEFAULT_CONF = dict(
     global_ba_iterations=20,
     radial_iterations=40,
     radial_min_chi2=100.0,
+    radial_min_keyframes=5,
+    radial_min_observations=1000,
+    radial_min_tracked_share=0.9,
     huber_px=1.0,
     outlier_px=4.0,
     max_points_per_window=1500,
@@ -471,6 +474,21 @@ class MonocularVO:
         X[np.bincount(obs.point[err > self.c["outlier_px"]], minlength=len(X)) > 0] = np.nan
         self.X[ids] = X
 
+    def unhealthy_map(self, observations: int) -> str:
+        """Why the map is too weak to calibrate a camera from (empty if it is not): fewer keyframes than
+        ``radial_min_keyframes``, fewer global-adjustment observations than ``radial_min_observations``, or a
+        smaller share of the frames placed on the map (not bridged by a fallback) than
+        ``radial_min_tracked_share``; a lost map's k1 fits its errors, not the lens."""
+        c = self.c
+        tracked = float(np.mean([m not in ("constant_velocity", "skip_pair") for m in self.method[1:]]))
+        if len(self.keyframes) < c["radial_min_keyframes"]:
+            return f"{len(self.keyframes)} keyframes, fewer than radial_min_keyframes {c['radial_min_keyframes']}"
+        if observations < c["radial_min_observations"]:
+            return f"{observations} observations, fewer than radial_min_observations {c['radial_min_observations']}"
+        if tracked < c["radial_min_tracked_share"]:
+            return f"{100 * tracked:.0f} % of the frames on the map, below radial_min_tracked_share"
+        return ""
+
     def calibrate_radial(self) -> None:
         """The final global bundle adjustment of all keyframes but the first two and all their points, with
         self-calibration of a radial distortion k1 (``radial.py``) where the images ask for one: first with k1
@@ -488,7 +506,12 @@ class MonocularVO:
             return
         fixed = np.arange(len(kfs)) < 2
         self.calibration = {}
-        if c["radial_iterations"] > 0:
+        unhealthy = self.unhealthy_map(len(obs.point))
+        if unhealthy:
+            self.calibration = dict(skipped=unhealthy)
+            if self.log:
+                self.log.warning("no radial self-calibration: %s", unhealthy)
+        if c["radial_iterations"] > 0 and not unhealthy:
             # embedded point iterations (11 iterations instead of 31 on the KITTI sample, the same optimum) and
             # the gain-ratio damping (16 trials instead of 38 on the sample's later caches); the windowed
             # adjustments run without either: there they cost more time than they save
