@@ -450,6 +450,42 @@ def test_the_mono_vos_map_opens_as_a_colmap_model(distorted_render, tmp_path):
         assert np.median(errors) < 0.5 and np.percentile(errors, 95) < 1.5, (name, np.percentile(errors, [50, 95, 100]))
 
 
+def test_pycolmaps_incremental_mapper_runs_on_our_features_and_matches(distorted_render, tmp_path):
+    """The reference of the mono VO (``colmap_mapper``): the database holds every frame's keypoints and each
+    verified pair's inliers as its two-view geometry, exactly; pycolmap's mapper on it registers the 30-frame
+    render's frames with a trajectory within 1 % of the path of the ground truth (poses read back in the right
+    direction and order), as the VO's on the same frames."""
+    import h5py
+    import pycolmap
+
+    from preprocess.geometry import trajectory
+    from preprocess.vo import colmap_mapper
+
+    root, man, seq, _ = distorted_render
+    ids = colmap_mapper.fill_database(tmp_path / "db.db", seq, root / "features.h5", root / "matches.h5")
+    db = pycolmap.Database.open(tmp_path / "db.db")
+    with h5py.File(root / "features.h5") as F, h5py.File(root / "matches.h5") as M:
+        assert db.num_images() == len(seq) == len(ids) and db.num_cameras() == 1
+        for f in seq.frame_ids:
+            np.testing.assert_array_equal(db.read_keypoints(ids[f])[:, :2], F[f]["keypoints"][()])
+        a, b = seq.frame_ids[3], seq.frame_ids[4]
+        g = M[a][b]
+        inliers = g["matches"][()][g["inliers"][()].astype(bool)]
+        np.testing.assert_array_equal(db.read_two_view_geometry(ids[a], ids[b]).inlier_matches, inliers)
+    db.close()
+    models = colmap_mapper.incremental_mapping(seq, root / "features.h5", root / "matches.h5", tmp_path / "m")
+    m = models[0]
+    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
+    path = trajectory.path_lengths(gt[m["frames"]])[-1]
+    assert len(m["frames"]) >= 0.8 * len(seq) and m["camera"][0] == "SIMPLE_RADIAL", (m["frames"], m["camera"])
+    assert trajectory.ate(m["absolute"], gt[m["frames"]], "sim3")["rmse"] < 0.01 * path
+    ours = weak_poses.main(
+        dict(source="mono"), man, "s", "00", root / "features.h5", root / "matches.h5", tmp_path / "w.h5",
+        tmp_path / "w.txt",
+    )["result"]["absolute"]  # fmt: skip
+    assert trajectory.ate(ours[m["frames"]], gt[m["frames"]], "sim3")["rmse"] < 0.01 * path
+
+
 def test_mono_kitti_errors_are_taken_after_the_least_squares_scale():
     """The KITTI devkit's t_rel of a mono trajectory (no metric scale) is taken after the least-squares scale:
     the ground truth of a 150 m drive at half its size scores 0 % as mono, and its 50 % as a metric source."""
