@@ -35,7 +35,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from preprocess.data import synthetic  # noqa: E402
-from preprocess.data.datasets import load_sequence, read_image  # noqa: E402
+from preprocess.data.datasets import load_sequence  # noqa: E402
+from preprocess.data.sequence import read_image  # noqa: E402
 from preprocess.geometry.matching import match_descriptors  # noqa: E402
 from preprocess.geometry.ransac import pair_seed, ransac_fundamental  # noqa: E402
 from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose  # noqa: E402

@@ -42,7 +42,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from preprocess.data import synthetic  # noqa: E402
-from preprocess.data.datasets import load_sequence, read_image  # noqa: E402
+from preprocess.data.datasets import load_sequence  # noqa: E402
+from preprocess.data.sequence import read_image  # noqa: E402
 from preprocess.geometry import ransac  # noqa: E402
 from preprocess.geometry.matching import match_descriptors  # noqa: E402
 from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose  # noqa: E402

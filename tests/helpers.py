@@ -187,7 +187,7 @@ def make_raw_from_synthetic(root: Path, drives: dict[str, int], conf: dict, step
     calib_velo_to_cam.txt (``R_CAM_VELO``, ``T_CAM_VELO``) and a velodyne scan per frame made of the rendered
     depth of every ``step``-th pixel, back-projected from that pixel's centre."""
     from preprocess.data import synthetic
-    from preprocess.data.datasets import read_depth_png
+    from preprocess.data.sequence import read_depth_png
 
     date = root / "2011_09_26"
     date.mkdir(parents=True, exist_ok=True)

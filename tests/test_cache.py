@@ -6,7 +6,8 @@ import torch
 import yaml
 from helpers import synthetic_pipeline
 
-from preprocess.data.datasets import load_sequence, read_image
+from preprocess.data.datasets import load_sequence
+from preprocess.data.sequence import read_image
 from preprocess.geometry.two_view import fundamental_from_pose, sampson_distance
 from preprocess.stages.build_cache import resize_depth, resize_matrix, resize_points
 from preprocess.utils import h5io

@@ -10,8 +10,10 @@ import yaml
 from helpers import RAW_TEST_DRIVE, RAW_TRAIN_DRIVE, make_raw_from_synthetic, raw_entry, small_opts, synthetic_pipeline
 
 from preprocess.data import kitti
-from preprocess.data.datasets import load_sequence, parse_split_file, parse_static_frames, raw_velodyne_depth
+from preprocess.data.datasets import load_sequence
+from preprocess.data.kitti_sequences import raw_velodyne_depth
 from preprocess.data.manifest import SHIPPED_SPLITS, load_manifest
+from preprocess.data.splits import parse_split_file, parse_static_frames
 from preprocess.stages.build_cache import without_static_frames
 from preprocess.utils.errors import DataError
 
@@ -162,7 +164,7 @@ def raw_root(tmp_path_factory):
 def test_raw_ground_truth_is_the_rendered_depth_one_pixel_up_left(raw_root):
     """The fixture's velodyne points are back-projected from pixel centres of the rendered depth; the published
     protocol puts each one pixel up and left of where it came from."""
-    from preprocess.data.datasets import read_depth_png
+    from preprocess.data.sequence import read_depth_png
 
     ds = load_manifest(raw_manifest(raw_root, split_files={"test": "test.txt"}))["datasets"]["raw"]
     seq = load_sequence(ds, "raw", TEST_DRIVE)

@@ -17,7 +17,8 @@ from helpers import image_folder_entry, make_odometry, odom_entry, write_image
 from test_readers import _raw_fixture
 
 from preprocess.data import kitti
-from preprocess.data.datasets import load_sequence, read_image, resolve_sequence
+from preprocess.data.datasets import load_sequence, resolve_sequence
+from preprocess.data.sequence import read_image
 from preprocess.data.tum import read_tum
 from preprocess.utils import h5io
 from preprocess.utils.errors import DataError

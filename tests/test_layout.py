@@ -142,6 +142,51 @@ def test_imports_point_down_the_layers():
     assert not bad, bad
 
 
+def _import_cycles(root):
+    """The strongly connected components (Tarjan) of more than one module, or a module importing itself, of the
+    project's import graph, imports inside functions included (``_direct_imports``' line scan)."""
+    from preprocess.utils.code_version import _direct_imports
+
+    graph = {m: [d for d in _direct_imports(m, root)] for m in _all_modules(root)}
+    index, low, stack, on_stack, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, []):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in graph.get(v, []):
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycle_in_the_packages(tree):
+    """No circle of imports among the project's modules, imports inside functions included; and the check
+    finds one that an import inside a function closes (the reader record importing the dispatcher)."""
+    assert _import_cycles(REPO) == []
+    f = module_file("preprocess.data.sequence", tree)
+    f.write_text(f.read_text() + "\n\ndef _f():\n    from preprocess.data.datasets import load_sequence\n")
+    cycles = _import_cycles(tree)
+    assert any({"preprocess.data.sequence", "preprocess.data.datasets"} <= set(c) for c in cycles), cycles
+
+
 def test_stage_records_its_derived_code_version(tmp_path):
     import h5py
     import yaml

@@ -3,7 +3,9 @@ import pytest
 from helpers import K_TEST, KITTI_SAMPLE, make_odometry, needs_kitti_sample, odom_entry, p_line, write_image
 
 from preprocess.data import kitti
-from preprocess.data.datasets import load_sequence, parse_split_file, read_depth_png, read_image, write_depth_png
+from preprocess.data.datasets import load_sequence
+from preprocess.data.sequence import read_depth_png, read_image, write_depth_png
+from preprocess.data.splits import parse_split_file
 from preprocess.utils.errors import DataError
 
 

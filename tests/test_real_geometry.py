@@ -8,7 +8,8 @@ import pytest
 from helpers import KITTI_SAMPLE, needs_kitti_sample
 
 from preprocess.data import synthetic
-from preprocess.data.datasets import load_sequence, read_image
+from preprocess.data.datasets import load_sequence
+from preprocess.data.sequence import read_image
 from preprocess.geometry.matching import match_descriptors
 from preprocess.geometry.ransac import pair_seed, ransac_fundamental
 from preprocess.geometry.two_view import fundamental_pose_errors, relative_pose

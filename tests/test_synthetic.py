@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from preprocess.data import synthetic
-from preprocess.data.datasets import load_sequence, read_image
+from preprocess.data.datasets import load_sequence
+from preprocess.data.sequence import read_image
 from preprocess.geometry.matching import match_descriptors
 from preprocess.geometry.two_view import fundamental_from_pose, relative_pose, sampson_distance
 from preprocess.stages.features import extract, make_sift

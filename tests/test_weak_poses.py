@@ -9,7 +9,8 @@ import yaml
 from helpers import KITTI_SAMPLE, needs_kitti_sample, synthetic_pipeline
 from test_ransac import K, rotation
 
-from preprocess.data.datasets import load_sequence, read_image
+from preprocess.data.datasets import load_sequence
+from preprocess.data.sequence import read_image
 from preprocess.geometry import stereo, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.stereo import stereo_points

@@ -28,19 +28,19 @@ import cv2
 import numpy as np
 
 from preprocess.data import kitti
-from preprocess.data.datasets import (
+from preprocess.data.sequence import (
     IMAGE_EXTS,
     Sequence,
-    _frame_range,
-    _image_size,
     check_frame,
     file_stamp,
+    frame_range,
     image_channels,
+    image_size,
     read_image,
 )
 from preprocess.data.tum import read_tum
-from preprocess.utils.errors import DataError
-from preprocess.utils.outputs import check_output_path, describe_os_error, make_parent, remove_quietly, temporary_path
+from preprocess.utils.errors import DataError, describe_os_error
+from preprocess.utils.outputs import check_output_path, make_parent, remove_quietly, temporary_path
 
 # where the undistorted frames go, relative to the working folder: resources/undistorted/<dataset>/<sequence>/<hash>
 UNDISTORTED_FOLDER = Path("resources") / "undistorted"
@@ -125,9 +125,9 @@ def load_image_folder_sequence(ds: dict, dataset: str, seq: str) -> Sequence:
     seq_dir = Path(ds["root"]) / seq
     files_all = _list_frames(seq_dir)
     n = len(files_all)
-    keep = _frame_range(ds, n, seq_dir)
+    keep = frame_range(ds, n, seq_dir)
     files = [files_all[i] for i in keep]
-    size = _image_size(files[0])
+    size = image_size(files[0])
     K = intrinsics_matrix(ds["intrinsics"])
     out = Sequence(dataset, seq, "image_folder", [p.stem for p in files], files, K, size)
     if ds.get("distortion"):

@@ -6,11 +6,15 @@ camera-to-world matrices of cam0, metres). Pixels follow OpenCV: (0, 0) is the c
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 
 from preprocess.utils.errors import DataError
+
+# a KITTI raw drive folder's name: DATE_drive_NNNN_sync (group 1: the date folder it lies in)
+RAW_DRIVE = re.compile(r"^(\d{4}_\d{2}_\d{2})_drive_\d{4}_sync$")
 
 
 def read_calib_file(path, required=()) -> dict[str, np.ndarray]:

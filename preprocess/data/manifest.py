@@ -14,6 +14,7 @@ from pathlib import Path
 import jsonschema
 import yaml
 
+from preprocess.data.splits import parse_split_file
 from preprocess.utils.errors import DataError
 
 SCHEMA_PATH = Path(__file__).resolve().parents[1] / "schemas" / "manifest.schema.yaml"
@@ -195,8 +196,6 @@ def resolve_split_file(name, base: Path, manifest_path, where: str) -> Path:
 def _hold_out_test_drives(ds: dict, where: str, manifest_path) -> None:
     """With ``split_files.test``, no drive holding a test image trains: ``splits.train`` defaults to the
     sequences outside those drives, and a given one that names such a drive is an error."""
-    from preprocess.data.datasets import parse_split_file
-
     test_drives = {drive for drive, _, _ in parse_split_file(ds["split_files"]["test"])}
     if "train" not in ds["splits"]:
         ds["splits"]["train"] = [s for s in ds["sequences"] if s not in test_drives]
@@ -233,8 +232,6 @@ def sequence_splits(manifest: dict, dataset: str, sequence: str) -> list[str]:
         return []
     out = [split for split, members in ds["splits"].items() if sequence in members]
     if "test" in ds.get("split_files", {}) and "test" not in out:
-        from preprocess.data.datasets import parse_split_file
-
         if sequence in {drive for drive, _, _ in parse_split_file(ds["split_files"]["test"])}:
             out.append("test")
     return out

@@ -30,8 +30,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from preprocess.data.datasets import write_depth_png
 from preprocess.data.kitti import write_poses_file
+from preprocess.data.sequence import write_depth_png
 from preprocess.utils.conf import parse_conf_json
 from preprocess.utils.errors import DataError, cli_entry, get_logger
 from preprocess.utils.outputs import atomic_output, check_output_paths, remove_quietly, temporary_path
@@ -817,7 +817,7 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
 
 def write_preview(out_png, root, sequence: str, frames=(0, 1, 2)) -> None:
     """A picture of a few generated frames (left image) next to their depth (inverse-depth colour map)."""
-    from preprocess.data.datasets import read_depth_png, read_image
+    from preprocess.data.sequence import read_depth_png, read_image
 
     root = Path(root)
     rows = []

@@ -26,7 +26,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from preprocess.data.datasets import check_frame, image_channels, read_image, resolve_sequence
+from preprocess.data.datasets import resolve_sequence
+from preprocess.data.sequence import check_frame, image_channels, read_image
 from preprocess.utils import h5io
 from preprocess.utils.code_version import code_version
 from preprocess.utils.conf import merge_conf, parse_conf_json

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from preprocess.data.datasets import read_image, resolve_sequence
+from preprocess.data.datasets import resolve_sequence
+from preprocess.data.sequence import read_image
 from preprocess.utils import h5io
 from preprocess.utils.conf import merge_conf, parse_conf_json
 from preprocess.utils.errors import cli_entry, get_logger, sequence_parser

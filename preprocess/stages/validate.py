@@ -15,8 +15,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from preprocess.data.datasets import Sequence, file_stamp, resolve_sequence
+from preprocess.data.datasets import resolve_sequence
 from preprocess.data.image_folder import undistort_sequence
+from preprocess.data.sequence import Sequence, file_stamp
 from preprocess.utils.conf import merge_conf
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser
 from preprocess.utils.outputs import check_output_paths, write_text_atomic
@@ -26,7 +27,7 @@ def check_images(paths, expected_size, what="image", channels: int | None = None
     """Decode every image; raise DataError naming the first unreadable file, or the first whose size (width,
     height) or channel count differs from ``expected_size`` and ``channels`` (default: the first image's).
     Returns the channel count (1 grey, 3 colour)."""
-    from preprocess.data.datasets import check_frame, image_channels, read_image
+    from preprocess.data.sequence import check_frame, image_channels, read_image
 
     for p in paths:
         img = read_image(p)

@@ -19,8 +19,9 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from preprocess.data.datasets import Sequence, resolve_sequence  # noqa: E402
+from preprocess.data.datasets import resolve_sequence  # noqa: E402
 from preprocess.data.kitti import write_poses_file  # noqa: E402
+from preprocess.data.sequence import Sequence  # noqa: E402
 from preprocess.geometry import matching, trajectory  # noqa: E402
 from preprocess.utils import h5io  # noqa: E402
 from preprocess.utils.code_version import code_version  # noqa: E402

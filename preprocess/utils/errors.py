@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import logging
 import sys
@@ -16,11 +17,25 @@ class DataError(Exception):
         super().__init__(f"{self.path}: {problem}")
 
 
+def describe_os_error(err: OSError) -> str:
+    """One readable cause of an operating-system error: read-only, disk full, locked by another run, ..."""
+    text = str(err)
+    if err.errno == errno.ENOSPC or "No space left" in text or "errno = 28" in text:
+        return "no space left on the device (disk full)"
+    if err.errno in (errno.EACCES, errno.EPERM) or "Permission denied" in text or "errno = 13" in text:
+        return "permission denied (a read-only file or folder?)"
+    if err.errno == errno.EROFS or "Read-only file system" in text or "errno = 30" in text:
+        return "read-only file system"
+    if "unable to lock file" in text or err.errno == errno.EAGAIN or "errno = 11" in text:
+        return "locked by another process (another run writing or reading it?)"
+    if err.errno == errno.ENOENT:
+        return "no such file or folder"
+    return err.strerror or (text.splitlines()[0] if text else type(err).__name__)
+
+
 def os_error_line(err: OSError) -> str:
     """``FILE: cause`` for an operating-system error (h5py's name the file inside their message)."""
     import re
-
-    from preprocess.utils.outputs import describe_os_error
 
     name = err.filename
     if name is None:

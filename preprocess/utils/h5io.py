@@ -25,8 +25,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from preprocess.utils.errors import DataError
-from preprocess.utils.outputs import atomic_output, describe_os_error
+from preprocess.utils.errors import DataError, describe_os_error
+from preprocess.utils.outputs import atomic_output
 
 SCHEMA_VERSION = 1
 

@@ -9,13 +9,12 @@ error the temporary file (or folder) is removed and an existing output is left a
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
 import secrets
 import shutil
 from pathlib import Path
 
-from preprocess.utils.errors import DataError
+from preprocess.utils.errors import DataError, describe_os_error
 
 # folders of the working directory the workflow's stages write into (the Snakefile's outputs, logs, benchmarks)
 WRITABLE_FOLDERS = ("results", "resources", "logs", "benchmarks")
@@ -88,19 +87,3 @@ def check_output_paths(*paths) -> None:
     for p in paths:
         if p is not None:
             check_output_path(p)
-
-
-def describe_os_error(err: OSError) -> str:
-    """One readable cause of an operating-system error: read-only, disk full, locked by another run, ..."""
-    text = str(err)
-    if err.errno == errno.ENOSPC or "No space left" in text or "errno = 28" in text:
-        return "no space left on the device (disk full)"
-    if err.errno in (errno.EACCES, errno.EPERM) or "Permission denied" in text or "errno = 13" in text:
-        return "permission denied (a read-only file or folder?)"
-    if err.errno == errno.EROFS or "Read-only file system" in text or "errno = 30" in text:
-        return "read-only file system"
-    if "unable to lock file" in text or err.errno == errno.EAGAIN or "errno = 11" in text:
-        return "locked by another process (another run writing or reading it?)"
-    if err.errno == errno.ENOENT:
-        return "no such file or folder"
-    return err.strerror or (text.splitlines()[0] if text else type(err).__name__)

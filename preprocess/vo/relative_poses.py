@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from preprocess.data.datasets import Sequence
+from preprocess.data.sequence import Sequence
 from preprocess.geometry import matching, stereo, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view

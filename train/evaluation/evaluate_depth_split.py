@@ -23,7 +23,10 @@ import numpy as np
 import torch
 
 from preprocess.data import kitti
-from preprocess.data.datasets import parse_split_file, raw_velodyne_depth, read_image, resolve_dataset
+from preprocess.data.datasets import resolve_dataset
+from preprocess.data.kitti_sequences import raw_velodyne_depth
+from preprocess.data.sequence import read_image
+from preprocess.data.splits import parse_split_file
 from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.outputs import write_text_atomic
 

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 import torch
 
-from preprocess.data.datasets import IMAGE_EXTS, read_image, write_depth_png
+from preprocess.data.sequence import IMAGE_EXTS, read_image, write_depth_png
 from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.outputs import atomic_output
 

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from preprocess.data.datasets import read_image
 from preprocess.data.image_folder import intrinsics_matrix, undistort_image, undistorted_camera, undistortion_maps
 from preprocess.data.kitti import write_poses_file
+from preprocess.data.sequence import read_image
 from preprocess.data.tum import write_tum
 from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.outputs import atomic_output
