@@ -169,6 +169,24 @@ def test_raw_reader_with_velodyne_and_oxts(tmp_path):
     np.testing.assert_allclose(s.poses[0], np.eye(4), atol=1e-9)
 
 
+def test_both_kitti_readers_refuse_a_stereo_partner_on_the_left(tmp_path, odometry_root):
+    """The stereo partner must lie to the right of the camera (a positive baseline), in the raw layout as in the
+    odometry one: image_03 as the camera and image_02 as its partner is an error naming the calibration."""
+    drive, _ = _raw_fixture(tmp_path / "raw")
+    ds = dict(
+        format="kitti_raw",
+        root=str(tmp_path / "raw"),
+        sequences=[drive],
+        camera="image_03",
+        stereo_camera="image_02",
+        splits={"train": [drive]},
+    )
+    with pytest.raises(DataError, match=r"calib_cam_to_cam.txt: image_02 is not to the right of image_03"):
+        load_sequence(ds, "raw", drive)
+    with pytest.raises(DataError, match=r"calib.txt: image_0 is not to the right of image_1"):
+        load_sequence(odom_entry(odometry_root, camera="image_1", stereo_camera="image_0"), "k", "00")
+
+
 def test_split_file_formats(tmp_path):
     p = tmp_path / "s.txt"
     p.write_text(
