@@ -83,7 +83,9 @@ def test_stereo_depth_agrees_with_ground_truth(synth):
     sift = make_sift({})
     L = extract(sift, read_image(seq.image_paths[0], gray=True))
     R = extract(sift, read_image(seq.stereo_paths[0], gray=True))
-    X, idx = stereo_points(L["keypoints"], L["descriptors"], R["keypoints"], R["descriptors"], seq.K, seq.baseline)
+    X, idx = stereo_points(
+        L["keypoints"], L["descriptors"], R["keypoints"], R["descriptors"], seq.K, seq.baseline, 80.0
+    )
     D = seq.depth(0)
     kp = L["keypoints"][idx]
     z_gt = D[np.round(kp[:, 1]).astype(int), np.round(kp[:, 0]).astype(int)]
@@ -94,7 +96,7 @@ def test_stereo_depth_agrees_with_ground_truth(synth):
     # for the keypoints of that half that the full run matched (a right keypoint two left ones want goes to
     # the nearer of those present, so the half may gain a few)
     half = np.random.default_rng(0).choice(len(L["keypoints"]), len(L["keypoints"]) // 2, replace=False)
-    args = (L["keypoints"], L["descriptors"], R["keypoints"], R["descriptors"], seq.K, seq.baseline)
+    args = (L["keypoints"], L["descriptors"], R["keypoints"], R["descriptors"], seq.K, seq.baseline, 80.0)
     Xh, idx_h = stereo_points(*args, left=half)
     assert set(idx_h) <= set(half.tolist())
     full = dict(zip(idx.tolist(), X))
@@ -146,7 +148,7 @@ def test_rectified_matching_equals_brute_force(seed):
     ref = brute_force_rectified_matches(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8)
     assert len(ref) > 200
     for band_rows in (1, 4, 16, 300):  # a speed setting: the same matches for any band height
-        m = stereo.match_rectified(kp_l, desc_l, kp_r, desc_r, 1.0, 1.0, 0.8, band_rows)
+        m = stereo.match_rectified(kp_l, desc_l, kp_r, desc_r, dict(band_rows=band_rows))
         assert {tuple(x) for x in m.tolist()} == ref, band_rows
         assert len(np.unique(m[:, 1])) == len(m)
     # no candidate anywhere (every right keypoint far from every left row): no match, no error

@@ -13,7 +13,8 @@ matching: {}    # preprocess.geometry.matching.DEFAULT_CONF (ratio test, mutual 
 ransac: {}      # preprocess.geometry.ransac.ransac_fundamental's keyword defaults
 summary: {}     # preprocess.stages.summary.DEFAULT_CONF
 weak_poses: {}  # preprocess.stages.weak_poses.DEFAULT_CONF (stereo: preprocess.geometry.stereo.DEFAULT_CONF)
-cache: {}       # preprocess.stages.build_cache.DEFAULT_CONF (training size)
+# the training size: build_cache.DEFAULT_CONF's 128 x 416, under a dataset's `cache:` in the manifest, under this
+cache: {}       # (this wins over both; the trainer takes its size from the caches, so it has no size of its own)
 train:
   # options file of the training setting (the small CPU one here; the paper's setting is the Options defaults)
   setting: train/configs/cpu_small.yaml

@@ -237,6 +237,13 @@ def sequence_splits(manifest: dict, dataset: str, sequence: str) -> list[str]:
     return out
 
 
+def declared_weak_pose_source(ds: dict) -> str | None:
+    """The weak-pose source a dataset entry decides: its ``weak_pose_source``, else ``stereo`` where it names a
+    stereo camera, else None (the data decides: ``depth`` where ground-truth depth exists, else ``mono``). The
+    workflow reads it to know the stage's inputs, the stage to pick its source: one rule for both."""
+    return ds.get("weak_pose_source") or ("stereo" if ds.get("stereo_camera") else None)
+
+
 def dataset_sequences(manifest: dict):
     """Yield (dataset name, sequence name) for every sequence in the manifest."""
     for name, ds in manifest["datasets"].items():

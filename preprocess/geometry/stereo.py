@@ -10,19 +10,23 @@ from __future__ import annotations
 
 import numpy as np
 
-DEFAULT_CONF = dict(row_tolerance=1.0, min_disparity=1.0, ratio=0.8, max_depth=80.0, band_rows=4)
+# the matcher's settings (the depth cap is the caller's: weak_poses.max_depth, one home for every source)
+DEFAULT_CONF = dict(row_tolerance=1.0, min_disparity=1.0, ratio=0.8, band_rows=4)
 
 
-def match_rectified(
-    kp_l, desc_l, kp_r, desc_r, row_tolerance=1.0, min_disparity=1.0, ratio=0.8, band_rows=4
-) -> np.ndarray:
-    """Matches (M, 2) left index, right index between rectified images (row constraint, positive disparity).
+def match_rectified(kp_l, desc_l, kp_r, desc_r, conf: dict | None = None) -> np.ndarray:
+    """Matches (M, 2) left index, right index between rectified images (row constraint, positive disparity);
+    ``conf``: keys of DEFAULT_CONF.
 
     Both sides are sorted by row once. Each left keypoint's candidates are a contiguous run of the sorted right
     keypoints (those within ``row_tolerance`` of its row, found with a margin over float32 rounding); the
     descriptor products come from one matrix product per band of ``band_rows`` left rows against the right
     block that covers its runs, and the exact constraints (float32 coordinates, as stored), the nearest, the
     second nearest and the ratio test are then evaluated on the candidates alone, all bands at once."""
+    c = {**DEFAULT_CONF, **(conf or {})}
+    row_tolerance, min_disparity, ratio, band_rows = (
+        c[k] for k in ("row_tolerance", "min_disparity", "ratio", "band_rows")
+    )
     kp_l, kp_r = np.asarray(kp_l), np.asarray(kp_r)
     if len(kp_l) == 0 or len(kp_r) == 0:
         return np.zeros((0, 2), np.int64)
@@ -81,10 +85,10 @@ def match_rectified(
     return m[keep]
 
 
-def stereo_points(kp_l, desc_l, kp_r, desc_r, K, baseline, conf=None, left=None):
-    """3D points (M, 3) in the left camera frame (metres) and the left keypoint indices (M,) they belong to.
-    ``left``: the indices of the left keypoints to match (e.g. those a temporal match needs; all if None)."""
-    conf = {**DEFAULT_CONF, **(conf or {})}
+def stereo_points(kp_l, desc_l, kp_r, desc_r, K, baseline, max_depth: float, conf=None, left=None):
+    """3D points (M, 3) in the left camera frame (metres), nearer than ``max_depth`` metres, and the left keypoint
+    indices (M,) they belong to. ``conf``: the matcher's (``match_rectified``); ``left``: the indices of the left
+    keypoints to match (e.g. those a temporal match needs; all if None)."""
     kp_l = np.asarray(kp_l)
     if left is None:
         left = np.arange(len(kp_l))
@@ -92,23 +96,14 @@ def stereo_points(kp_l, desc_l, kp_r, desc_r, K, baseline, conf=None, left=None)
         mask = np.zeros(len(kp_l), bool)
         mask[np.asarray(left, np.int64)] = True
         left = np.flatnonzero(mask)
-    m = match_rectified(
-        kp_l[left],
-        np.asarray(desc_l)[left],
-        kp_r,
-        desc_r,
-        conf["row_tolerance"],
-        conf["min_disparity"],
-        conf["ratio"],
-        conf["band_rows"],
-    )
+    m = match_rectified(kp_l[left], np.asarray(desc_l)[left], kp_r, desc_r, conf)
     if len(m) == 0:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
     m = np.stack([left[m[:, 0]], m[:, 1]], 1)
     xl = np.asarray(kp_l, np.float64)[m[:, 0]]
     disp = xl[:, 0] - np.asarray(kp_r, np.float64)[m[:, 1], 0]
     z = K[0, 0] * baseline / disp
-    keep = z < conf["max_depth"]
+    keep = z < max_depth
     xl, z, idx = xl[keep], z[keep], m[keep, 0]
     X = (np.c_[xl, np.ones(len(z))] @ np.linalg.inv(K).T) * z[:, None]
     return X, idx

@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 
 from preprocess.data.datasets import resolve_sequence  # noqa: E402
 from preprocess.data.kitti import write_poses_file  # noqa: E402
+from preprocess.data.manifest import declared_weak_pose_source  # noqa: E402
 from preprocess.data.sequence import Sequence  # noqa: E402
 from preprocess.geometry import matching, trajectory  # noqa: E402
 from preprocess.utils import h5io  # noqa: E402
@@ -32,14 +33,9 @@ from preprocess.vo.relative_poses import DEFAULT_CONF, WeakPoseEstimator, estima
 
 
 def default_source(ds: dict, seq: Sequence) -> str:
-    """Manifest ``weak_pose_source`` if set, else stereo where a partner exists, else depth, else mono."""
-    if ds.get("weak_pose_source"):
-        return ds["weak_pose_source"]
-    if seq.stereo_paths is not None:
-        return "stereo"
-    if seq.depth_loader is not None:
-        return "depth"
-    return "mono"
+    """The manifest's source (``declared_weak_pose_source``: weak_pose_source, else stereo with a stereo camera),
+    else depth where the sequence has ground-truth depth, else mono."""
+    return declared_weak_pose_source(ds) or ("depth" if seq.depth_loader is not None else "mono")
 
 
 # the share of pairs a sequence's weak poses may bridge by a fallback, unless its manifest entry allows more

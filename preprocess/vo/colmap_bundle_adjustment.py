@@ -11,8 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from preprocess.vo.bundle_adjustment import DEFAULT_CONF
 
-def bundle_adjust_colmap(T_cw, X, obs, K, fixed, huber_px: float = 1.0, max_iterations: int = 10, k1=None):
+
+def bundle_adjust_colmap(
+    T_cw, X, obs, K, fixed, huber_px: float = DEFAULT_CONF["huber_px"], max_iterations: int = 10, k1=None
+):
     """(T_cw, X, summary, k1): poses and points after Ceres' Levenberg-Marquardt on the Huber (``huber_px``)
     reprojection error, the ``fixed`` cameras held, one thread. ``k1``: None for a pinhole camera with its
     intrinsics held (k1 returned None); a number to self-calibrate the radial distortion from it as

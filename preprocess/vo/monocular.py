@@ -41,7 +41,7 @@ import numpy as np
 from preprocess.geometry import ransac, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view
-from preprocess.vo import radial
+from preprocess.vo import bundle_adjustment, radial
 from preprocess.vo.bundle_adjustment import Observations, bundle_adjust, k1_wald_statistic, project, reprojection_errors
 from preprocess.vo.tracks import Tracks
 
@@ -61,7 +61,7 @@ DEFAULT_CONF = dict(
     radial_min_keyframes=5,
     radial_min_observations=1000,
     radial_min_tracked_share=0.9,
-    huber_px=1.0,
+    huber_px=bundle_adjustment.DEFAULT_CONF["huber_px"],  # the adjuster's, so that the two cannot differ
     outlier_px=4.0,
     max_points_per_window=1500,
     guard_min_parallax_deg=0.5,

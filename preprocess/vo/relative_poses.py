@@ -53,8 +53,8 @@ DEFAULT_CONF = dict(
     min_parallax_deg=0.2,
     static_match_px=2.0,
     **monocular.DEFAULT_CONF,
-    # the stereo matcher's settings but its depth cap, which is max_depth above (one home for every source)
-    stereo={k: v for k, v in stereo.DEFAULT_CONF.items() if k != "max_depth"},
+    # the stereo matcher's settings; its depth cap is max_depth above (one home for every source)
+    stereo=dict(stereo.DEFAULT_CONF),
 )
 
 
@@ -117,7 +117,8 @@ class WeakPoseEstimator:
                 r["descriptors"],
                 self.K,
                 self.seq.baseline,
-                dict(self.conf["stereo"], max_depth=self.conf["max_depth"]),
+                self.conf["max_depth"],
+                self.conf["stereo"],
                 left=wanted,
             )
         D = self.seq.depth(i)

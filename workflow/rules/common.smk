@@ -11,7 +11,7 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 from preprocess.data.datasets import segment_source
-from preprocess.data.manifest import load_manifest
+from preprocess.data.manifest import declared_weak_pose_source, load_manifest
 from preprocess.utils.code_version import code_version as module_code_version
 from preprocess.utils.conf import non_finite_keys
 from preprocess.utils.errors import DataError
@@ -153,10 +153,9 @@ def cache_conf(wildcards):
 # ---- weak poses and caches (poses.smk)
 
 def weak_pose_source(dataset):
-    """The manifest's weak_pose_source, else stereo where a stereo camera is given, else None (the module picks
-    depth where ground-truth depth exists, else mono)."""
-    ds = MANIFEST["datasets"][dataset]
-    return ds.get("weak_pose_source") or ("stereo" if ds.get("stereo_camera") else None)
+    """The source the manifest decides (``declared_weak_pose_source``, the stage's rule too); None: the stage
+    picks depth where ground-truth depth exists, else mono."""
+    return declared_weak_pose_source(MANIFEST["datasets"][dataset])
 
 
 def weak_pose_inputs(wildcards):
