@@ -153,7 +153,7 @@ def cache_conf(wildcards):
 # ---- weak poses and caches (poses.smk)
 
 def weak_pose_source(dataset):
-    """The source the manifest decides (``declared_weak_pose_source``, the stage's rule too); None: the stage
+    """The source the manifest decides (``declared_weak_pose_source``, which the stage calls too); None: the stage
     picks depth where ground-truth depth exists, else mono."""
     return declared_weak_pose_source(MANIFEST["datasets"][dataset])
 
