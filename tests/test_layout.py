@@ -374,3 +374,19 @@ def test_console_scripts_name_callables_that_print_their_help():
         code = f"import sys; sys.argv = [{name!r}, '--help']; from {module} import {func}; {func}()"
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
         assert r.returncode == 0 and "usage:" in r.stdout, (name, r.stderr[-500:])
+
+
+def test_the_inference_commands_need_neither_snakemake_nor_pycolmap():
+    """`pip install -e .` leaves out the workflow extra: the user-facing commands import and print their help in
+    an interpreter where importing snakemake or pycolmap fails."""
+    tomllib = pytest.importorskip("tomllib")
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    core = " ".join(project["dependencies"])
+    assert "snakemake" not in core and "pycolmap" not in core
+    assert any(d.startswith("snakemake") for d in project["optional-dependencies"]["workflow"])
+    block = "import sys; sys.modules.update(snakemake=None, pycolmap=None); "
+    for name, target in project["scripts"].items():
+        module, func = target.split(":")
+        code = block + f"sys.argv = [{name!r}, '--help']; from {module} import {func}; {func}()"
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+        assert r.returncode == 0 and "usage:" in r.stdout, (name, r.stderr[-500:])
