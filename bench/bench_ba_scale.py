@@ -31,7 +31,6 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
 from preprocess.vo.bundle_adjustment import Observations, bundle_adjust, perturb, project  # noqa: E402
 

@@ -25,9 +25,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
-from bench_weak_poses import kitti_sample_manifest  # noqa: E402
+from kitti_sample import kitti_sample_manifest  # noqa: E402
 
 from preprocess.stages import features, match_pairs, weak_poses  # noqa: E402
 from preprocess.vo import bundle_adjustment, monocular  # noqa: E402

@@ -32,7 +32,6 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
 from preprocess.data import synthetic  # noqa: E402
 from preprocess.data.datasets import load_sequence  # noqa: E402

@@ -39,7 +39,6 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 from preprocess.data import synthetic  # noqa: E402
 from preprocess.data.datasets import load_sequence  # noqa: E402

@@ -17,15 +17,13 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import yaml  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from kitti_sample import kitti_sample_manifest  # noqa: E402
 
 from preprocess.data import synthetic  # noqa: E402
 from preprocess.stages import features, match_pairs, weak_poses  # noqa: E402
@@ -58,18 +56,6 @@ def run(name, man, ds, seq, tmp, stereo, frames, source=None):
     vo = out["result"].get("vo") or {}
     extra = f"{vo['keyframes']} keyframes, {vo['ba_iterations']} BA iterations" if vo.get("used") else ""
     return name, frames, 1e3 * t_match / frames, 1e3 * t_weak / frames, out["result"]["source"], ate, extra
-
-
-def kitti_sample_manifest(path: Path, frames: int) -> Path | None:
-    """A manifest at ``path`` for dataset ``k``, sequence 07: the first ``frames`` (at most 160) of the real KITTI
-    sample in ../shared/data; None where the sample is not there."""
-    sample = REPO.parent / "shared" / "data" / "kitti_odometry_07_first160"
-    if not sample.is_dir():
-        return None
-    dataset = dict(format="kitti_odometry", root=str(sample), sequences=["07"], camera="image_0")
-    dataset.update(frames=[0, min(160, frames)], splits={"train": ["07"]})
-    path.write_text(yaml.safe_dump({"datasets": {"k": dataset}}))
-    return path
 
 
 def main():

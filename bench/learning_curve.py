@@ -28,8 +28,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 from preprocess.utils.errors import cli_entry  # noqa: E402
 from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate, window_ate  # noqa: E402
 from train.evaluation.infer import predict  # noqa: E402
