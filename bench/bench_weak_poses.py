@@ -22,7 +22,6 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import yaml  # noqa: E402
-
 from kitti_sample import kitti_sample_manifest  # noqa: E402
 
 from preprocess.data import synthetic  # noqa: E402
