@@ -145,13 +145,7 @@ class WeakPoseEstimator:
         """stereo / depth: EPnP from the 3D points of frame i to the matched keypoints of frame j."""
         p = self.pair(i, j)
         if not p["verified"]:
-            return dict(
-                ok=False,
-                static="no camera motion" in p["reason"],
-                reason=f"matches unverified: {p['reason']}",
-                points=0,
-                inliers=0,
-            )
+            return unverified_result(p)
         R_f, t_f, fa, fb, m = self._f_rotation(p, i, j)
         X, idx = self.points3d(i, m[:, 0])
         lookup = np.full(len(fa), -1)
@@ -159,8 +153,7 @@ class WeakPoseEstimator:
         sel = lookup[m[:, 0]] >= 0
         res = solve_pnp(X[lookup[m[sel, 0]]], fb[m[sel, 1]], self.K, self.conf)
         if res["ok"]:
-            dev = two_view.rotation_angle_deg(res["T"][:3, :3] @ R_f.T)
-            dev_t = two_view.angle_between_deg(res["T"][:3, 3], t_f)
+            dev, dev_t = deviation_from_f(res["T"], R_f, t_f)
             if dev > self.conf["guard_rotation_deg"]:
                 res.update(ok=False, reason=f"PnP rotation {dev:.2f} deg from the F rotation (guard)")
             elif (
@@ -175,13 +168,7 @@ class WeakPoseEstimator:
         p = self.pair(i, j)
         if not p["verified"]:
             self.mono_map = {}
-            return dict(
-                ok=False,
-                static="no camera motion" in p["reason"],
-                reason=f"matches unverified: {p['reason']}",
-                points=0,
-                inliers=0,
-            )
+            return unverified_result(p)
         R, t_dir, fa, fb, m = self._f_rotation(p, i, j)
         t_dir = t_dir / np.linalg.norm(t_dir)
         res = dict(ok=True, points=0, inliers=0, reason="")
@@ -191,8 +178,7 @@ class WeakPoseEstimator:
             pnp = solve_pnp(X, fb[m[shared, 1]], self.K, self.conf)
             res.update(points=pnp["points"], inliers=pnp["inliers"])
             if pnp["ok"]:
-                dev_r = two_view.rotation_angle_deg(pnp["T"][:3, :3] @ R.T)
-                dev_t = two_view.angle_between_deg(pnp["T"][:3, 3], t_dir)
+                dev_r, dev_t = deviation_from_f(pnp["T"], R, t_dir)
                 if dev_r <= self.conf["guard_rotation_deg"] and dev_t <= self.conf["guard_translation_deg"]:
                     self.mono_scale = float(np.linalg.norm(pnp["T"][:3, 3]))
                 else:
@@ -221,6 +207,23 @@ class WeakPoseEstimator:
 
     def estimate(self, i: int, j: int) -> dict:
         return self.mono_pair(i, j) if self.source == "mono" else self.metric_pair(i, j)
+
+
+def unverified_result(p: dict) -> dict:
+    """A pair estimate's result where the matches' F did not verify: static where F said the camera did not move."""
+    return dict(
+        ok=False,
+        static="no camera motion" in p["reason"],
+        reason=f"matches unverified: {p['reason']}",
+        points=0,
+        inliers=0,
+    )
+
+
+def deviation_from_f(T: np.ndarray, R_f: np.ndarray, t_f: np.ndarray) -> tuple[float, float]:
+    """(rotation, translation direction) angles in degrees between a PnP pose T (4, 4; X_j = R X_i + t) and the
+    rotation R_f and translation direction t_f of the pair's F: what the guards compare with their limits."""
+    return two_view.rotation_angle_deg(T[:3, :3] @ R_f.T), two_view.angle_between_deg(T[:3, 3], t_f)
 
 
 def estimate_sequence(est: WeakPoseEstimator, log=None) -> dict:
