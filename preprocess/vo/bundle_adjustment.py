@@ -277,6 +277,230 @@ def perturb(T_cw: np.ndarray, step: np.ndarray) -> np.ndarray:
     return out
 
 
+class _Problem:
+    """The parts of one adjustment that stay fixed while it runs: the observations (point-major), their groups by
+    camera, the free cameras and the (camera, camera) blocks of the reduced system, the Huber threshold and
+    whether k1 is an unknown; and the cost's terms, ``active``, the observations in front of their cameras at
+    the start."""
+
+    def __init__(self, obs: Observations, K, fixed, m: int, delta: float, calibrate: bool, dense_max_cameras: int):
+        self.point, self.cam, self.uv_obs = obs.point, obs.camera, obs.uv
+        N = len(fixed)
+        self.m, self.K, self.delta, self.calibrate = m, K, delta, calibrate
+        self.focal = K[[0, 1], [0, 1]]
+        self.free = np.nonzero(~fixed)[0]
+        F = self.F = len(self.free)
+        slot = np.full(N, -1)
+        slot[self.free] = np.arange(F)
+        self.of = np.nonzero(slot[self.cam] >= 0)[0]  # the observations by free cameras, still point-major
+        self.pf, cf = self.point[self.of], slot[self.cam[self.of]]
+        self.by_camera = _groups(cf, F)  # positions in ``of`` of each free camera's observations
+        a, b = _point_pairs(self.pf, m)  # positions in ``of``
+        upper = cf[a] <= cf[b]  # the upper triangle's blocks (the reduced system is symmetric)
+        a, b = a[upper], b[upper]
+        block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
+        order = np.argsort(block, kind="stable")
+        keys, starts = np.unique(block[order], return_index=True)
+        self.blocks = [(q // F, q % F, a[g], b[g]) for q, g in zip(keys, np.split(order, starts[1:]))]
+        self.bandwidth = int((keys % F - keys // F).max()) if len(keys) else 0  # in cameras
+        self.dense = F <= dense_max_cameras
+        self.by_view = _groups(self.cam, N)  # each camera's observations (all cameras)
+        self.active = np.ones(len(self.point), bool)
+
+    def evaluate(self, T, X, k1):
+        """Residuals (k, 2), the active observations in front (k,), camera-frame points, pinhole pixels, and the
+        Huber cost: infinite where an active observation went behind its camera (a step that crosses a camera's
+        plane is no descent, and one that brings an inactive observation back does not add it)."""
+        Xc, uv = _project_by_camera(T, X, self.point, self.by_view, self.K)
+        ok = self.active & (Xc[:, 2] > 1e-6)
+        r = np.where(ok[:, None], (radial_model.distort(uv, self.K, k1) if self.calibrate else uv) - self.uv_obs, 0.0)
+        cost = _huber_cost((r**2).sum(-1), ok, self.delta) if np.array_equal(ok, self.active) else np.inf
+        return r, ok, Xc, uv, cost
+
+    def linearise(self, T, r, ok, Xc, uv, k1, points_only=False):
+        """IRLS weights (k,), d residual / d pose step (k, 2, 6), / d point (k, 2, 3), / d k1 (k, 2) or None
+        (with ``points_only``, only the weights and d residual / d point)."""
+        e = np.sqrt((r**2).sum(-1))
+        w = np.where(ok, np.where(e <= self.delta, 1.0, self.delta / np.maximum(e, 1e-12)), 0.0)  # Huber's IRLS
+        Jc = pose_jacobians(Xc, ok, self.K)
+        Jp = np.empty((len(self.point), 2, 3))
+        for n, g in enumerate(self.by_view):  # d pixel / d X = (d pixel / d Xc) R, one product per camera
+            Jp[g] = (Jc[g, :, 3:].reshape(-1, 3) @ T[n, :3, :3]).reshape(-1, 2, 3)
+        if not self.calibrate:
+            return w, Jc, Jp, None
+        # through the distortion: D = d distorted / d pinhole pixel, and d distorted / d k1
+        focal = self.focal
+        xn = (uv - self.K[:2, 2]) / focal
+        r2n = (xn * xn).sum(-1)
+        D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
+        D *= focal[None, :, None] / focal[None, None, :]
+        if points_only:
+            return w, None, _times_2x2(D, Jp), None
+        return w, _times_2x2(D, Jc), _times_2x2(D, Jp), np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
+
+    def point_normal_equations(self, w, Jp, r):
+        """w J^T (k, 3, 2) of every observation, and every point's J^T W J (m, 3, 3) and J^T W r (m, 3): the
+        six distinct entries of the symmetric block and the three of the gradient, each summed by point (one
+        bincount over k values instead of (k, 3, 3) small products)."""
+        point, m = self.point, self.m
+        wJp = Jp * w[:, None, None]
+        a0, a1 = wJp[:, 0].T, wJp[:, 1].T  # rows of w J (3, k)
+        b0, b1 = Jp[:, 0].T, Jp[:, 1].T
+        H = np.empty((m, 3, 3))
+        for i in range(3):
+            for j in range(i, 3):
+                H[:, i, j] = H[:, j, i] = np.bincount(point, a0[i] * b0[j] + a1[i] * b1[j], m)
+        g = np.stack([np.bincount(point, a0[i] * r[:, 0] + a1[i] * r[:, 1], m) for i in range(3)], 1)
+        return wJp.swapaxes(1, 2), H, g
+
+    def point_costs(self, r, ok):
+        """Every point's Huber cost (m,), infinite where one of its active observations is behind its camera."""
+        rho = _huber_rho((r**2).sum(-1), self.delta)
+        lost = np.bincount(self.point, self.active & ~ok, self.m) > 0
+        return np.where(lost, np.inf, np.bincount(self.point, np.where(ok, rho, 0.0), self.m))
+
+    def point_step(self, T, X, k1, state):
+        """One Gauss-Newton step of every point alone (cameras and k1 held), kept point by point where it lowers
+        the point's Huber cost (so none of its observations goes behind a camera): (X, evaluate's state)."""
+        r, ok, Xc, uv, _ = state
+        w, _, Jp, _ = self.linearise(T, r, ok, Xc, uv, k1, points_only=True)
+        _, H, g = self.point_normal_equations(w, Jp, r)
+        X_try = X - (inverse_3x3(H + 1e-9 * np.eye(3)) @ g[..., None])[..., 0]
+        trial = self.evaluate(T, X_try, k1)
+        cost0, cost1 = self.point_costs(r, ok), self.point_costs(trial[0], trial[1])
+        better = cost1 < cost0
+        keep = better[self.point]  # by observation
+        merged = [np.where(keep.reshape(-1, *([1] * (a.ndim - 1))), a, b) for a, b in zip(trial[:4], state[:4])]
+        return np.where(better[:, None], X_try, X), (*merged, float(np.where(better, cost1, cost0).sum()))
+
+
+class _ReducedSystem:
+    """One linearisation's normal equations with the points eliminated: the blocks of the free cameras, the
+    points and (with k1) k1's border, from which each damping gives a reduced system over the free cameras."""
+
+    def __init__(self, P: _Problem, T, r, ok, Xc, uv, k1):
+        self.P = P
+        w, Jc, Jp, Jk = P.linearise(T, r, ok, Xc, uv, k1)
+        wJc = Jc * w[:, None, None]
+        wJpT, self.Hpp, self.gp = P.point_normal_equations(w, Jp, r)  # (k, 3, 2), (m, 3, 3), (m, 3)
+        # the free cameras' blocks, each one product over its observations' stacked rows
+        of = P.of
+        Jcf, wJcf, rf, Jpf = Jc[of], wJc[of], r[of], Jp[of]
+        self.Hf = np.zeros((P.F, 6, 6))
+        self.gf = np.zeros((P.F, 6))
+        for n, g in enumerate(P.by_camera):
+            A = wJcf[g].reshape(-1, 6)
+            self.Hf[n], self.gf[n] = A.T @ Jcf[g].reshape(-1, 6), A.T @ rf[g].reshape(-1)
+        self.B = wJcf.swapaxes(1, 2) @ Jpf  # (k_free, 6, 3): the pose-point block of every observation by a free camera
+        self.BT = np.ascontiguousarray(self.B.swapaxes(1, 2))
+        if P.calibrate:  # k1's blocks: with itself, with every free camera, with every point
+            wJk = Jk * w[:, None]
+            self.Hkk, self.gk = float((wJk * Jk).sum()), float((wJk * r).sum())
+            self.Hpk = _sum_by(P.point, (wJpT @ Jk[..., None])[..., 0], P.m)  # (m, 3)
+            Jkf = Jk[of]
+            self.Hck = (
+                np.stack([wJcf[g].reshape(-1, 6).T @ Jkf[g].reshape(-1) for g in P.by_camera])
+                if P.F
+                else np.zeros((0, 6))
+            )
+        self.diag_p, self.diag_f = np.einsum("mii->mi", self.Hpp), np.einsum("nii->ni", self.Hf)
+
+    def damping(self, lam):
+        """The Marquardt damping of the points' and the free cameras' diagonals: (m, 3), (F, 6)."""
+        return lam * self.diag_p + 1e-9, lam * self.diag_f + 1e-9
+
+    def reduce(self, lam):
+        """The damped point blocks' inverses and the reduced system over the free cameras' steps: (Hpp_inv, band,
+        rhs, border). ``band`` holds its lower blocks by diagonal (``solve_block_banded``'s layout), rhs (F, 6);
+        ``border`` is k1's column (F, 6), diagonal and right-hand side, or None without k1."""
+        P = self.P
+        F = P.F
+        damp_p, damp_f = self.damping(lam)
+        Hpp_inv = inverse_3x3(self.Hpp + damp_p[..., None] * np.eye(3))
+        band = np.zeros((F, P.bandwidth + 1, 6, 6))
+        rhs = np.zeros((F, 6))
+        if F:
+            W = self.B @ Hpp_inv[P.pf]  # B Hpp^-1 of every observation by a free camera
+            Wt = np.ascontiguousarray(W.transpose(1, 0, 2))  # (6, k_free, 3)
+            for i, j, ga, gb in P.blocks:  # S[i, j]: minus the sum over the points they share of W_a B_b^T
+                block_ij = -(Wt[:, ga].reshape(6, -1) @ self.BT[gb].reshape(-1, 6))
+                band[i, j - i] = block_ij if i == j else block_ij.T  # stored as S[j, i]
+            band[:, 0] += self.Hf + damp_f[..., None] * np.eye(6)
+            gW = np.stack([Wt[:, g].reshape(6, -1) @ self.gp[P.pf[g]].reshape(-1) for g in P.by_camera])
+            rhs = -self.gf + gW
+        border = None
+        if P.calibrate:
+            HinvHpk = (Hpp_inv @ self.Hpk[..., None])[..., 0]  # (m, 3)
+            Sck = np.zeros((F, 6))
+            if F:
+                Sck = self.Hck - np.stack(
+                    [Wt[:, g].reshape(6, -1) @ self.Hpk[P.pf[g]].reshape(-1) for g in P.by_camera]
+                )
+            skk = self.Hkk + lam * self.Hkk + 1e-9 - float((self.Hpk * HinvHpk).sum())
+            border = (Sck, skk, -self.gk + float((HinvHpk * self.gp).sum()))
+        return Hpp_inv, band, rhs, border
+
+    def solve(self, band, rhs, border):
+        """The free cameras' steps (F, 6) and k1's (0 without it): the whole system dense up to
+        ``dense_max_cameras`` cameras, else the band by block Cholesky with k1 eliminated last (its Schur
+        complement, a scalar). A LinAlgError where the system is singular."""
+        F = self.P.F
+        if self.P.dense:
+            S, b = dense_from_band(band), rhs.reshape(-1)
+            if border is not None:
+                Sck, skk, rk = border
+                S = np.block([[S, Sck.reshape(-1, 1)], [Sck.reshape(1, -1), np.array([[skk]])]])
+                b = np.r_[b, rk]
+            sol = np.linalg.solve(S, b)
+            return sol[: 6 * F].reshape(-1, 6), (float(sol[-1]) if border is not None else 0.0)
+        if border is None:
+            return solve_block_banded(band, rhs[..., None])[..., 0], 0.0
+        Sck, skk, rk = border
+        x = solve_block_banded(band, np.stack([rhs, Sck], -1))
+        dk = (rk - float((Sck * x[..., 0]).sum())) / (skk - float((Sck * x[..., 1]).sum()))
+        return x[..., 0] - x[..., 1] * dk, float(dk)
+
+    def step(self, lam):
+        """The damped step: camera steps (N, 6) (0 for the fixed ones), point steps (m, 3), k1's step."""
+        P = self.P
+        Hpp_inv, band, rhs, border = self.reduce(lam)
+        dc = np.zeros((len(P.by_view), 6))
+        dk = 0.0
+        if P.F or P.calibrate:
+            try:
+                dc[P.free], dk = self.solve(band, rhs, border)
+            except np.linalg.LinAlgError:
+                pass
+        BTdc = np.zeros((len(P.of), 3))
+        for n, g in enumerate(P.by_camera):
+            BTdc[g] = (self.BT[g].reshape(-1, 6) @ dc[P.free[n]]).reshape(-1, 3)
+        back = self.gp + _sum_by(P.pf, BTdc, P.m) + (self.Hpk * dk if P.calibrate else 0.0)
+        return dc, -(Hpp_inv @ back[..., None])[..., 0], dk
+
+    def predicted_decrease(self, lam, dc, dp, dk):
+        """The cost's decrease (sum of squares) the damped linear model predicts for the step: -2 g.h - h.H h
+        = h.D h - g.h with (H + D) h = -g, D the damping."""
+        free = self.P.free
+        damp_p, damp_f = self.damping(lam)
+        gh = float((self.gf * dc[free]).sum() + (self.gp * dp).sum()) + (self.gk * dk if self.P.calibrate else 0.0)
+        hDh = float((damp_f * dc[free] ** 2).sum()) + float((damp_p * dp**2).sum())
+        if self.P.calibrate:
+            hDh += (lam * self.Hkk + 1e-9) * dk * dk
+        return hDh - gh
+
+    def k1_variance(self) -> float:
+        """(S^-1)_kk of the undamped reduced system S (the points eliminated, the cameras' steps in it): k1's
+        variance per pixel^2 of residual noise, the marginal of k1 ((S^-1)_kk = 1 / (skk - s^T Scc^-1 s), k1's
+        Schur complement, with s k1's column). A LinAlgError where the system is singular."""
+        _, band, _, (Sck, skk, _) = self.reduce(0.0)
+        if self.P.dense:
+            S = np.block([[dense_from_band(band), Sck.reshape(-1, 1)], [Sck.reshape(1, -1), np.array([[skk]])]])
+            e = np.zeros(len(S))
+            e[-1] = 1.0
+            return float(np.linalg.solve(S, e)[-1])
+        return 1.0 / (skk - float((Sck * solve_block_banded(band, Sck[..., None])[..., 0]).sum()))
+
+
 def bundle_adjust(T_cw, X, obs: Observations, K, fixed, conf: dict | None = None, k1=None):
     """Refine poses T_cw (N, 4, 4) and points X (m, 3) to minimise the Huber cost of the reprojection errors
     of the observations ``obs`` (pixels); ``fixed`` (N,) bool cameras are held. ``k1``: None
@@ -291,220 +515,40 @@ def bundle_adjust(T_cw, X, obs: Observations, K, fixed, conf: dict | None = None
     X = np.array(X, np.float64)
     K = np.asarray(K, np.float64)
     fixed = np.asarray(fixed, bool)
-    delta = float(c["huber_px"])
     m, N = len(X), len(T)
-    point, cam, uv_obs = obs.point, obs.camera, obs.uv  # point-major
+    point, cam = obs.point, obs.camera  # point-major
     if len(point) and (point[-1] >= m or cam.max() >= N or min(point[0], cam.min()) < 0):
         raise ValueError(f"observations name points or cameras outside {m} points and {N} cameras")
-    free = np.nonzero(~fixed)[0]
-    F = len(free)
-    slot = np.full(N, -1)
-    slot[free] = np.arange(F)
-    of = np.nonzero(slot[cam] >= 0)[0]  # the observations by free cameras, still point-major
-    pf, cf = point[of], slot[cam[of]]
-    by_camera = _groups(cf, F)  # positions in ``of`` of each free camera's observations
-    a, b = _point_pairs(pf, m)  # positions in ``of``
-    upper = cf[a] <= cf[b]  # the upper triangle's blocks (the reduced system is symmetric)
-    a, b = a[upper], b[upper]
-    block = cf[a] * F + cf[b]  # the (camera, camera) block of the Schur complement each pair adds to
-    order = np.argsort(block, kind="stable")
-    keys, starts = np.unique(block[order], return_index=True)
-    blocks = [(q // F, q % F, a[g], b[g]) for q, g in zip(keys, np.split(order, starts[1:]))]
-    bandwidth = int((keys % F - keys // F).max()) if len(keys) else 0  # in cameras
-    dense = F <= int(c["dense_max_cameras"])
-
-    by_view = _groups(cam, N)  # each camera's observations (all cameras)
     calibrate = k1 is not None
     k1 = float(k1) if calibrate else 0.0
-    focal = K[[0, 1], [0, 1]]
-
-    active = np.ones(len(point), bool)  # the cost's terms: the observations in front of their cameras at the start
-
-    def evaluate(T, X, k1):
-        """Residuals (k, 2), the active observations in front (k,), camera-frame points, pinhole pixels, and the
-        Huber cost: infinite where an active observation went behind its camera (a step that crosses a camera's
-        plane is no descent, and one that brings an inactive observation back does not add it)."""
-        Xc, uv = _project_by_camera(T, X, point, by_view, K)
-        ok = active & (Xc[:, 2] > 1e-6)
-        r = np.where(ok[:, None], (radial_model.distort(uv, K, k1) if calibrate else uv) - uv_obs, 0.0)
-        cost = _huber_cost((r**2).sum(-1), ok, delta) if np.array_equal(ok, active) else np.inf
-        return r, ok, Xc, uv, cost
-
-    def linearise(T, r, ok, Xc, uv, k1, points_only=False):
-        """IRLS weights (k,), d residual / d pose step (k, 2, 6), / d point (k, 2, 3), / d k1 (k, 2) or None
-        (with ``points_only``, only the weights and d residual / d point)."""
-        e = np.sqrt((r**2).sum(-1))
-        w = np.where(ok, np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-12)), 0.0)  # IRLS weights of Huber
-        Jc = pose_jacobians(Xc, ok, K)
-        Jp = np.empty((len(point), 2, 3))
-        for n, g in enumerate(by_view):  # d pixel / d X = (d pixel / d Xc) R, one product per camera
-            Jp[g] = (Jc[g, :, 3:].reshape(-1, 3) @ T[n, :3, :3]).reshape(-1, 2, 3)
-        if not calibrate:
-            return w, Jc, Jp, None
-        # through the distortion: D = d distorted / d pinhole pixel, and d distorted / d k1
-        xn = (uv - K[:2, 2]) / focal
-        r2n = (xn * xn).sum(-1)
-        D = 2 * k1 * xn[:, :, None] * xn[:, None, :] + (1 + k1 * r2n)[:, None, None] * np.eye(2)
-        D *= focal[None, :, None] / focal[None, None, :]
-        if points_only:
-            return w, None, _times_2x2(D, Jp), None
-        return w, _times_2x2(D, Jc), _times_2x2(D, Jp), np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
-
-    def point_normal_equations(w, Jp, r):
-        """w J^T (k, 3, 2) of every observation, and every point's J^T W J (m, 3, 3) and J^T W r (m, 3): the
-        six distinct entries of the symmetric block and the three of the gradient, each summed by point (one
-        bincount over k values instead of (k, 3, 3) small products)."""
-        wJp = Jp * w[:, None, None]
-        a0, a1 = wJp[:, 0].T, wJp[:, 1].T  # rows of w J (3, k)
-        b0, b1 = Jp[:, 0].T, Jp[:, 1].T
-        H = np.empty((m, 3, 3))
-        for i in range(3):
-            for j in range(i, 3):
-                H[:, i, j] = H[:, j, i] = np.bincount(point, a0[i] * b0[j] + a1[i] * b1[j], m)
-        g = np.stack([np.bincount(point, a0[i] * r[:, 0] + a1[i] * r[:, 1], m) for i in range(3)], 1)
-        return wJp.swapaxes(1, 2), H, g
-
-    def point_costs(r, ok):
-        """Every point's Huber cost (m,), infinite where one of its active observations is behind its camera."""
-        rho = _huber_rho((r**2).sum(-1), delta)
-        lost = np.bincount(point, active & ~ok, m) > 0
-        return np.where(lost, np.inf, np.bincount(point, np.where(ok, rho, 0.0), m))
-
-    def point_step(T, X, k1, state):
-        """One Gauss-Newton step of every point alone (cameras and k1 held), kept point by point where it lowers
-        the point's Huber cost (so none of its observations goes behind a camera): (X, evaluate's state)."""
-        r, ok, Xc, uv, _ = state
-        w, _, Jp, _ = linearise(T, r, ok, Xc, uv, k1, points_only=True)
-        _, H, g = point_normal_equations(w, Jp, r)
-        X_try = X - (inverse_3x3(H + 1e-9 * np.eye(3)) @ g[..., None])[..., 0]
-        trial = evaluate(T, X_try, k1)
-        cost0, cost1 = point_costs(r, ok), point_costs(trial[0], trial[1])
-        better = cost1 < cost0
-        keep = better[point]  # by observation
-        merged = [np.where(keep.reshape(-1, *([1] * (a.ndim - 1))), a, b) for a, b in zip(trial[:4], state[:4])]
-        return np.where(better[:, None], X_try, X), (*merged, float(np.where(better, cost1, cost0).sum()))
-
-    r, ok, Xc, uv, _ = evaluate(T, X, k1)
-    active = ok.copy()
-    cost = _huber_cost((r**2).sum(-1), ok, delta)
+    P = _Problem(obs, K, fixed, m, float(c["huber_px"]), calibrate, int(c["dense_max_cameras"]))
+    r, ok, Xc, uv, _ = P.evaluate(T, X, k1)
+    P.active = ok.copy()
+    cost = _huber_cost((r**2).sum(-1), ok, P.delta)
     info = dict(iterations=0, initial_cost=cost, cost=cost, observations=len(point), k1=k1 if calibrate else None)
     if m == 0 or len(point) == 0:
         return T, X, info
     lam, nu = float(c["initial_lambda"]), 2.0
     for it in range(int(c["max_iterations"])):
-        w, Jc, Jp, Jk = linearise(T, r, ok, Xc, uv, k1)
-        wJc = Jc * w[:, None, None]
-        wJpT, Hpp, gp = point_normal_equations(w, Jp, r)  # (k, 3, 2), (m, 3, 3), (m, 3)
-        # the free cameras' blocks, each one product over its observations' stacked rows
-        Jcf, wJcf, rf, Jpf = Jc[of], wJc[of], r[of], Jp[of]
-        Hf = np.zeros((F, 6, 6))
-        gf = np.zeros((F, 6))
-        for n, g in enumerate(by_camera):
-            A = wJcf[g].reshape(-1, 6)
-            Hf[n], gf[n] = A.T @ Jcf[g].reshape(-1, 6), A.T @ rf[g].reshape(-1)
-        B = wJcf.swapaxes(1, 2) @ Jpf  # (k_free, 6, 3): the pose-point block of every observation by a free camera
-        BT = np.ascontiguousarray(B.swapaxes(1, 2))
-        if calibrate:  # k1's blocks: with itself, with every free camera, with every point
-            wJk = Jk * w[:, None]
-            Hkk, gk = float((wJk * Jk).sum()), float((wJk * r).sum())
-            Hpk = _sum_by(point, (wJpT @ Jk[..., None])[..., 0], m)  # (m, 3)
-            Jkf = Jk[of]
-            Hck = (
-                np.stack([wJcf[g].reshape(-1, 6).T @ Jkf[g].reshape(-1) for g in by_camera]) if F else np.zeros((0, 6))
-            )
-
-        diag_p, diag_f = np.einsum("mii->mi", Hpp), np.einsum("nii->ni", Hf)
-
-        def damping(lam):
-            """The Marquardt damping of the points' and the free cameras' diagonals: (m, 3), (F, 6)."""
-            return lam * diag_p + 1e-9, lam * diag_f + 1e-9
-
-        def reduced_system(lam):
-            """The damped point blocks' inverses and the reduced system over the free cameras' steps at this
-            linearisation: (Hpp_inv, band, rhs, border). ``band`` holds its lower blocks by diagonal
-            (``solve_block_banded``'s layout), rhs (F, 6); ``border`` is k1's column (F, 6), diagonal and
-            right-hand side, or None without k1."""
-            damp_p, damp_f = damping(lam)
-            Hpp_inv = inverse_3x3(Hpp + damp_p[..., None] * np.eye(3))
-            band = np.zeros((F, bandwidth + 1, 6, 6))
-            rhs = np.zeros((F, 6))
-            if F:
-                W = B @ Hpp_inv[pf]  # B Hpp^-1 of every observation by a free camera
-                Wt = np.ascontiguousarray(W.transpose(1, 0, 2))  # (6, k_free, 3)
-                for i, j, ga, gb in blocks:  # S[i, j]: minus the sum over the points they share of W_a B_b^T
-                    block_ij = -(Wt[:, ga].reshape(6, -1) @ BT[gb].reshape(-1, 6))
-                    band[i, j - i] = block_ij if i == j else block_ij.T  # stored as S[j, i]
-                band[:, 0] += Hf + damp_f[..., None] * np.eye(6)
-                gW = np.stack([Wt[:, g].reshape(6, -1) @ gp[pf[g]].reshape(-1) for g in by_camera])
-                rhs = -gf + gW
-            border = None
-            if calibrate:
-                HinvHpk = (Hpp_inv @ Hpk[..., None])[..., 0]  # (m, 3)
-                Sck = np.zeros((F, 6))
-                if F:
-                    Sck = Hck - np.stack([Wt[:, g].reshape(6, -1) @ Hpk[pf[g]].reshape(-1) for g in by_camera])
-                border = (Sck, Hkk + lam * Hkk + 1e-9 - float((Hpk * HinvHpk).sum()), -gk + float((HinvHpk * gp).sum()))
-            return Hpp_inv, band, rhs, border
-
-        def solve_reduced(band, rhs, border):
-            """The free cameras' steps (F, 6) and k1's (0 without it): the whole system dense up to
-            ``dense_max_cameras`` cameras, else the band by block Cholesky with k1 eliminated last (its Schur
-            complement, a scalar). A LinAlgError where the system is singular."""
-            if dense:
-                S, b = dense_from_band(band), rhs.reshape(-1)
-                if border is not None:
-                    Sck, skk, rk = border
-                    S = np.block([[S, Sck.reshape(-1, 1)], [Sck.reshape(1, -1), np.array([[skk]])]])
-                    b = np.r_[b, rk]
-                sol = np.linalg.solve(S, b)
-                return sol[: 6 * F].reshape(-1, 6), (float(sol[-1]) if border is not None else 0.0)
-            if border is None:
-                return solve_block_banded(band, rhs[..., None])[..., 0], 0.0
-            Sck, skk, rk = border
-            x = solve_block_banded(band, np.stack([rhs, Sck], -1))
-            dk = (rk - float((Sck * x[..., 0]).sum())) / (skk - float((Sck * x[..., 1]).sum()))
-            return x[..., 0] - x[..., 1] * dk, float(dk)
-
-        def predicted_decrease(lam, dc, dp, dk):
-            """The cost's decrease (sum of squares) the damped linear model predicts for the step: -2 g.h - h.H h
-            = h.D h - g.h with (H + D) h = -g, D the damping."""
-            damp_p, damp_f = damping(lam)
-            gh = float((gf * dc[free]).sum() + (gp * dp).sum()) + (gk * dk if calibrate else 0.0)
-            hDh = float((damp_f * dc[free] ** 2).sum()) + float((damp_p * dp**2).sum())
-            if calibrate:
-                hDh += (lam * Hkk + 1e-9) * dk * dk
-            return hDh - gh
-
+        system = _ReducedSystem(P, T, r, ok, Xc, uv, k1)
         while True:
-            Hpp_inv, band, rhs, border = reduced_system(lam)
-            dc = np.zeros((N, 6))
-            dk = 0.0
-            if F or calibrate:
-                try:
-                    dc[free], dk = solve_reduced(band, rhs, border)
-                except np.linalg.LinAlgError:
-                    pass
-            BTdc = np.zeros((len(of), 3))
-            for n, g in enumerate(by_camera):
-                BTdc[g] = (BT[g].reshape(-1, 6) @ dc[free[n]]).reshape(-1, 3)
-            back = gp + _sum_by(pf, BTdc, m) + (Hpk * dk if calibrate else 0.0)
-            dp = -(Hpp_inv @ back[..., None])[..., 0]
+            dc, dp, dk = system.step(lam)
             T_new = perturb(T, dc)
             X_new = X + dp
-            state = evaluate(T_new, X_new, k1 + dk)
+            state = P.evaluate(T_new, X_new, k1 + dk)
             if c["point_iterations"] > 0:
                 # a point the joint step threw behind a camera starts its point steps from where it was
-                thrown = np.bincount(point, active & ~state[1], m) > 0
+                thrown = np.bincount(point, P.active & ~state[1], m) > 0
                 if thrown.any():
                     X_new = np.where(thrown[:, None], X, X_new)
-                    state = evaluate(T_new, X_new, k1 + dk)
+                    state = P.evaluate(T_new, X_new, k1 + dk)
             for _ in range(int(c["point_iterations"])):
-                X_new, state = point_step(T_new, X_new, k1 + dk, state)
+                X_new, state = P.point_step(T_new, X_new, k1 + dk, state)
             r_new, ok_new, Xc_new, uv_new, cost_new = state
             if cost_new < cost:
                 gain = (cost - cost_new) / max(cost, 1e-300)
                 if c["gain_ratio_damping"]:  # the decrease over the one the damped model predicts
-                    rho = (cost - cost_new) / max(predicted_decrease(lam, dc, dp, dk), 1e-300)
+                    rho = (cost - cost_new) / max(system.predicted_decrease(lam, dc, dp, dk), 1e-300)
                     lam = max(lam * max(1 / 3, 1 - (2 * min(rho, 1.0) - 1) ** 3), 1e-9)
                     nu = 2.0
                 else:
@@ -525,19 +569,9 @@ def bundle_adjust(T_cw, X, obs: Observations, K, fixed, conf: dict | None = None
     info["cost"] = cost
     info["k1"] = k1 if calibrate else None
     if calibrate and info["iterations"]:
-        # k1's standard deviation per pixel of residual noise: sqrt of (S^-1)_kk, S the undamped reduced system
-        # of the last linearisation (the points eliminated, the cameras' steps in it: the marginal of k1)
-        # ((S^-1)_kk = 1 / (skk - s^T Scc^-1 s), k1's Schur complement, with s k1's column)
-        _, band, _, (Sck, skk, _) = reduced_system(0.0)
+        # k1's standard deviation per pixel of residual noise, from the last linearisation
         try:
-            if dense:
-                S = np.block([[dense_from_band(band), Sck.reshape(-1, 1)], [Sck.reshape(1, -1), np.array([[skk]])]])
-                e = np.zeros(len(S))
-                e[-1] = 1.0
-                var = np.linalg.solve(S, e)[-1]
-            else:
-                var = 1.0 / (skk - float((Sck * solve_block_banded(band, Sck[..., None])[..., 0]).sum()))
-            info["k1_sigma_per_px"] = float(np.sqrt(max(var, 0.0)))
+            info["k1_sigma_per_px"] = float(np.sqrt(max(system.k1_variance(), 0.0)))
         except np.linalg.LinAlgError:
             info["k1_sigma_per_px"] = float("inf")
     return T, X, info
