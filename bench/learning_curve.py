@@ -28,13 +28,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from preprocess.utils.errors import cli_entry  # noqa: E402
-from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, snippet_ate, window_ate  # noqa: E402
-from train.evaluation.infer import predict  # noqa: E402
-from train.evaluation.report import mean_odometry  # noqa: E402
-from train.model import DepthPoseModel  # noqa: E402
-from train.options import parse_options  # noqa: E402
-from train.trainer import load_model, resolve_precision, train  # noqa: E402
+from preprocess.utils.errors import cli_entry
+from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, mean_odometry, snippet_ate, window_ate
+from train.evaluation.infer import predict
+from train.model import DepthPoseModel
+from train.options import parse_options
+from train.trainer import load_model, resolve_precision, train
 
 
 def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:

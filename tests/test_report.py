@@ -14,7 +14,7 @@ from helpers import REPO
 from preprocess.data.kitti import write_poses_file
 from preprocess.data.manifest import load_manifest
 from preprocess.utils import h5io
-from train.evaluation import evaluate, report
+from train.evaluation import evaluate, report, report_tables
 from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
 
 N_FRAMES, H, W = 6, 8, 12
@@ -89,7 +89,7 @@ def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
 
 
 def write_run(run_dir: Path, variant: str, seed: int, trained: dict, untrained: dict, pose=True) -> None:
-    """weights.pt with the keys ``report.run_info`` reads (empty networks), the test sequence's evaluation and
+    """weights.pt with the keys ``report_tables.run_info`` reads (empty networks), the test sequence's evaluation and
     predictions."""
     run_dir.mkdir(parents=True)
     torch.save(
@@ -183,9 +183,9 @@ def test_seed_groups_mean_std_and_per_seed_rows(tmp_path):
     assert mask[1:4] == ["synthetic", "3", "0, 1, 2"]
     assert mask[4:] == ["0.430 ± 0.030", "0.710 ± 0.010", "0.0210 ± 0.0010", "1.100 ± 0.100"]
     assert row_of(grouped, "baseline_nomask")[4] == "0.520 ± 0.020"
-    initial = row_of(grouped, f"baseline_mask {report.INITIAL}")
+    initial = row_of(grouped, f"baseline_mask {report_tables.INITIAL}")
     assert initial[2] == "3" and initial[4] == f"0.910 ± {np.std([0.90, 0.91, 0.92], ddof=1):.3f}"
-    assert row_of(grouped, report.CONSTANT_DEPTH)[4:] == ["0.620", "0.320", "-", "-"]
+    assert row_of(grouped, report_tables.CONSTANT_DEPTH)[4:] == ["0.620", "0.320", "-", "-"]
     assert row_of(per_seed, "baseline_mask@seed=2")[1:] == [
         "synthetic",
         "2",
@@ -302,15 +302,15 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
     text, gt = build_report(tmp_path, MASK_HELPS, ablation=False)
     assert "## Ablation over seeds" not in text and "## Claims" not in text
     table1 = text.split("## Table I")[1].split("## Table II")[0]
-    const = row_of(table1, report.CONSTANT_DEPTH)
+    const = row_of(table1, report_tables.CONSTANT_DEPTH)
     assert const[3] == "median scaling, cap 80 m, full resolution 24x16, 6 images"
     assert const[4:6] == ["-", "-"] and const[6] == "0.620" and const[10] == "0.320"
-    initial = row_of(table1, f"baseline_mask@seed=1 {report.INITIAL}")
+    initial = row_of(table1, f"baseline_mask@seed=1 {report_tables.INITIAL}")
     assert initial[4:7] == ["0", "-", "0.910"]
     assert row_of(table1, "baseline_mask@seed=1")[6] == "0.430"  # Table I's protocol: the depth resized
     assert "depth resized" in row_of(table1, "baseline_mask@seed=1")[3]
     table2 = text.split("## Table II")[1].split("## Table III")[0]
-    consts = rows_of(table2, report.CONSTANT_DEPTH)  # training resolution cap 80, cap 50, then full resolution
+    consts = rows_of(table2, report_tables.CONSTANT_DEPTH)  # training resolution cap 80, cap 50, then full resolution
     assert [r[6] for r in consts] == ["0.610", "0.600", "0.620", "0.630", "0.620", "0.630"]
     assert [r[3].split(", ")[3] for r in rows_of(table2, "baseline_mask")[2:6]] == [
         "depth resized",
@@ -319,7 +319,9 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
         "disparity resized",
     ]
     assert "training resolution" in consts[0][3] and "cap 50 m" in consts[1][3]
-    assert row_of(table2, f"baseline_mask {report.INITIAL}")[6] == "0.910"  # the default run's, training resolution
+    assert (
+        row_of(table2, f"baseline_mask {report_tables.INITIAL}")[6] == "0.910"
+    )  # the default run's, training resolution
     assert row_of(table2, "baseline_mask")[1:3] == ["synthetic", "test (03)"]
     border = row_of(text.split("Border and interior")[1], "baseline_mask@seed=2")
     assert border[2:] == ["4", "0.560", "0.360"]
@@ -359,7 +361,7 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
         return f"{np.mean(errs):.4f} ± {np.std(errs):.4f}"
 
     every = np.array([[k, k + 1, k + 2] for k in range(N_FRAMES - 2)])
-    line, full = report.straight_line(gt), report.straight_line_full(gt)
+    line, full = evaluate.straight_line(gt), evaluate.straight_line_full(gt)
     assert full["median"] > 0.01  # the ground truth turns, the line does not
     sn5 = evaluate_traj(gt, line, protocol="snippet5")
     assert row_of(pose, "straight line at constant speed")[5:] == [
@@ -384,7 +386,7 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
         f"{ate(still, KEPT_SNIPPETS)} (1)",
         f"{np.median(centre):.3f}",
     ]
-    assert row_of(pose, f"baseline_mask {report.INITIAL}")[3:] == [
+    assert row_of(pose, f"baseline_mask {report_tables.INITIAL}")[3:] == [
         "0",
         "-",
         "0.5000 ± 0.0010",
@@ -401,7 +403,7 @@ def test_reference_rows_of_depth_and_pose_tables(tmp_path):
 def test_straight_line_moves_along_the_mean_direction_at_the_mean_speed():
     gt = curved_gt()
     steps = np.diff(gt[:, :3, 3], axis=0)
-    line = report.straight_line(gt)
+    line = evaluate.straight_line(gt)
     moved = np.diff(line[:, :3, 3], axis=0)
     np.testing.assert_allclose(np.linalg.norm(moved, axis=1), np.linalg.norm(steps, axis=1).mean())
     direction = steps.sum(0) / np.linalg.norm(steps.sum(0))  # the net displacement's direction
@@ -414,10 +416,10 @@ def test_straight_line_moves_along_the_mean_direction_at_the_mean_speed():
 def test_straight_line_full_error_is_the_best_sim3_alignment():
     """The closed-form line fit equals Umeyama's Sim(3) alignment of a line bent just enough to be defined."""
     gt = curved_gt(12)
-    bent = report.straight_line(gt)
+    bent = evaluate.straight_line(gt)
     bent[:, 1, 3] += 1e-6 * np.arange(12) ** 2
     umeyama = evaluate_traj(gt, bent, align="sim3", protocol="full")
-    line = report.straight_line_full(gt)
+    line = evaluate.straight_line_full(gt)
     assert line["median"] == pytest.approx(umeyama["median"], abs=1e-5)
     assert line["rmse"] == pytest.approx(umeyama["rmse"], abs=1e-5)
 
@@ -440,9 +442,9 @@ def test_constant_depth_of_two_depths_per_image():
     assert out["cap80"]["abs_rel"] == pytest.approx(0.375) and out["cap50"]["a1"] == 0.0
     arrays = dict(gt_depth=gt.astype(np.float32))
     ev = evaluate.evaluate_predictions(dict(depth=np.ones_like(gt)), arrays)
-    assert report.constant_key("depth") in ev and report.constant_key("depth_cap50") in ev
+    assert report_tables.constant_key("depth") in ev and report_tables.constant_key("depth_cap50") in ev
     assert ev["constant_depth"]["abs_rel"] == pytest.approx(0.375)
-    assert report.constant_key(report.TABLE1_KEY) == ("constant_depth_full_resolution", "cap80")
+    assert report_tables.constant_key(report_tables.TABLE1_KEY) == ("constant_depth_full_resolution", "cap80")
 
 
 def test_mono_manifest_renders_the_same_synthetic_frames():
@@ -459,14 +461,14 @@ def test_constant_forward_motion_is_exact_on_a_straight_drive_and_not_on_a_turn(
     from train.evaluation.evaluate_trajectory import evaluate as evaluate_traj
 
     n = 12
-    straight = report.constant_forward_motion(n)
+    straight = evaluate.constant_forward_motion(n)
     straight[:, 2, 3] *= 0.9  # any speed: each window fits its own scale
-    assert evaluate_traj(straight, report.constant_forward_motion(n), protocol="snippet3")["mean"] < 1e-12
+    assert evaluate_traj(straight, evaluate.constant_forward_motion(n), protocol="snippet3")["mean"] < 1e-12
     turn = np.tile(np.eye(4), (n, 1, 1))
     yaw = np.deg2rad(3.0) * np.arange(n)
     turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2] = np.cos(yaw), np.sin(yaw), -np.sin(yaw), np.cos(yaw)
     turn[:, :3, 3] = np.cumsum(turn[:, :3, 2], axis=0)  # one metre per frame along the turning optical axis
-    assert evaluate_traj(turn, report.constant_forward_motion(n), protocol="snippet3")["mean"] > 1e-3
+    assert evaluate_traj(turn, evaluate.constant_forward_motion(n), protocol="snippet3")["mean"] > 1e-3
 
 
 def test_a_test_split_without_ground_truth_depth_or_poses_says_so_in_one_line(tmp_path):

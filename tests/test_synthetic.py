@@ -284,8 +284,7 @@ def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every
     """The shipped benchmark: on each test sequence SfMLearner's mean odometry (every step the sequence's mean
     step vector, no rotation) scores a snippet ATE of at least 0.02 m over every 3-frame window (the real KITTI
     07 sample: 0.022 m), and every split holds turns of both directions."""
-    from train.evaluation.evaluate import window_ate
-    from train.evaluation.report import mean_odometry
+    from train.evaluation.evaluate import mean_odometry, window_ate
 
     ds = driving_dataset()
     assert ds["synthetic"]["speed_profile"] == "driving"

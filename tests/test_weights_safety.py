@@ -168,7 +168,7 @@ def test_what_the_trainer_saves_loads_with_weights_only(run):
 
 
 def test_the_report_reads_a_real_run(run):
-    from train.evaluation.report import run_info
+    from train.evaluation.report_tables import run_info
 
     info = run_info(run["dir"])
     assert (info["steps"], info["encoder"], info["has_pose"]) == (2, "ResNet-18", True)

@@ -17,7 +17,8 @@ from pathlib import Path
 from preprocess.utils.errors import DataError, cli_entry
 from preprocess.utils.outputs import check_output_path, write_text_atomic
 
-from .report import SUMMARY_COLS, read_json, run_summary
+from .report import read_json
+from .report_claims import SUMMARY_COLS, run_summary
 
 
 def score_candidate(evals: dict, metric: str) -> float:

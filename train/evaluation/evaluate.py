@@ -318,6 +318,76 @@ def load_predictions(path) -> dict:
     return pred
 
 
+# ---- reference trajectories: what a pose network must beat (the report's reference rows)
+
+
+def straight_line(gt: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) poses that start at the first ground-truth pose and move, never turning, along the mean of the
+    ground truth's frame-to-frame displacements at its mean speed (metres per frame): the trajectory of a pose
+    network that learned the forward motion and no turns."""
+    steps = np.diff(gt[:, :3, 3], axis=0)
+    direction = steps.mean(0) / max(np.linalg.norm(steps.mean(0)), 1e-12)
+    speed = np.linalg.norm(steps, axis=1).mean()
+    out = np.repeat(gt[:1], len(gt), axis=0)
+    out[:, :3, 3] = gt[0, :3, 3] + np.arange(len(gt))[:, None] * speed * direction
+    return out
+
+
+def mean_odometry(gt: np.ndarray) -> np.ndarray:
+    """SfMLearner's "mean odometry" (Table III): every step the sequence's mean step (the mean of the ground
+    truth's relative translations, each in its first camera's frame, so that a sideways or vertical mean motion
+    is kept), no rotation; (N, 4, 4) camera-to-world from the first ground-truth pose. Straight ahead along the
+    optical axis is ``constant_forward_motion``."""
+    rel = np.linalg.inv(gt[:-1]) @ gt[1:]
+    step = np.eye(4)
+    step[:3, 3] = rel[:, :3, 3].mean(0)
+    out = np.repeat(gt[:1], len(gt), axis=0)
+    for k in range(1, len(gt)):
+        out[k] = out[k - 1] @ step
+    return out
+
+
+def zero_motion(n: int) -> np.ndarray:
+    """(n, 4, 4) identity poses: a camera that never moves (its snippet ATE is each window's own extent / L)."""
+    return np.tile(np.eye(4), (n, 1, 1))
+
+
+def zero_motion_full(gt: np.ndarray) -> dict:
+    """The full protocol's translation error (metres) of a camera that never moves: every Sim(3) alignment of
+    one point puts it somewhere, and the best place is the mean of the ground-truth positions."""
+    p = gt[:, :3, 3]
+    err = np.linalg.norm(p - p.mean(0), axis=1)
+    return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err**2))))
+
+
+def kept_windows_ate(gt: np.ndarray, est: np.ndarray, snippets: np.ndarray) -> dict | None:
+    """Snippet ATE of a trajectory over the cache's snippets only (the windows the runs' first column scores)."""
+    if snippets is None or not len(snippets):
+        return None
+    return snippet_ate(relative_windows(est, snippets), gt, snippets)
+
+
+def constant_forward_motion(n: int) -> np.ndarray:
+    """(n, 4, 4) camera-to-world poses of a camera that moves one unit along its own optical axis per frame and
+    never rotates: what a pose network predicts when it has learned only a constant forward motion. Its snippet
+    ATE is the floor a pose network must beat on the snippet protocol (each window fits its own scale, and the
+    motion is expressed in the window's first camera); its full trajectory is a straight line."""
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, 2, 3] = np.arange(n)
+    return out
+
+
+def straight_line_full(gt: np.ndarray) -> dict:
+    """The full protocol's translation error (metres) of any straight line at constant speed, ``straight_line``'s
+    included: its Sim(3) alignment maps frame k to t + k u for any vector u, so the best alignment is the least-
+    squares fit of the ground-truth positions by t + k u (Umeyama's solution is not unique for collinear points:
+    the rotation about the line is free)."""
+    frames = np.stack([np.ones(len(gt)), np.arange(len(gt))], axis=1)
+    fit, *_ = np.linalg.lstsq(frames, gt[:, :3, 3], rcond=None)
+    err = np.linalg.norm(gt[:, :3, 3] - frames @ fit, axis=1)
+    return dict(median=float(np.median(err)), rmse=float(np.sqrt(np.mean(err**2))))
+
+
 @cli_entry
 def main(argv=None):
     p = argparse.ArgumentParser(description="Evaluate predictions of one sequence (depth metrics, pose protocols).")
