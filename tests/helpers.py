@@ -186,7 +186,7 @@ def make_raw_from_synthetic(root: Path, drives: dict[str, int], conf: dict, step
     seed given per drive: image_02 / image_03 (baseline 0.54 m), calib_cam_to_cam.txt (R_rect_00 = I),
     calib_velo_to_cam.txt (``R_CAM_VELO``, ``T_CAM_VELO``) and a velodyne scan per frame made of the rendered
     depth of every ``step``-th pixel, back-projected from that pixel's centre."""
-    from preprocess.data import synthetic
+    from preprocess.data import synthetic, synthetic_scene
     from preprocess.data.sequence import read_depth_png
 
     date = root / "2011_09_26"
@@ -196,7 +196,7 @@ def make_raw_from_synthetic(root: Path, drives: dict[str, int], conf: dict, step
         render = root / "_render" / str(k)
         synthetic.generate_sequence(render, "00", dict(conf, seed=seed))
         sd = render / "sequences" / "00"
-        K = synthetic.intrinsics(conf["width"], conf["height"])
+        K = synthetic_scene.intrinsics(conf["width"], conf["height"])
         vd = date / drive / "velodyne_points" / "data"
         vd.mkdir(parents=True)
         for src, cam in (("image_2", "image_02"), ("image_3", "image_03")):

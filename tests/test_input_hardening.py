@@ -256,7 +256,7 @@ def test_strings_round_trip_as_utf8(tmp_path):
 def umlaut_pipeline(tmp_path_factory):
     """An image_folder sequence of embedded frames named ``bild ä N.png`` run through validate, features,
     match_pairs, weak_poses (mono) and build_cache."""
-    from preprocess.data import synthetic
+    from preprocess.data import synthetic, synthetic_scene
     from preprocess.stages import build_cache, features, match_pairs, validate, weak_poses
 
     tmp = tmp_path_factory.mktemp("umlaut")
@@ -267,7 +267,7 @@ def umlaut_pipeline(tmp_path_factory):
     for t in range(n):
         shutil.copy(tmp / "syn" / "sequences" / "00" / "image_2" / f"{t:06d}.png", root / "run1" / f"bild ä {t}.png")
     shutil.copy(tmp / "syn" / "poses" / "00.txt", root / "run1" / "poses.txt")
-    K = synthetic.intrinsics(w, h)
+    K = synthetic_scene.intrinsics(w, h)
     intr = dict(fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]))
     entry = image_folder_entry(root, intr)
     man = tmp / "m.yaml"

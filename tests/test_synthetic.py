@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from preprocess.data import synthetic
+from preprocess.data import synthetic, synthetic_render, synthetic_scene
 from preprocess.data.datasets import load_sequence
 from preprocess.data.sequence import read_image
 from preprocess.geometry.matching import match_descriptors
@@ -185,11 +185,11 @@ def test_turn_radius_setting_shapes_the_road():
     """``turn_radius_m`` bounds the road's curvature (KITTI-like junction turns), and its default draws the same
     road as before the setting existed (the embedded set is unchanged)."""
     for seed in range(4):
-        default = synthetic.make_road(np.random.default_rng(seed), 400.0)
-        same = synthetic.make_road(np.random.default_rng(seed), 400.0, turn_radius=(18.0, 45.0))
+        default = synthetic_scene.make_road(np.random.default_rng(seed), 400.0)
+        same = synthetic_scene.make_road(np.random.default_rng(seed), 400.0, turn_radius=(18.0, 45.0))
         np.testing.assert_array_equal(default.psi, same.psi)
         assert np.abs(np.gradient(default.psi, default.s)).max() <= 1 / 18.0 + 1e-9
-        sharp = synthetic.make_road(np.random.default_rng(seed), 400.0, turn_radius=(6.0, 9.0))
+        sharp = synthetic_scene.make_road(np.random.default_rng(seed), 400.0, turn_radius=(6.0, 9.0))
         curvature = np.abs(np.gradient(sharp.psi, sharp.s))
         assert curvature.max() <= 1 / 6.0 + 1e-9
         assert curvature.max() > 1 / 18.0  # sharper than any default turn
@@ -214,23 +214,26 @@ def test_the_default_camera_motion_is_unchanged_by_the_driving_profile():
     """``sequence_path`` of a manifest without the new settings draws what the generator drew before them: the
     road, the constant-speed path and the scene from one random stream, in that order."""
     conf = dict(seed=0, width=832, height=256, num_frames=50, speed=1.0)
-    rng, road, poses, (s_min, s_max) = synthetic.sequence_path(conf, "03")
-    ref_rng = np.random.default_rng(synthetic.sequence_seed(0, "03"))
-    ref_road = synthetic.make_road(ref_rng, length=50 * 1.4 + 150.0)
-    np.testing.assert_array_equal(poses, synthetic.camera_path(ref_rng, ref_road, 50, 1.0, 20.0))
+    rng, road, poses, (s_min, s_max) = synthetic_scene.sequence_path(conf, "03")
+    ref_rng = np.random.default_rng(synthetic_scene.sequence_seed(0, "03"))
+    ref_road = synthetic_scene.make_road(ref_rng, length=50 * 1.4 + 150.0)
+    np.testing.assert_array_equal(poses, synthetic_scene.camera_path(ref_rng, ref_road, 50, 1.0, 20.0))
     assert (s_min, s_max) == (20.0, 20.0 + 50 * 1.3) and rng.random() == ref_rng.random()
 
 
 def test_driving_speeds_start_from_standstill_and_stay_physical():
     conf = dict(seed=4, num_frames=150, speed_profile="driving", max_speed=1.5, stop_probability=1.0)
     for seq in ("00", "01", "02"):
-        _, road, poses, _ = synthetic.sequence_path(conf, seq)
+        _, road, poses, _ = synthetic_scene.sequence_path(conf, seq)
         rel = relative_motions(poses)
         speed = np.linalg.norm(rel[:, :3, 3], axis=1)
         assert speed[0] < 1e-9 and speed[1] < 1e-9  # standing at the start
         assert speed.max() <= 1.5 + 0.02 and speed.max() > 0.8  # the camera moves a little more than the car
         accel = np.diff(speed)
-        assert accel.max() <= synthetic.DRIVE_ACCEL + 0.02 and accel.min() >= -1.5 * synthetic.DRIVE_ACCEL - 0.02
+        assert (
+            accel.max() <= synthetic_scene.DRIVE_ACCEL + 0.02
+            and accel.min() >= -1.5 * synthetic_scene.DRIVE_ACCEL - 0.02
+        )
         moving = np.flatnonzero(speed > 1e-6)
         gaps = np.diff(moving)
         assert gaps.max() >= 3  # with stop_probability 1, a stop of 2-5 frames in the middle
@@ -239,7 +242,7 @@ def test_driving_speeds_start_from_standstill_and_stay_physical():
 
 def test_the_camera_looks_off_its_direction_of_travel_by_the_mount_angle():
     conf = dict(seed=1, num_frames=100, speed_profile="driving", camera_mount_deg=[2.0, 1.0], alternate_turns=True)
-    _, _, poses, _ = synthetic.sequence_path(conf, "00")
+    _, _, poses, _ = synthetic_scene.sequence_path(conf, "00")
     t = relative_motions(poses)[:, :3, 3]
     t = t[np.linalg.norm(t, axis=1) > 0.3]  # moving frames
     side = np.rad2deg(np.arctan2(t[:, 0], t[:, 2]))  # x right: the travel points left of the optical axis
@@ -252,8 +255,8 @@ def test_a_camera_ahead_of_the_rear_axle_slides_sideways_in_turns():
     turns at w radians a frame, sideways at about w d per frame: its travel leaves the heading by atan(w d / v),
     while the rotations stay those of the camera at the axle."""
     conf = dict(seed=2, num_frames=100, speed_profile="driving", alternate_turns=True, turn_radius_m=[8.0, 12.0])
-    _, _, axle, _ = synthetic.sequence_path(conf, "00")
-    _, _, ahead, _ = synthetic.sequence_path(dict(conf, camera_ahead_m=1.5), "00")
+    _, _, axle, _ = synthetic_scene.sequence_path(conf, "00")
+    _, _, ahead, _ = synthetic_scene.sequence_path(dict(conf, camera_ahead_m=1.5), "00")
     np.testing.assert_allclose(ahead[:, :3, :3], axle[:, :3, :3], atol=1e-12)
     shift = ahead[:, :3, 3] - axle[:, :3, 3]
     np.testing.assert_allclose(np.linalg.norm(shift, axis=1), 1.5, atol=1e-9)
@@ -272,7 +275,7 @@ def test_a_camera_ahead_of_the_rear_axle_slides_sideways_in_turns():
 
 def test_alternate_turns_alternate():
     for seed in range(3):
-        road = synthetic.make_road(np.random.default_rng(seed), 600.0, alternate_turns=True)
+        road = synthetic_scene.make_road(np.random.default_rng(seed), 600.0, alternate_turns=True)
         curvature = np.gradient(road.psi, road.s)
         signs = np.sign(curvature[np.abs(curvature) > 0.02])
         changes = signs[np.flatnonzero(np.diff(signs)) + 1]
@@ -291,7 +294,7 @@ def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every
     assert len(ds["splits"]["train"]) == 4 and len(ds["splits"]["val"]) == 2 and len(ds["splits"]["test"]) == 2
     turns = {}
     for seq in ds["sequences"]:
-        _, _, poses, _ = synthetic.sequence_path(ds["synthetic"], seq)
+        _, _, poses, _ = synthetic_scene.sequence_path(ds["synthetic"], seq)
         gt = np.linalg.inv(poses[0]) @ poses
         yaw = np.rad2deg(np.arctan2(relative_motions(gt)[:, 0, 2], relative_motions(gt)[:, 2, 2]))
         turns[seq] = {int(np.sign(y)) for y in yaw if abs(y) > 1.0}  # turning by more than 1 deg a frame
@@ -307,23 +310,23 @@ def test_culling_leaves_every_rendered_pixel_unchanged(monkeypatch):
     leaves most of them out, and the image, depth and surface index equal a render that tests every rectangle
     (bit for bit), in straights and turns, for both cameras."""
     conf = dict(DEFAULT, width=208, height=64, num_frames=400, speed_profile="driving", alternate_turns=True)
-    _, road, poses, (s_min, s_max) = synthetic.sequence_path(conf, "00")
-    rects, movers = synthetic.make_scene(np.random.default_rng(0), road, s_min, s_max, conf)
-    K = synthetic.intrinsics(conf["width"], conf["height"])
+    _, road, poses, (s_min, s_max) = synthetic_scene.sequence_path(conf, "00")
+    rects, movers = synthetic_scene.make_scene(np.random.default_rng(0), road, s_min, s_max, conf)
+    K = synthetic_scene.intrinsics(conf["width"], conf["height"])
     offset = np.eye(4)
-    offset[0, 3] = synthetic.BASELINE
-    bounds = synthetic.rect_bounds(rects)
+    offset[0, 3] = synthetic_scene.BASELINE
+    bounds = synthetic_render.rect_bounds(rects)
     headings = np.arctan2(poses[:, 0, 2], poses[:, 2, 2])
     frames = [0, int(np.argmax(np.abs(np.diff(headings))))]  # the start and the sharpest turn
     frames += [len(poses) - 1]
     kept = []
     for t in frames:
         for pose in (poses[t], poses[t] @ offset):
-            culled = synthetic.render(rects, pose, K, conf["width"], conf["height"], conf, bounds)
-            kept.append(len(synthetic.visible_rects(bounds, pose[:3, :3].T, pose[:3, 3], K, 208, 64)))
+            culled = synthetic_render.render(rects, pose, K, conf["width"], conf["height"], conf, bounds)
+            kept.append(len(synthetic_render.visible_rects(bounds, pose[:3, :3].T, pose[:3, 3], K, 208, 64)))
             with monkeypatch.context() as m:
-                m.setattr(synthetic, "visible_rects", lambda b, *_: np.arange(len(b[1])))
-                full = synthetic.render(rects, pose, K, conf["width"], conf["height"], conf)
+                m.setattr(synthetic_render, "visible_rects", lambda b, *_: np.arange(len(b[1])))
+                full = synthetic_render.render(rects, pose, K, conf["width"], conf["height"], conf)
             for a, b in zip(culled, full):
                 np.testing.assert_array_equal(a, b)
             assert (full[2] >= 0).mean() > 0.3  # the view is not all sky
