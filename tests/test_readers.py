@@ -142,16 +142,21 @@ def _raw_fixture(root, n=3):
     return drive, K
 
 
-def test_raw_reader_with_velodyne_and_oxts(tmp_path):
-    drive, K = _raw_fixture(tmp_path / "raw")
-    ds = dict(
+def raw_drive_entry(root, drive, camera, stereo_camera) -> dict:
+    """A kitti_raw manifest entry of one drive of ``_raw_fixture``, its camera and stereo partner named."""
+    return dict(
         format="kitti_raw",
-        root=str(tmp_path / "raw"),
+        root=str(root),
         sequences=[drive],
-        camera="image_02",
-        stereo_camera="image_03",
+        camera=camera,
+        stereo_camera=stereo_camera,
         splits={"train": [drive]},
     )
+
+
+def test_raw_reader_with_velodyne_and_oxts(tmp_path):
+    drive, K = _raw_fixture(tmp_path / "raw")
+    ds = raw_drive_entry(tmp_path / "raw", drive, "image_02", "image_03")
     s = load_sequence(ds, "raw", drive)
     assert s.frame_ids == ["0000000000", "0000000001", "0000000002"]
     assert s.baseline == pytest.approx(0.54)
@@ -173,14 +178,7 @@ def test_both_kitti_readers_refuse_a_stereo_partner_on_the_left(tmp_path, odomet
     """The stereo partner must lie to the right of the camera (a positive baseline), in the raw layout as in the
     odometry one: image_03 as the camera and image_02 as its partner is an error naming the calibration."""
     drive, _ = _raw_fixture(tmp_path / "raw")
-    ds = dict(
-        format="kitti_raw",
-        root=str(tmp_path / "raw"),
-        sequences=[drive],
-        camera="image_03",
-        stereo_camera="image_02",
-        splits={"train": [drive]},
-    )
+    ds = raw_drive_entry(tmp_path / "raw", drive, "image_03", "image_02")
     with pytest.raises(DataError, match=r"calib_cam_to_cam.txt: image_02 is not to the right of image_03"):
         load_sequence(ds, "raw", drive)
     with pytest.raises(DataError, match=r"calib.txt: image_0 is not to the right of image_1"):
