@@ -278,9 +278,8 @@ def plot(rows: list[dict], scored: list[str], path: Path) -> None:
             refs = [r[key] for r in rows if r["name"] == ref and r.get(key) is not None and r["scored"] != "mean"]
             if refs:
                 axis.axhline(float(np.mean(refs)), color=style[0], linestyle=style[1:], label=ref)
-        if key == "ate_all":
-            floor = [r[key] for r in rows if r["name"] == "mean_odom" and r["scored"] != "mean"]
-            axis.axhline(float(np.mean(floor)) / 2, color="g", linestyle=":", label="half the floor")
+            if refs and ref == "mean_odom" and key == "ate_all":
+                axis.axhline(float(np.mean(refs)) / 2, color="g", linestyle=":", label="half the floor")
         if key != "abs_rel":
             axis.set_yscale("log")
         axis.set_title(title, fontsize=9)

@@ -360,6 +360,15 @@ def test_no_dates_or_sessions_in_the_code():
     assert not found, "\n".join(found)
 
 
+def _assert_prints_help(name: str, target: str, prelude: str = "") -> None:
+    """The console script ``name`` (``module:function``) run with --help in a fresh interpreter, after the Python
+    statements ``prelude``, prints its usage and exits 0."""
+    module, func = target.split(":")
+    code = f"import sys; {prelude}sys.argv = [{name!r}, '--help']; from {module} import {func}; {func}()"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0 and "usage:" in r.stdout, (name, r.stderr[-500:])
+
+
 def test_console_scripts_name_callables_that_print_their_help():
     """Every [project.scripts] entry of pyproject.toml resolves to a function, and running it with --help
     prints its usage and exits 0 (the command a user gets after `pip install -e .`)."""
@@ -371,9 +380,7 @@ def test_console_scripts_name_callables_that_print_their_help():
     for name, target in scripts.items():
         module, func = target.split(":")
         assert callable(getattr(importlib.import_module(module), func)), name
-        code = f"import sys; sys.argv = [{name!r}, '--help']; from {module} import {func}; {func}()"
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
-        assert r.returncode == 0 and "usage:" in r.stdout, (name, r.stderr[-500:])
+        _assert_prints_help(name, target)
 
 
 def test_the_inference_commands_need_neither_snakemake_nor_pycolmap():
@@ -384,9 +391,5 @@ def test_the_inference_commands_need_neither_snakemake_nor_pycolmap():
     core = " ".join(project["dependencies"])
     assert "snakemake" not in core and "pycolmap" not in core
     assert any(d.startswith("snakemake") for d in project["optional-dependencies"]["workflow"])
-    block = "import sys; sys.modules.update(snakemake=None, pycolmap=None); "
     for name, target in project["scripts"].items():
-        module, func = target.split(":")
-        code = block + f"sys.argv = [{name!r}, '--help']; from {module} import {func}; {func}()"
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
-        assert r.returncode == 0 and "usage:" in r.stdout, (name, r.stderr[-500:])
+        _assert_prints_help(name, target, prelude="sys.modules.update(snakemake=None, pycolmap=None); ")
