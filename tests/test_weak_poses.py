@@ -17,6 +17,7 @@ from preprocess.geometry.stereo import stereo_points
 from preprocess.geometry.two_view import rotation_angle_deg
 from preprocess.stages import features, match_pairs, weak_poses
 from preprocess.stages.features import extract, make_sift
+from preprocess.vo import weak_pose_evaluation
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -503,8 +504,8 @@ def test_mono_kitti_errors_are_taken_after_the_least_squares_scale():
     half[:, :3, 3] *= 0.5
     seq = SimpleNamespace(poses=gt)
     counts = dict(pnp=n - 1)
-    mono = weak_poses.evaluate(dict(absolute=half, source="mono", counts=counts), seq)
-    metric = weak_poses.evaluate(dict(absolute=half, source="stereo", counts=counts), seq)
+    mono = weak_pose_evaluation.evaluate(dict(absolute=half, source="mono", counts=counts), seq)
+    metric = weak_pose_evaluation.evaluate(dict(absolute=half, source="stereo", counts=counts), seq)
     assert mono["kitti_alignment"] == "scale" and mono["kitti"]["t_rel_percent"] < 1e-6
     assert metric["kitti_alignment"] == "none" and abs(metric["kitti"]["t_rel_percent"] - 50) < 1
 

@@ -1,7 +1,8 @@
 """Stage 3: weak camera poses (the motion stereo ORB-SLAM2's tracking gives), by the estimators of
 ``preprocess.vo.relative_poses``: EPnP + RANSAC on the 2D-3D matches of each adjacent pair (sources ``stereo``,
 ``depth``), or the keyframe VO (``mono``). Writes ``weak_poses.h5`` (relative and absolute poses, per-pair
-method and fallback reason), the KITTI-format trajectory, and, with ground truth, the evaluation and its figure.
+method and fallback reason), the KITTI-format trajectory, and, with ground truth, the evaluation and its figure
+(``preprocess.vo.weak_pose_evaluation``).
 
 Poses: ``T_j_i`` maps points from camera i to camera j (X_j = R X_i + t, metres; target-to-source for a
 target i); absolute poses are camera-to-world with the first frame as the world.
@@ -17,19 +18,19 @@ import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
-import numpy as np  # noqa: E402
 
 from preprocess.data.datasets import resolve_sequence  # noqa: E402
 from preprocess.data.kitti import write_poses_file  # noqa: E402
 from preprocess.data.manifest import declared_weak_pose_source  # noqa: E402
 from preprocess.data.sequence import Sequence  # noqa: E402
-from preprocess.geometry import matching, trajectory  # noqa: E402
+from preprocess.geometry import matching  # noqa: E402
 from preprocess.utils import h5io  # noqa: E402
 from preprocess.utils.code_version import code_version  # noqa: E402
 from preprocess.utils.conf import merge_conf, parse_conf_json  # noqa: E402
 from preprocess.utils.errors import DataError, cli_entry, get_logger, sequence_parser  # noqa: E402
-from preprocess.utils.outputs import atomic_output, check_output_paths, write_text_atomic  # noqa: E402
+from preprocess.utils.outputs import atomic_output, check_output_paths  # noqa: E402
 from preprocess.vo.relative_poses import DEFAULT_CONF, WeakPoseEstimator, estimate_sequence, estimate_sequence_mono  # noqa: E402
+from preprocess.vo.weak_pose_evaluation import ate_summary, write_evaluation  # noqa: E402
 
 
 def default_source(ds: dict, seq: Sequence) -> str:
@@ -61,74 +62,6 @@ def check_fallbacks(result: dict, ds: dict, manifest_path, dataset: str, sequenc
             f"have no weak pose of their own (fallbacks {counts}), more than {100 * limit:.0f} %; check the "
             f"matches or the weak-pose source, or set datasets.{dataset}.weak_pose_max_fallback_share to accept them",
         )
-
-
-def evaluate(result: dict, seq: Sequence) -> dict | None:
-    """ATE after Sim(3) alignment, relative rotation errors, KITTI t_rel / r_rel where long enough: for
-    ``mono`` (no metric scale) after the least-squares scale, as the devkit's monocular results are scored
-    (``kitti_alignment``), else as estimated."""
-    if seq.poses is None:
-        return None
-    gt = np.linalg.inv(seq.poses[0]) @ seq.poses
-    est = result["absolute"]
-    rre = trajectory.relative_rotation_errors(est, gt)
-    mono = result.get("source") == "mono"
-    try:
-        kitti_est = trajectory.align(est, gt, "scale")[0] if mono else est
-    except ValueError:  # a static ground-truth path: no scale to fit (and no 100 m segment either)
-        kitti_est = est
-    out = dict(
-        frames=len(gt),
-        path_length_m=float(trajectory.path_lengths(gt)[-1]),
-        relative_rotation_error_deg=dict(**trajectory.stats(rre), per_pair=np.round(rre, 5).tolist()),
-        kitti=trajectory.kitti_odometry_errors(kitti_est, gt),
-        kitti_alignment="scale" if mono else "none",
-        relative_1=trajectory.relative_errors_per_distance(est, gt, 1),
-        relative_10=trajectory.relative_errors_per_distance(est, gt, 10),
-        scale_drift=trajectory.scale_drift(est, gt),
-        fallbacks=result["counts"],
-    )
-    if result.get("vo"):
-        out["vo"] = result["vo"]
-    for mode in ("sim3",) if result.get("source") == "mono" else ("sim3", "se3"):
-        try:
-            out[f"ate_{mode}"] = trajectory.ate(est, gt, mode)
-        except ValueError as err:  # a straight or static ground-truth path: the alignment is undefined
-            out[f"ate_{mode}"] = None
-            out[f"ate_{mode}_reason"] = str(err)
-    return out
-
-
-def plot_trajectory(result: dict, seq: Sequence, path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    est = result["absolute"]
-    fig, ax = plt.subplots(figsize=(6, 6))
-    if seq.poses is not None:
-        gt = np.linalg.inv(seq.poses[0]) @ seq.poses
-        try:
-            aligned, _ = trajectory.align(est, gt, "sim3")
-        except ValueError:  # degenerate ground truth: show the raw estimate
-            aligned = est
-        ax.plot(gt[:, 0, 3], gt[:, 2, 3], "k-", lw=2, label="ground truth")
-        ax.plot(aligned[:, 0, 3], aligned[:, 2, 3], "r-", lw=1.2, label="weak poses (Sim(3) aligned)")
-        bad = [k + 1 for k, m in enumerate(result["method"]) if m in ("constant_velocity", "skip_pair")]
-        if bad:
-            ax.plot(aligned[bad, 0, 3], aligned[bad, 2, 3], "bx", label="fallback")
-    else:
-        ax.plot(est[:, 0, 3], est[:, 2, 3], "r-", label="weak poses")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
-    ax.set_aspect("equal", "datalim")
-    ax.legend()
-    ax.set_title(title)
-    fig.tight_layout()
-    with atomic_output(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=90)
-    plt.close(fig)
 
 
 def write_outputs(result: dict, seq: Sequence, source: str, conf: dict, out_h5, out_txt) -> None:
@@ -188,21 +121,16 @@ def main(
     result["source"] = source
     check_fallbacks(result, ds, manifest_path, dataset, sequence)
     write_outputs(result, seq, source, conf, out_h5, out_txt)
-    ev = evaluate(result, seq)
-    if eval_json:
-        summary = dict(source=source, dataset=dataset, sequence=sequence, **(ev or {"ground_truth": False}))
-        write_text_atomic(eval_json, json.dumps(summary, indent=1) + "\n")
-    if eval_png:
-        title = f"{dataset}/{sequence}: weak poses ({source})"
-        if ev and ev["ate_sim3"]:
-            title += f"\nATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m, median {ev['ate_sim3']['median']:.3f} m"
-        plot_trajectory(result, seq, eval_png, title)
-    msg = (
-        f" ATE Sim(3) RMSE {ev['ate_sim3']['rmse']:.3f} m median {ev['ate_sim3']['median']:.3f} m"
-        if ev and ev["ate_sim3"]
-        else ""
+    ev = write_evaluation(result, seq, dataset, sequence, eval_json, eval_png)
+    log.info(
+        "%s/%s: %d pairs by %s, fallbacks %s.%s",
+        dataset,
+        sequence,
+        len(seq) - 1,
+        source,
+        result["counts"],
+        ate_summary(ev),
     )
-    log.info("%s/%s: %d pairs by %s, fallbacks %s.%s", dataset, sequence, len(seq) - 1, source, result["counts"], msg)
     return dict(result=result, evaluation=ev)
 
 
