@@ -8,9 +8,13 @@ Trains in stages (the trainer resumes exactly from its checkpoint; with ``lr_sch
 own drop, so compare settings at one stage count), and after each stage predicts every scored sequence and
 evaluates it with the workflow's own metrics (``train.evaluation.evaluate``): Abs Rel and delta < 1.25 (median
 scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE over the cache's snippets and over every
-window, and the full trajectory's median error after Sim(3). Prints one row per scored sequence and stage and, for
-several, their mean; the references first (constant depth with constant forward motion, the mean-odometry floor,
-the untrained networks). Writes ``curve.json`` and ``curve.png`` (the mean) in --out.
+window, and the full trajectory's median error after Sim(3); the rotations against the turns; and where the snippet
+ATE comes from (``error_sources``: the ATE of the true motions with only the rotation, only the translation
+direction or only the lengths taken from the prediction, and the median direction error in degrees). Prints one
+row per scored sequence and stage and, for several, their mean; the references first (constant depth with
+constant forward motion, the mean-odometry floor, the untrained networks). Writes ``curve.json`` and
+``curve.png`` (the mean) in --out. ``--score-only`` scores a finished run's ``weights.pt`` (a training
+sequence too: how well the networks fit what they trained on).
 
     python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
         --train-caches results/synthetic/0{0,1,2,3}/train_cache.h5 --score-caches results/synthetic/0{4,5}/train_cache.h5 \\
@@ -29,7 +33,14 @@ import numpy as np
 import torch
 
 from preprocess.utils.errors import cli_entry
-from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays, mean_odometry, snippet_ate, window_ate
+from train.evaluation.evaluate import (
+    evaluate_predictions,
+    load_cache_arrays,
+    mean_odometry,
+    snippet_ate,
+    snippet_poses_from_predictions,
+    window_ate,
+)
 from train.evaluation.infer import predict
 from train.model import DepthPoseModel
 from train.options import parse_options
@@ -65,6 +76,46 @@ def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
         rot_err=float(np.median(err)),
         yaw_corr=float(np.mean(corr)),
         yaw_slope=float(np.mean(slope)),
+    )
+
+
+def ground_truth_motions(snippets: np.ndarray, gt_abs: np.ndarray) -> np.ndarray:
+    """(S, L - 1, 4, 4) true target-to-source motions of each snippet's sources, in the predictions' order."""
+    mid = snippets.shape[1] // 2
+    out = np.zeros((len(snippets), snippets.shape[1] - 1, 4, 4))
+    for i, idx in enumerate(snippets):
+        for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
+            out[i, k] = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
+    return out
+
+
+def error_sources(pred: dict, gt_abs: np.ndarray) -> dict:
+    """Where the snippet ATE comes from: the snippet ATE (m) of the true motions with one part replaced by the
+    prediction's (its rotation; its translation direction at the true length; its translation length along
+    the true direction), and the median angle (deg) between the predicted and true translation directions
+    over the sources that move more than 0.1 unit. A part whose ATE is near the prediction's own is its error."""
+    if "poses" not in pred:
+        return {}
+    P, sn = pred["poses"], pred["snippets"]
+    G = ground_truth_motions(sn, gt_abs)
+    tp, tg = P[..., :3, 3], G[..., :3, 3]
+    lp, lg = np.linalg.norm(tp, axis=-1, keepdims=True), np.linalg.norm(tg, axis=-1, keepdims=True)
+    up, ug = tp / np.maximum(lp, 1e-12), tg / np.maximum(lg, 1e-12)
+
+    def ate(Q):
+        return snippet_ate(snippet_poses_from_predictions(Q), gt_abs, sn)["mean"]
+
+    rot, direction, length = G.copy(), G.copy(), G.copy()
+    rot[..., :3, :3] = P[..., :3, :3]
+    direction[..., :3, 3] = up * lg
+    length[..., :3, 3] = ug * lp
+    moving = lg[..., 0] > 0.1
+    angle = np.degrees(np.arccos(np.clip((up * ug).sum(-1), -1.0, 1.0)))
+    return dict(
+        ate_rot=ate(rot),
+        ate_dir=ate(direction),
+        ate_len=ate(length),
+        dir_err=float(np.median(angle[moving])) if moving.any() else None,
     )
 
 
@@ -115,8 +166,13 @@ def fmt(r):
         "rot_pred",
         "rot_err",
         "yaw_corr",
+        "yaw_slope",
+        "ate_rot",
+        "ate_dir",
+        "ate_len",
+        "dir_err",
     )
-    for k in keys + ("yaw_slope",):
+    for k in keys:
         v = r.get(k)
         cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
     return " ".join(cells)
@@ -158,6 +214,10 @@ COLUMNS = (
     ("rot_err_deg", 10),
     ("yaw_corr", 10),
     ("yaw_slope", 10),
+    ("ATE_R_only", 10),
+    ("ATE_dir", 10),
+    ("ATE_len", 10),
+    ("dir_err_deg", 10),
 )
 MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "full_median")
 
@@ -165,7 +225,7 @@ MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "f
 def mean_row(rows: list[dict]) -> dict:
     """The mean over the scored sequences of one stage's rows (the figure a choice is made on)."""
     out = dict(rows[0], scored="mean")
-    for k in MEAN_KEYS + ("rot_pred", "rot_err", "yaw_corr", "yaw_slope"):
+    for k in MEAN_KEYS + ("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err"):
         vals = [r.get(k) for r in rows]
         out[k] = float(np.mean(vals)) if all(v is not None for v in vals) else None
     return out
@@ -193,13 +253,20 @@ def main(argv=None):
         help="manifest whose splits no scored cache may be a test of",
     )
     p.add_argument("--plot-only", action="store_true", help="redraw curve.png from --out's curve.json, no training")
+    p.add_argument(
+        "--score-only",
+        action="store_true",
+        help="score --out's weights.pt on --score-caches (a finished run, no training; prints, writes nothing)",
+    )
     a = p.parse_args(own)
     if a.plot_only:
         curve = json.loads((a.out / "curve.json").read_text())
         plot(curve["rows"], curve["scored"], a.out / "curve.png")
         return
-    if not (a.steps and a.train_caches and a.score_caches):
-        p.error("--steps, --train-caches and --score-caches are required (unless --plot-only)")
+    if a.score_only and not a.score_caches:
+        p.error("--score-only needs --score-caches")
+    if not a.score_only and not (a.steps and a.train_caches and a.score_caches):
+        p.error("--steps, --train-caches and --score-caches are required (unless --plot-only or --score-only)")
     scored = [refuse_test_sequence(c, a.manifest) for c in a.score_caches]
     gts = [load_cache_arrays(c) for c in a.score_caches]
     rows = []
@@ -218,6 +285,23 @@ def main(argv=None):
         show(row("mean_odom", name, 0, 0.0, dict(snippet_ate_all=floor)))
     if len(scored) > 1:
         show(mean_row([r for r in rows if r["name"] == "mean_odom"]))
+
+    def score(model, name, steps, seconds):
+        stage = []
+        for label, cache, gt in zip(scored, a.score_caches, gts):
+            pred = predict(model, cache)
+            metrics = evaluate_predictions(pred, gt)
+            parts = rotation_stats(pred, gt["gt_poses"]) | error_sources(pred, gt["gt_poses"])
+            stage.append(row(name, label, steps, seconds, metrics, parts))
+            show(stage[-1])
+        if len(stage) > 1:
+            show(mean_row(stage))
+
+    if a.score_only:
+        model = load_model(a.out / "weights.pt")
+        model.precision = resolve_precision(model.opts.precision, torch.device("cpu"))
+        score(model, "trained", int(model.opts.max_steps), 0.0)
+        return
     t0 = time.perf_counter()
     for k, steps in enumerate(sorted(a.steps)):
         opts = parse_options(
@@ -229,29 +313,11 @@ def main(argv=None):
             torch.manual_seed(opts.seed)
             untrained = DepthPoseModel(opts, 2).eval()
             untrained.precision = resolve_precision(opts.precision, torch.device("cpu"))
-            for name, cache, gt in zip(scored, a.score_caches, gts):
-                p0 = predict(untrained, cache)
-                show(row("untrained", name, 0, 0.0, evaluate_predictions(p0, gt), rotation_stats(p0, gt["gt_poses"])))
+            score(untrained, "untrained", 0, 0.0)
         train(opts, log=lambda m: None)
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(opts.precision, torch.device("cpu"))
-        seconds = time.perf_counter() - t0
-        stage = []
-        for name, cache, gt in zip(scored, a.score_caches, gts):
-            pred = predict(model, cache)
-            stage.append(
-                row(
-                    "trained",
-                    name,
-                    steps,
-                    seconds,
-                    evaluate_predictions(pred, gt),
-                    rotation_stats(pred, gt["gt_poses"]),
-                )
-            )
-            show(stage[-1])
-        if len(stage) > 1:
-            show(mean_row(stage))
+        score(model, "trained", steps, time.perf_counter() - t0)
     (a.out / "curve.json").write_text(json.dumps(dict(options=rest, scored=scored, rows=rows), indent=1) + "\n")
     plot(rows, scored, a.out / "curve.png")
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import cv2
+import numpy as np
 import yaml
 from helpers import REPO, odom_entry
 
@@ -67,3 +69,61 @@ def test_a_validation_sequence_passes_the_check(tmp_path, odometry_root):
     spec.loader.exec_module(tool)
     man = manifest_with_splits(tmp_path, odometry_root)
     assert tool.refuse_test_sequence(fake_cache(tmp_path / "c01.h5", "o", "01"), man) == "o/01"
+
+
+def _learning_curve_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("learning_curve", REPO / "bench" / "learning_curve.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
+def rotation_matrix(axis, angle):
+    """Rotation by ``angle`` radians about the unit ``axis`` (OpenCV's Rodrigues formula)."""
+    return cv2.Rodrigues(np.asarray(axis, float) * angle)[0]
+
+
+def _driving_poses(n, rng):
+    """camera-to-world poses of a camera driving about 1 unit a frame along z, turning and drifting sideways."""
+    out, T = [np.eye(4)], np.eye(4)
+    for _ in range(n - 1):
+        step = np.eye(4)
+        step[:3, :3] = rotation_matrix(np.array([0.0, 1.0, 0.0]), rng.uniform(-0.03, 0.03))
+        step[:3, 3] = [rng.normal(0, 0.05), rng.normal(0, 0.02), rng.uniform(0.5, 1.5)]
+        T = T @ step
+        out.append(T.copy())
+    return np.array(out)
+
+
+def test_the_error_sources_find_the_part_of_the_motion_that_is_wrong():
+    """The learning curve's decomposition on synthetic ground truth: the true motions score 0 in every part; a
+    prediction wrong only in its rotation, only in its translation direction or only in its lengths scores its
+    own snippet ATE in that part and 0 in the others, and the direction angle is the one put in."""
+    from train.evaluation.evaluate import snippet_ate, snippet_poses_from_predictions
+
+    tool = _learning_curve_module()
+    rng = np.random.default_rng(3)
+    gt = _driving_poses(12, rng)
+    snippets = np.array([[i, i + 1, i + 2] for i in range(10)])
+    true = tool.ground_truth_motions(snippets, gt)
+    src = tool.error_sources(dict(poses=true, snippets=snippets), gt)
+    assert max(src["ate_rot"], src["ate_dir"], src["ate_len"], src["dir_err"]) < 1e-9
+
+    turned = true.copy()  # rotation off by 10 degrees about x
+    turned[..., :3, :3] = rotation_matrix([1.0, 0.0, 0.0], np.radians(10.0)) @ true[..., :3, :3]
+    swung = true.copy()  # translation direction off by 3 degrees about the vertical axis, lengths kept
+    swung[..., :3, 3] = swung[..., :3, 3] @ rotation_matrix([0.0, 1.0, 0.0], np.radians(3.0)).T
+    stretched = true.copy()  # the second source's step 20 % longer: the lengths' ratio is wrong
+    stretched[:, 1, :3, 3] *= 1.2
+    for wrong, part in ((turned, "ate_rot"), (stretched, "ate_len"), (swung, "ate_dir")):
+        own = snippet_ate(snippet_poses_from_predictions(wrong), gt, snippets)["mean"]
+        src = tool.error_sources(dict(poses=wrong, snippets=snippets), gt)
+        assert own > 1e-4 and abs(src[part] - own) < 1e-12, (part, own, src)
+        assert all(src[k] < 1e-9 for k in ("ate_rot", "ate_dir", "ate_len") if k != part), (part, src)
+    # the angle between v and v turned by theta about the unit axis a: cos = cos theta + (1 - cos theta) (a . v)^2
+    v = true[..., :3, 3] / np.linalg.norm(true[..., :3, 3], axis=-1, keepdims=True)
+    c = np.cos(np.radians(3.0)) + (1 - np.cos(np.radians(3.0))) * v[..., 1] ** 2
+    assert abs(src["dir_err"] - np.median(np.degrees(np.arccos(c)))) < 1e-9
+    assert all(tool.error_sources(dict(poses=w, snippets=snippets), gt)["dir_err"] < 1e-6 for w in (turned, stretched))
