@@ -1,8 +1,10 @@
 """Benchmark: every preprocessing stage's cost per frame against the sequence length, with the accuracy beside it.
 
 For each length (``--frames``) the embedded generator renders one sequence of that many frames with the default
-dataset's settings (``data_manifest.yaml``: its size, driving speeds, turns and nuisances) and the workflow itself
-(``snakemake`` on a manifest of its own, in ``--workdir``/N) runs the preprocessing stages of ``all`` on it:
+dataset's settings (``data_manifest.yaml``: its size, driving speeds, turns and nuisances; ``--width`` renders
+at another width, the height at the default's aspect ratio, so the generator's range of sizes from 320 to
+KITTI's 1,242 can be checked) and the workflow itself (``snakemake`` on a manifest of its own, in
+``--workdir``/N, or N_wW at another width) runs the preprocessing stages of ``all`` on it:
 render, validation, SIFT on both cameras, matching, the stereo weak poses, the training cache, and the
 monocular weak poses (the keyframe VO) of the same frames. Each job's seconds and peak resident memory are
 the workflow's own ``benchmarks/*.tsv``. The training and the evaluation do not depend on the length (a step
@@ -14,7 +16,7 @@ path, the mono VO's keyframes and global-adjustment observations and KITTI's t_r
 scale). Then the targets: every stage's per-frame time within 1.5x from the shortest to the longest run, the
 peak memory at most 4 GB, at most 2 % of the frames constant velocity and ATE at most 1 % of the path.
 
-    python bench/bench_scale.py [--frames 100 500 2000 5000] [--cores 2] [--workdir results/bench/scale]
+    python bench/bench_scale.py [--frames 100 500 2000 5000] [--width 416] [--cores 2] [--workdir results/bench/scale]
 """
 
 from __future__ import annotations
@@ -42,11 +44,27 @@ STAGES = [  # (label, dataset key, benchmark file under benchmarks/{dataset}/00/
 MAX_RATIO, MAX_MEMORY_MB, MAX_CV_SHARE, MAX_ATE_SHARE = 1.5, 4000.0, 0.02, 0.01
 
 
-def manifest(frames: int) -> dict:
-    """The default dataset's entry with one sequence of ``frames`` frames, once with stereo weak poses and
-    once with the mono VO (the same root: rendered once)."""
+def default_synthetic_entry() -> dict:
+    """The default manifest's (``data_manifest.yaml``) synthetic dataset entry."""
     default = yaml.safe_load((REPO / "data_manifest.yaml").read_text())["datasets"]
-    entry = next(e for e in default.values() if e["format"] == "synthetic")
+    return next(e for e in default.values() if e["format"] == "synthetic")
+
+
+def render_size(width: int | None) -> tuple[int, int]:
+    """(width, height) in pixels: the default's, or ``width`` with the height at the default's aspect ratio
+    (rounded to an even number of pixels)."""
+    gen = default_synthetic_entry()["synthetic"]
+    w0, h0 = int(gen["width"]), int(gen["height"])
+    if width is None:
+        return w0, h0
+    return int(width), 2 * round(width * h0 / w0 / 2)
+
+
+def manifest(frames: int, width: int | None = None) -> dict:
+    """The default dataset's entry with one sequence of ``frames`` frames (at ``render_size(width)``), once
+    with stereo weak poses and once with the mono VO (the same root: rendered once)."""
+    entry = default_synthetic_entry()
+    w, h = render_size(width)
     base = dict(
         format="synthetic",
         root="resources/synthetic",
@@ -54,7 +72,7 @@ def manifest(frames: int) -> dict:
         camera=entry["camera"],
         cache=entry["cache"],
         splits={"train": ["00"]},
-        synthetic=dict(entry["synthetic"], num_frames=frames),
+        synthetic=dict(entry["synthetic"], num_frames=frames, width=w, height=h),
     )
     return dict(
         datasets=dict(
@@ -63,9 +81,9 @@ def manifest(frames: int) -> dict:
     )
 
 
-def run_workflow(workdir: Path, frames: int, cores: int) -> float:
+def run_workflow(workdir: Path, frames: int, cores: int, width: int | None = None) -> float:
     workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "manifest.yaml").write_text(yaml.safe_dump(manifest(frames), sort_keys=False))
+    (workdir / "manifest.yaml").write_text(yaml.safe_dump(manifest(frames, width), sort_keys=False))
     targets = [
         "results/scale/00/train_cache.h5",
         "results/scale/00/weak_poses_eval.json",
@@ -106,13 +124,16 @@ def weak_pose_figures(path: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, nargs="+", default=[100, 500, 2000, 5000], help="sequence lengths")
+    ap.add_argument("--width", type=int, help="render width in pixels (default: the default dataset's)")
     ap.add_argument("--cores", type=int, default=2, help="snakemake --cores of each run")
     ap.add_argument("--workdir", type=Path, default=REPO / "results" / "bench" / "scale", help="one folder per length")
     args = ap.parse_args(argv)
     rows = []
+    size = render_size(args.width)
+    print(f"render size {size[0]} x {size[1]}", flush=True)
     for n in sorted(args.frames):
-        wd = args.workdir.resolve() / str(n)
-        wall = run_workflow(wd, n, args.cores)
+        wd = args.workdir.resolve() / (str(n) if args.width is None else f"{n}_w{args.width}")
+        wall = run_workflow(wd, n, args.cores, args.width)
         for label, dataset, bench in STAGES:
             if dataset is None:
                 found = sorted((wd / "benchmarks").glob("generate_synthetic*/**/00.tsv"))

@@ -353,3 +353,8 @@ def test_the_scale_benchmark_renders_the_default_dataset_at_its_lengths(tmp_path
     assert man["scale_mono"]["weak_pose_source"] == "mono" and "stereo_camera" not in man["scale_mono"]
     for name in ("scale", "scale_mono"):
         assert man[name]["synthetic"] == dict(default, num_frames=2000)
+    # another width keeps the default's aspect ratio (KITTI's 1,242: 382 rows, as 416 x 128 has), nothing else
+    (tmp_path / "wide.yaml").write_text(yaml.safe_dump(tool.manifest(300, 1242)))
+    wide = load_manifest(tmp_path / "wide.yaml")["datasets"]["scale"]["synthetic"]
+    assert wide == dict(default, num_frames=300, width=1242, height=382)
+    assert tool.render_size(320) == (320, 98) and tool.render_size(None) == (default["width"], default["height"])
