@@ -8,7 +8,9 @@
 # bench/learning_curve.py (--score-caches, which refuses a test sequence), one change at a time from the
 # earlier setting, prior_weak_pose, seed 0, 2000 steps, on the mean snippet ATE over every window (the
 # ablation's selection_metric): flips off 0.0321 m against 0.0348 m with them; the yaw augmentation kept
-# (0.0397 m without); w_rot 100 kept (0.0370 m with 1); the step schedule kept (0.0442 m constant). The cache
+# (0.0397 m without); w_rot 100 kept (0.0370 m with 1); the step schedule kept (0.0442 m constant); then, from
+# this setting, w_trans 1 and the paper's w_p 0.1 kept: w_trans 100 scored 0.0295 m but its trajectories stopped
+# turning (full median 5.5 m against 2.7), w_pose 1 lost on every metric (0.0326 m). The cache
 # size and the 2000 steps are set by the 20-minute budget of `all` on 2 cores, not chosen on any sequence.
 # Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
