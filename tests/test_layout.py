@@ -393,3 +393,24 @@ def test_the_inference_commands_need_neither_snakemake_nor_pycolmap():
     assert any(d.startswith("snakemake") for d in project["optional-dependencies"]["workflow"])
     for name, target in project["scripts"].items():
         _assert_prints_help(name, target, prelude="sys.modules.update(snakemake=None, pycolmap=None); ")
+
+
+def test_the_shipped_gpu_config_merges_into_a_valid_config():
+    """workflow/gpu.yaml (the README's GPU commands), merged into workflow/config.yaml key by key as Snakemake
+    merges a --configfile, passes the config schema and names a setting file that exists."""
+    import jsonschema
+    import yaml
+
+    def merged(base, extra):
+        out = dict(base)
+        for k, v in extra.items():
+            out[k] = merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+        return out
+
+    cfg = yaml.safe_load((REPO / "workflow" / "config.yaml").read_text())
+    gpu = yaml.safe_load((REPO / "workflow" / "gpu.yaml").read_text())
+    full = merged(cfg, gpu)
+    schema = yaml.safe_load((REPO / "preprocess" / "schemas" / "config.schema.yaml").read_text())
+    jsonschema.validate(full, schema)
+    assert full["train"]["gpu"] is True and (REPO / full["train"]["setting"]).is_file()
+    assert full["train"]["variants"] == cfg["train"]["variants"]  # the rest of train kept
