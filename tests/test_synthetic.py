@@ -283,13 +283,16 @@ def test_alternate_turns_alternate():
         assert len(runs) >= 3 and np.all(runs[1:] == -runs[:-1])
 
 
-def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every_split():
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_driving_benchmark_has_a_mean_odometry_floor_and_both_turns_in_every_split(seed):
     """The shipped benchmark: on each test sequence SfMLearner's mean odometry (every step the sequence's mean
     step vector, no rotation) scores a snippet ATE of at least 0.02 m over every 3-frame window (the real KITTI
-    07 sample: 0.022 m), and every split holds turns of both directions."""
+    07 sample: 0.022 m), and every split holds turns of both directions; at the shipped generator seed and at
+    three others (a benchmark that holds for one seed only would be tuned to it)."""
     from train.evaluation.evaluate import mean_odometry, window_ate
 
     ds = driving_dataset()
+    ds["synthetic"] = dict(ds["synthetic"], seed=seed)
     assert ds["synthetic"]["speed_profile"] == "driving"
     assert len(ds["splits"]["train"]) == 4 and len(ds["splits"]["val"]) == 2 and len(ds["splits"]["test"]) == 2
     turns = {}
