@@ -666,3 +666,37 @@ def test_written_out_2x2_products_equal_numpys():
     for n in (3, 6):
         J = rng.normal(size=(500, 2, n))
         np.testing.assert_allclose(_times_2x2(D, J), D @ J, rtol=1e-13, atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_initial_pair_is_never_taken_while_the_car_stands(seed):
+    """A camera that stands for frames 0-4 and then pulls away (0.06 m more each frame), 2,000 static points and
+    a car of 150 crossing at 0.5 m a frame, all seen in every frame at 0.5 px noise and KITTI's full size. A
+    standing pair has a verified F (a pure translation towards the car's flow: the static points do not move,
+    the car's move along lines), and the car's points triangulate at a large angle. The VO must start from a
+    frame that moved, and its initial map must be the scene up to scale (static points' depths proportional
+    to the truth)."""
+    from preprocess.vo import monocular, relative_poses
+
+    conf = {k: relative_poses.DEFAULT_CONF[k] for k in (*monocular.DEFAULT_CONF, *relative_poses.VO_STAGE_KEYS)}
+    rng = np.random.default_rng(seed)
+    N, m = 14, 2000
+    z = np.r_[0.0, 0.0, 0.0, 0.0, 0.0, np.cumsum(0.06 * np.arange(1, N - 4))]  # camera centres along z, metres
+    T = np.tile(np.eye(4), (N, 1, 1))
+    T[:, 2, 3] = -z  # world-to-camera: X_c = X_w - c
+    X = np.c_[rng.uniform(-15, 15, m), rng.uniform(-3, 1.5, m), rng.uniform(8, 60, m)]
+    uv, depth, _ = project(T, X, K)
+    car = np.c_[rng.uniform(-1, 1, 150), rng.uniform(-1.5, 0, 150), rng.uniform(11, 13, 150)] + [-6.0, 0, 0]
+    uv_car = np.stack([project(T[n : n + 1], car + [0.5 * n, 0, 0], K)[0][:, 0] for n in range(N)], 1)
+    uv = np.r_[uv, uv_car]
+    kps = [(uv[:, n] + rng.normal(0, 0.5, (len(uv), 2))).astype(np.float32) for n in range(N)]
+    edges = [(n - 1, n, np.c_[np.arange(len(uv)), np.arange(len(uv))]) for n in range(1, N)]
+    vo = monocular.MonocularVO(K, kps, build_tracks([len(uv)] * N, edges), [{}] * N, conf)
+    k = vo.initialise(0)
+    assert k is not None and k >= 6, k  # frame 5 moved 0.06 m: too short; the first pair must have moved
+    ids = np.nonzero(np.isfinite(vo.X[:, 0]))[0]
+    assert len(ids) >= conf["init_min_points"]
+    point = vo.tracks.keypoints[np.searchsorted(vo.tracks.track, ids)]  # the point index of each track
+    ids, point = ids[point < m], point[point < m]  # the static points (the car's have no true depth)
+    ratio = vo.X[ids, 2] / depth[point, 0]
+    assert np.median(np.abs(ratio / np.median(ratio) - 1)) < 0.05, np.median(np.abs(ratio / np.median(ratio) - 1))

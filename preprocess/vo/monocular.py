@@ -163,7 +163,9 @@ class MonocularVO:
         """Initial map from frame f0 and the first frame k whose two-view reconstruction (R, t from the F of
         their shared tracks, |t| = k - f0) has a median triangulation angle of ``init_parallax_deg``; returns k
         or None. (Adjacent pairs of a slow start are too short a baseline: their F's translation direction can
-        be tens of degrees off.)"""
+        be tens of degrees off.) A frame k whose median rotation-free parallax to f0 is under
+        ``guard_min_parallax_deg`` is never the initial pair: the frames of a standing car give a verified F
+        whose translation is noise, and the few noise points with a large triangulation angle would pass."""
         c = self.c
         chosen = None
         for k in range(f0 + 1, min(self.n, f0 + 1 + c["init_max_frames"])):
@@ -176,6 +178,8 @@ class MonocularVO:
             inl = res["inliers"]
             E = two_view.essential_from_fundamental(res["F"], self.K)
             R, t = two_view.pose_from_essential(E, xa[inl], xb[inl], self.K)
+            if np.median(rotation_free_parallax_deg(xa[inl], xb[inl], R, self.K)) < c["guard_min_parallax_deg"]:
+                continue  # (almost) no translation, as while the car stands: F's t and its points are noise
             T = to_matrix(R, t / np.linalg.norm(t) * (k - f0))
             X, keep, par = triangulate_two_view(
                 xa[inl], xb[inl], np.eye(4), T, self.K, c["triangulation_max_error"], c["min_parallax_deg"]
