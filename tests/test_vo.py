@@ -700,3 +700,58 @@ def test_the_initial_pair_is_never_taken_while_the_car_stands(seed):
     ids, point = ids[point < m], point[point < m]  # the static points (the car's have no true depth)
     ratio = vo.X[ids, 2] / depth[point, 0]
     assert np.median(np.abs(ratio / np.median(ratio) - 1)) < 0.05, np.median(np.abs(ratio / np.median(ratio) - 1))
+
+
+def test_one_lost_frame_does_not_leave_the_rest_to_the_previous_motion():
+    """Frames 0-8 see 400 points A; frame 9 sees only 20 of them (too few for PnP) and its pair (8, 9) has no
+    verified F, so it takes the previous motion; from frame 10 on the camera sees only new points B (a turn
+    took A out of view), which frame 9 also saw. The VO must re-initialise frame 10 from its pair (9, 10),
+    with frame 9's bridged pose, and track every later frame by PnP on B, close to the truth; before, a lost
+    frame 9 made every later frame a previous-motion one."""
+    from preprocess.geometry.two_view import relative_pose
+    from preprocess.vo import monocular, relative_poses
+
+    conf = {k: relative_poses.DEFAULT_CONF[k] for k in (*monocular.DEFAULT_CONF, *relative_poses.VO_STAGE_KEYS)}
+    rng = np.random.default_rng(5)
+    N, m_a, m_b = 18, 400, 400
+    T = driving_cameras(rng, N, turn_deg=0.0, sideways=0.0)
+    A = np.c_[rng.uniform(-12, 12, m_a), rng.uniform(-3, 1.5, m_a), rng.uniform(25, 60, m_a)]
+    B = np.c_[rng.uniform(-12, 12, m_b), rng.uniform(-3, 1.5, m_b), rng.uniform(30, 70, m_b)]
+    uv_a, uv_b = project(T, A, K)[0], project(T, B, K)[0]
+    noise = lambda n: rng.normal(0, 0.3, (n, 2))  # noqa: E731
+    kps, edges = [], []
+    for n in range(N):
+        if n < 9:
+            kps.append(uv_a[:, n] + noise(m_a))
+        elif n == 9:
+            kps.append(np.r_[uv_a[:20, n], uv_b[:, n]] + noise(20 + m_b))
+        else:
+            kps.append(uv_b[:, n] + noise(m_b))
+    for n in range(1, N):
+        if n < 9:
+            edges.append((n - 1, n, np.c_[np.arange(m_a), np.arange(m_a)]))
+        elif n == 9:
+            edges.append((8, 9, np.c_[np.arange(20), np.arange(20)]))
+        elif n == 10:
+            edges.append((9, 10, np.c_[20 + np.arange(m_b), np.arange(m_b)]))
+        else:
+            edges.append((n - 1, n, np.c_[np.arange(m_b), np.arange(m_b)]))
+    motion = []
+    for n in range(N - 1):  # the pairs' F motions, from the truth (unit translation); none for (8, 9)
+        rel = T[n + 1] @ np.linalg.inv(T[n])
+        motion.append({} if n == 8 else dict(R=rel[:3, :3], t=rel[:3, 3] / np.linalg.norm(rel[:3, 3])))
+    kps = [k.astype(np.float32) for k in kps]
+    vo = monocular.MonocularVO(K, kps, build_tracks([len(k) for k in kps], edges), motion, conf)
+    res = vo.run()
+    method = res["frame_method"]
+    assert method[9] == "constant_velocity" and method[10] == "reinit", method
+    assert all(mth == "pnp" for mth in method[11:]), method
+    # every step after the re-initialisation in the direction of the true one, its length in proportion
+    est = np.linalg.inv(res["absolute"])  # world-to-camera, the first frame's camera as the world
+    true_steps = [relative_pose(np.linalg.inv(T[n]), np.linalg.inv(T[n + 1])) for n in range(10, N - 1)]
+    est_steps = [relative_pose(np.linalg.inv(est[n]), np.linalg.inv(est[n + 1])) for n in range(10, N - 1)]
+    lengths = np.array([np.linalg.norm(e[:3, 3]) for e in est_steps])
+    assert np.all(np.abs(lengths / np.median(lengths) - 1) < 0.1), lengths
+    for e, g in zip(est_steps, true_steps):
+        cos = e[:3, 3] @ g[:3, 3] / np.linalg.norm(e[:3, 3]) / np.linalg.norm(g[:3, 3])
+        assert np.degrees(np.arccos(min(cos, 1.0))) < 2.0

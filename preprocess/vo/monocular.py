@@ -273,11 +273,15 @@ class MonocularVO:
         """Frame f, which the map cannot place, from its verified pair (f - 1, f): the F's rotation and
         translation direction, the length of the recent steps; then a keyframe, whose points are triangulated
         against the window's keyframes, so the map goes on past a turn that took its points out of view (and
-        the windowed adjustment refines f with them). False where the pair has no verified F, f - 1 no
-        tracked pose or no recent step length is known: the caller takes the previous motion."""
+        the windowed adjustment refines f with them). f - 1 may itself have taken the previous motion (a frame
+        the map lost, whose pair had no verified F): it joins the map with that pose, which the windowed
+        adjustment then refines on the points it sees, so one lost frame cannot leave every later one to the
+        previous motion. False where the pair has no verified F, f - 1 has no pose (tracked or bridged) or no
+        recent step length is known: the caller takes the previous motion."""
         p = self.pm[f - 1]
         length = self.recent_step(f)
-        if p.get("R") is None or not self.tracked[f - 1] or length is None or not self.keyframes:
+        placed = self.tracked[f - 1] or self.method[f - 1] == "constant_velocity"
+        if p.get("R") is None or not placed or length is None or not self.keyframes:
             return False
         if self.keyframes[-1] != f - 1:  # the shortest baseline: f - 1 joins the map first
             self.add_keyframe(f - 1)
