@@ -306,3 +306,16 @@ def test_singular_values_of_centred_points_equal_the_svd():
         got = _singular_values_centred(x)
         np.testing.assert_allclose(got[0], ref[0], rtol=1e-12)
         np.testing.assert_allclose(got[1], ref[1], rtol=1e-6, atol=1e-9 * ref[0])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_random_correspondences_are_never_verified(seed):
+    """1,000 uniformly random correspondences in a KITTI-sized image: the best F of RANSAC explains under 5 %
+    of them at the default 1 px threshold, far below the 15 % a verified pair needs."""
+    rng = np.random.default_rng(seed)
+    xa = rng.uniform([0, 0], [1242, 375], (1000, 2))
+    xb = rng.uniform([0, 0], [1242, 375], (1000, 2))
+    r = ransac_fundamental(xa, xb, seed=seed)
+    assert not r["verified"]
+    found = int(r["reason"].split()[1])  # "only N inliers of M matches ..."
+    assert 0 < found < 50, r["reason"]
