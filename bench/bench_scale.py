@@ -50,10 +50,10 @@ def default_synthetic_entry() -> dict:
     return next(e for e in default.values() if e["format"] == "synthetic")
 
 
-def render_size(width: int | None) -> tuple[int, int]:
-    """(width, height) in pixels: the default's, or ``width`` with the height at the default's aspect ratio
-    (rounded to an even number of pixels)."""
-    gen = default_synthetic_entry()["synthetic"]
+def render_size(width: int | None, synthetic: dict | None = None) -> tuple[int, int]:
+    """(width, height) in pixels: the generator settings' (``synthetic``, default: the default dataset's), or
+    ``width`` with the height at their aspect ratio (rounded to an even number of pixels)."""
+    gen = synthetic if synthetic is not None else default_synthetic_entry()["synthetic"]
     w0, h0 = int(gen["width"]), int(gen["height"])
     if width is None:
         return w0, h0
@@ -64,7 +64,7 @@ def manifest(frames: int, width: int | None = None) -> dict:
     """The default dataset's entry with one sequence of ``frames`` frames (at ``render_size(width)``), once
     with stereo weak poses and once with the mono VO (the same root: rendered once)."""
     entry = default_synthetic_entry()
-    w, h = render_size(width)
+    w, h = render_size(width, entry["synthetic"])
     base = dict(
         format="synthetic",
         root="resources/synthetic",

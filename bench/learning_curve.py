@@ -47,6 +47,16 @@ from train.options import parse_options
 from train.trainer import load_model, resolve_precision, train
 
 
+def ground_truth_motions(snippets: np.ndarray, gt_abs: np.ndarray) -> np.ndarray:
+    """(S, L - 1, 4, 4) true target-to-source motions of each snippet's sources, in the predictions' order."""
+    mid = snippets.shape[1] // 2
+    out = np.zeros((len(snippets), snippets.shape[1] - 1, 4, 4))
+    for i, idx in enumerate(snippets):
+        for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
+            out[i, k] = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
+    return out
+
+
 def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     """Median rotation angle (deg) of the predicted and ground-truth target-to-source motions, and of their
     difference, and the correlation of predicted and true yaw over the snippets, within each source slot and
@@ -57,12 +67,9 @@ def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
 
     if "poses" not in pred:
         return {}
-    sn = pred["snippets"]
-    mid = sn.shape[1] // 2
     pa, ga, err, py, gy = [], [], [], {}, {}
-    for P, idx in zip(pred["poses"], sn):
-        for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
-            G = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
+    for P, Gs in zip(pred["poses"], ground_truth_motions(pred["snippets"], gt_abs)):
+        for k, G in enumerate(Gs):
             pa.append(rotation_angle_deg(P[k][:3, :3]))
             ga.append(rotation_angle_deg(G[:3, :3]))
             err.append(rotation_angle_deg(P[k][:3, :3] @ G[:3, :3].T))
@@ -77,16 +84,6 @@ def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
         yaw_corr=float(np.mean(corr)),
         yaw_slope=float(np.mean(slope)),
     )
-
-
-def ground_truth_motions(snippets: np.ndarray, gt_abs: np.ndarray) -> np.ndarray:
-    """(S, L - 1, 4, 4) true target-to-source motions of each snippet's sources, in the predictions' order."""
-    mid = snippets.shape[1] // 2
-    out = np.zeros((len(snippets), snippets.shape[1] - 1, 4, 4))
-    for i, idx in enumerate(snippets):
-        for k, j in enumerate([j for j in range(len(idx)) if j != mid]):
-            out[i, k] = np.linalg.inv(gt_abs[idx[j]]) @ gt_abs[idx[mid]]
-    return out
 
 
 def error_sources(pred: dict, gt_abs: np.ndarray) -> dict:

@@ -396,20 +396,18 @@ def test_the_inference_commands_need_neither_snakemake_nor_pycolmap():
 
 
 def test_the_shipped_gpu_config_merges_into_a_valid_config():
-    """workflow/gpu.yaml (the README's GPU commands), merged into workflow/config.yaml key by key as Snakemake
-    merges a --configfile, passes the config schema and names a setting file that exists."""
+    """workflow/gpu.yaml (the README's GPU commands), merged into workflow/config.yaml by Snakemake's own
+    ``update_config`` (as a --configfile is), passes the config schema and names a setting file that exists."""
+    import copy
+
     import jsonschema
     import yaml
-
-    def merged(base, extra):
-        out = dict(base)
-        for k, v in extra.items():
-            out[k] = merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
-        return out
+    from snakemake.utils import update_config
 
     cfg = yaml.safe_load((REPO / "workflow" / "config.yaml").read_text())
     gpu = yaml.safe_load((REPO / "workflow" / "gpu.yaml").read_text())
-    full = merged(cfg, gpu)
+    full = copy.deepcopy(cfg)
+    update_config(full, gpu)  # how Snakemake merges a --configfile
     schema = yaml.safe_load((REPO / "preprocess" / "schemas" / "config.schema.yaml").read_text())
     jsonschema.validate(full, schema)
     assert full["train"]["gpu"] is True and (REPO / full["train"]["setting"]).is_file()
