@@ -702,12 +702,15 @@ def test_the_initial_pair_is_never_taken_while_the_car_stands(seed):
     assert np.median(np.abs(ratio / np.median(ratio) - 1)) < 0.05, np.median(np.abs(ratio / np.median(ratio) - 1))
 
 
-def test_one_lost_frame_does_not_leave_the_rest_to_the_previous_motion():
+@pytest.mark.parametrize("standstill", [False, True])
+def test_one_lost_frame_does_not_leave_the_rest_to_the_previous_motion(standstill):
     """Frames 0-8 see 400 points A; frame 9 sees only 20 of them (too few for PnP) and its pair (8, 9) has no
     verified F, so it takes the previous motion; from frame 10 on the camera sees only new points B (a turn
     took A out of view), which frame 9 also saw. The VO must re-initialise frame 10 from its pair (9, 10),
     with frame 9's bridged pose, and track every later frame by PnP on B, close to the truth; before, a lost
-    frame 9 made every later frame a previous-motion one."""
+    frame 9 made every later frame a previous-motion one. With ``standstill`` the car stands at frame 9 for
+    one more frame (10 repeats 9, a static pair), so the frame re-initialised is 11 and its f - 1 a static
+    frame whose pose is the bridged one."""
     from preprocess.geometry.two_view import relative_pose
     from preprocess.vo import monocular, relative_poses
 
@@ -715,6 +718,7 @@ def test_one_lost_frame_does_not_leave_the_rest_to_the_previous_motion():
     rng = np.random.default_rng(5)
     N, m_a, m_b = 18, 400, 400
     T = driving_cameras(rng, N, turn_deg=0.0, sideways=0.0)
+    stand = 10 if standstill else None  # the frame that repeats its predecessor
     A = np.c_[rng.uniform(-12, 12, m_a), rng.uniform(-3, 1.5, m_a), rng.uniform(25, 60, m_a)]
     B = np.c_[rng.uniform(-12, 12, m_b), rng.uniform(-3, 1.5, m_b), rng.uniform(30, 70, m_b)]
     uv_a, uv_b = project(T, A, K)[0], project(T, B, K)[0]
@@ -740,18 +744,74 @@ def test_one_lost_frame_does_not_leave_the_rest_to_the_previous_motion():
     for n in range(N - 1):  # the pairs' F motions, from the truth (unit translation); none for (8, 9)
         rel = T[n + 1] @ np.linalg.inv(T[n])
         motion.append({} if n == 8 else dict(R=rel[:3, :3], t=rel[:3, 3] / np.linalg.norm(rel[:3, 3])))
+    if stand is not None:  # frame 9 once more: the same keypoints, matched one to one, a static pair
+        T = np.r_[T[:stand], T[stand - 1 : stand], T[stand:]]
+        kps.insert(stand, kps[stand - 1].copy())
+        same = np.c_[np.arange(len(kps[stand])), np.arange(len(kps[stand]))]
+        edges = [(a + (a >= stand), b + (b >= stand), e) for a, b, e in edges]
+        edges.insert(stand - 1, (stand - 1, stand, same))
+        motion.insert(stand - 1, dict(static=True))
+        N += 1
+    first = 11 if standstill else 10  # the frame re-initialised
     kps = [k.astype(np.float32) for k in kps]
     vo = monocular.MonocularVO(K, kps, build_tracks([len(k) for k in kps], edges), motion, conf)
     res = vo.run()
     method = res["frame_method"]
-    assert method[9] == "constant_velocity" and method[10] == "reinit", method
-    assert all(mth == "pnp" for mth in method[11:]), method
+    assert method[9] == "constant_velocity" and method[first] == "reinit", method
+    assert not standstill or method[10] == "static", method
+    assert all(mth == "pnp" for mth in method[first + 1 :]), method
     # every step after the re-initialisation in the direction of the true one, its length in proportion
     est = np.linalg.inv(res["absolute"])  # world-to-camera, the first frame's camera as the world
-    true_steps = [relative_pose(np.linalg.inv(T[n]), np.linalg.inv(T[n + 1])) for n in range(10, N - 1)]
-    est_steps = [relative_pose(np.linalg.inv(est[n]), np.linalg.inv(est[n + 1])) for n in range(10, N - 1)]
+    true_steps = [relative_pose(np.linalg.inv(T[n]), np.linalg.inv(T[n + 1])) for n in range(first, N - 1)]
+    est_steps = [relative_pose(np.linalg.inv(est[n]), np.linalg.inv(est[n + 1])) for n in range(first, N - 1)]
     lengths = np.array([np.linalg.norm(e[:3, 3]) for e in est_steps])
     assert np.all(np.abs(lengths / np.median(lengths) - 1) < 0.1), lengths
     for e, g in zip(est_steps, true_steps):
         cos = e[:3, 3] @ g[:3, 3] / np.linalg.norm(e[:3, 3]) / np.linalg.norm(g[:3, 3])
         assert np.degrees(np.arccos(min(cos, 1.0))) < 2.0
+
+
+def test_a_frame_the_map_lost_is_placed_by_pnp_once_its_predecessor_is_a_keyframe():
+    """Points A are seen in frames 0-8, points B from frame 1 (the initial pair's second frame) on, and frame 9
+    sees only 20 of A: too few for PnP. No keyframe is added after the initial pair (their rules switched off),
+    so B has no 3D points when frame 9 comes. Re-initialising makes frame 8 a keyframe first, which triangulates
+    B against the initial pair's second keyframe: frame 9 must then be placed by PnP on B, not from its pair's F with
+    the recent steps' length, and close to the truth."""
+    from preprocess.vo import monocular, relative_poses
+
+    conf = {k: relative_poses.DEFAULT_CONF[k] for k in (*monocular.DEFAULT_CONF, *relative_poses.VO_STAGE_KEYS)}
+    conf.update(keyframe_parallax_deg=90.0, keyframe_track_ratio=0.0, keyframe_max_gap=1000)
+    rng = np.random.default_rng(3)
+    N, m_a, m_b = 14, 400, 400
+    T = driving_cameras(rng, N, turn_deg=0.3, sideways=0.0)
+    A = np.c_[rng.uniform(-12, 12, m_a), rng.uniform(-3, 1.5, m_a), rng.uniform(25, 60, m_a)]
+    B = np.c_[rng.uniform(-12, 12, m_b), rng.uniform(-3, 1.5, m_b), rng.uniform(30, 70, m_b)]
+    uv_a, uv_b = project(T, A, K)[0], project(T, B, K)[0]
+    seen_a = [m_a if n < 9 else 20 for n in range(N)]
+    kps = []
+    for n in range(N):
+        seen = [uv_a[: seen_a[n], n]] + ([uv_b[:, n]] if n >= 1 else [])
+        kps.append((np.concatenate(seen) + rng.normal(0, 0.3, (sum(len(x) for x in seen), 2))).astype(np.float32))
+    edges = []
+    for n in range(1, N):
+        a = np.arange(min(seen_a[n - 1], seen_a[n]))
+        pairs = [np.c_[a, a]]
+        if n >= 2:  # B after A's keypoints in both frames
+            b = np.arange(m_b)
+            pairs.append(np.c_[seen_a[n - 1] + b, seen_a[n] + b])
+        edges.append((n - 1, n, np.concatenate(pairs)))
+    motion = []
+    for n in range(N - 1):  # the pairs' F motions, from the truth (unit translation)
+        rel = T[n + 1] @ np.linalg.inv(T[n])
+        motion.append(dict(R=rel[:3, :3], t=rel[:3, 3] / np.linalg.norm(rel[:3, 3])))
+    vo = monocular.MonocularVO(K, kps, build_tracks([len(k) for k in kps], edges), motion, conf)
+    res = vo.run()
+    assert len(res["keyframes"]) >= 3 and res["keyframes"][2] == 8, res["keyframes"]  # the initial pair, then 8
+    assert res["frame_method"][9] == "pnp" and res["reinits"] == 0, (res["frame_method"], res["reinits"])
+    assert all(m == "pnp" for m in res["frame_method"][1:]), res["frame_method"]
+    from preprocess.geometry import trajectory
+
+    truth = T[0] @ np.linalg.inv(T)  # camera-to-world, world = the first frame's camera
+    aligned, _ = trajectory.align(res["absolute"], truth, "sim3")
+    err = np.linalg.norm(aligned[:, :3, 3] - truth[:, :3, 3], axis=1)
+    assert err.max() < 0.02 * (N - 1), err  # 2 % of the 13 m path

@@ -510,20 +510,24 @@ def test_mono_kitti_errors_are_taken_after_the_least_squares_scale():
     assert metric["kitti_alignment"] == "none" and abs(metric["kitti"]["t_rel_percent"] - 50) < 1
 
 
-def test_mono_vo_keeps_its_way_through_the_driving_benchmarks_turns(tmp_path):
+@pytest.mark.parametrize("track_ratio", [None, 0.3])
+def test_mono_vo_keeps_its_way_through_the_driving_benchmarks_turns(tmp_path, track_ratio):
     """60 frames of the default benchmark's generator (data_manifest.yaml's settings: 416 x 128, speeds 0-1.5
-    m/frame, turns of 8-25 m radius both ways, the camera ahead of the rear axle): the turns take the map's
-    points out of view, and the VO re-initialises from the verified pair there (counted as ``reinit``)
-    instead of taking the previous motion for the rest of the sequence (the VO without it bridged 42-86 of
-    the 99 pairs of each benchmark sequence, ATE 3-14 % of the path). At most 2 % of the pairs bridged and the
-    ATE Sim(3) at most 1 % of the path."""
+    m/frame, turns of 8-25 m radius both ways, the camera ahead of the rear axle). With the default keyframe
+    rule the map keeps its points through the turns; with keyframes only when fewer than 30 % of the last
+    one's points are tracked (``track_ratio`` 0.3) the turns take the map's points out of view, and the VO
+    must find its way again (``reinitialise``: the frame before as a keyframe, then PnP on its points or the
+    verified pair's motion) instead of taking the previous motion for the rest of the sequence (the VO without
+    it bridged 42-86 of the 99 pairs of each benchmark sequence, ATE 3-14 % of the path). Either way at most
+    2 % of the pairs bridged and the ATE Sim(3) at most 1 % of the path."""
     gen = dict(yaml.safe_load(open("data_manifest.yaml"))["datasets"]["synthetic"]["synthetic"], num_frames=60)
     root, man = synthetic_pipeline(tmp_path, gen, until="matches")
+    conf = dict(source="mono") if track_ratio is None else dict(source="mono", keyframe_track_ratio=track_ratio)
     out = weak_poses.main(
-        dict(source="mono"), man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt"
+        conf, man, "s", "00", root / "features.h5", root / "matches.h5", root / "w.h5", root / "w.txt"
     )
     counts, ev = out["result"]["counts"], out["evaluation"]
-    assert counts["reinit"] >= 1 and out["result"]["vo"]["reinits"] == counts["reinit"], counts
+    assert out["result"]["vo"]["reinits"] == counts["reinit"], counts
     assert counts["constant_velocity"] + counts["skip_pair"] <= 0.02 * 59, counts
     assert ev["ate_sim3"]["rmse"] <= 0.01 * ev["path_length_m"], (ev["ate_sim3"], ev["path_length_m"])
 

@@ -52,7 +52,9 @@ DEFAULT_CONF = dict(
     window=7,
     window_free=3,
     keyframe_parallax_deg=2.0,
-    keyframe_track_ratio=0.3,
+    # a keyframe while half the last one's points are still tracked: tracks are adjacent-pair chains (about 3.8
+    # frames), so at 0.3 the map fell under PnP's minimum before the next keyframe (docs/weak_poses.md)
+    keyframe_track_ratio=0.5,
     keyframe_max_gap=8,
     ba_iterations=8,
     global_ba_iterations=20,
@@ -270,21 +272,26 @@ class MonocularVO:
         return False
 
     def reinitialise(self, f: int, reason: str) -> bool:
-        """Frame f, which the map cannot place, from its verified pair (f - 1, f): the F's rotation and
-        translation direction, the length of the recent steps; then a keyframe, whose points are triangulated
-        against the window's keyframes, so the map goes on past a turn that took its points out of view (and
-        the windowed adjustment refines f with them). f - 1 may itself have taken the previous motion (a frame
-        the map lost, whose pair had no verified F): it joins the map with that pose, which the windowed
-        adjustment then refines on the points it sees, so one lost frame cannot leave every later one to the
-        previous motion. False where the pair has no verified F, f - 1 has no pose (tracked or bridged) or no
+        """Frame f, which the map cannot place, from its verified pair (f - 1, f). First f - 1 joins the map as
+        a keyframe (its tracks triangulated against the window's keyframes: the shortest baseline), and f is
+        tried once more by PnP on the points that adds (``pnp`` if it passes the guards). Else f takes the F's
+        rotation and translation direction and the length of the recent steps; then f becomes a keyframe, so
+        the map goes on past a turn that took its points out of view (and the windowed adjustment refines f
+        with them). f - 1 may have any pose: tracked, the previous motion (a frame the map lost, whose pair had
+        no verified F) or its predecessor's (a static frame after such a one): it joins the map with that pose,
+        which the windowed adjustment then refines on the points it sees, so one lost frame cannot leave every
+        later one to the previous motion. False where the pair has no verified F, f - 1 has no pose yet or no
         recent step length is known: the caller takes the previous motion."""
         p = self.pm[f - 1]
         length = self.recent_step(f)
-        placed = self.tracked[f - 1] or self.method[f - 1] == "constant_velocity"
-        if p.get("R") is None or not placed or length is None or not self.keyframes:
+        if p.get("R") is None or not np.isfinite(self.T[f - 1]).all() or length is None or not self.keyframes:
             return False
         if self.keyframes[-1] != f - 1:  # the shortest baseline: f - 1 joins the map first
             self.add_keyframe(f - 1)
+            r = self.solve_pnp(f)
+            if r["ok"] and not self.guard(f, r["T"]):
+                self.T[f], self.tracked[f], self.method[f], self.reason[f] = r["T"], True, "pnp", ""
+                return True
         self.T[f] = to_matrix(p["R"], length * p["t"]) @ self.T[f - 1]
         self.tracked[f], self.method[f], self.reason[f] = True, "reinit", reason
         self.reinits += 1
