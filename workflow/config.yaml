@@ -48,9 +48,9 @@ ablation:
   central: [baseline_mask, pairwise_matching]
   central_seeds: [0, 1, 2, 3, 4]
   seeds: [0, 1, 2]
-  # block 2, the paper's setting: its loss weights (the variants' own: w_g 0.001, w_p 0.1) with w_r = w_t = 1
-  # and no yaw augmentation; empty: no second block
-  paper: {w_rot: 1.0, w_trans: 1.0, yaw_augment_deg: 0.0}
+  # block 2, the paper's setting: its loss weights (the variants' own: w_g 0.001, w_p 0.1) with w_r = w_t = 1,
+  # no yaw augmentation and one learning rate for both networks; empty: no second block
+  paper: {w_rot: 1.0, w_trans: 1.0, yaw_augment_deg: 0.0, pose_learning_rate: 0.0}
 report:
   # extra trajectories for Table III, NAME: KITTI-format file of a test sequence (e.g. ORB-SLAM2's)
   external: {}

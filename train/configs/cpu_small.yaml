@@ -3,15 +3,18 @@
 # bfloat16 where the CPU has bfloat16 units (warp, mask and losses stay float32). Its additions to the paper's:
 # a yaw augmentation of +-1 deg (the weak pose turned with the image, so every variant may train with it); the
 # weak-pose prior's Euler angles weighed 100x (w_rot: radians are 100x smaller than unit translations); the
-# learning rate x 0.1 over the last 20 % of the steps (`lr_schedule: step`); no horizontal flips.
+# learning rate x 0.1 over the last 20 % of the steps (`lr_schedule: step`); no horizontal flips; the pose
+# network's learning rate 10x the depth network's (pose_learning_rate 1e-3).
 # Which sequences chose it: the validation sequences 04 and 05 of the default dataset, by
 # bench/learning_curve.py (--score-caches, which refuses a test sequence), one change at a time from the
 # earlier setting, prior_weak_pose, seed 0, 2000 steps, on the mean snippet ATE over every window (the
 # ablation's selection_metric): flips off 0.0321 m against 0.0348 m with them; the yaw augmentation kept
 # (0.0397 m without); w_rot 100 kept (0.0370 m with 1); the step schedule kept (0.0442 m constant); then, from
 # this setting, w_trans 1 and the paper's w_p 0.1 kept: w_trans 100 scored 0.0295 m but its trajectories stopped
-# turning (full median 5.5 m against 2.7), w_pose 1 lost on every metric (0.0326 m). The cache
-# size and the 2000 steps are set by the 20-minute budget of `all` on 2 cores, not chosen on any sequence.
+# turning (full median 5.5 m against 2.7), w_pose 1 lost on every metric (0.0326 m); then the pose network's
+# learning rate: 1e-3 scored 0.0250 m against 0.0280 / 0.0321 / 0.0340 m at 3e-4 / 1e-4 (the paper's, shared) /
+# 3e-3 (which stopped turning: yaw slope 0.00), full median 2.69 m against 2.71 at 1e-4. The cache size and the
+# 2000 steps are set by the 20-minute budget of `all` on 2 cores, not chosen on any sequence.
 # Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
 batch_size: 4
@@ -21,6 +24,7 @@ precision: auto
 flip: false
 yaw_augment_deg: 1.0
 w_rot: 100.0
+pose_learning_rate: 1.0e-3
 log_every: 10
 val_every: 500
 checkpoint_every: 500
