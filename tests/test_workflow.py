@@ -432,8 +432,9 @@ ablation:
   central: [pairwise_matching]
   central_seeds: [0, 1]
   seeds: [0]
-  paper: {yaw_augment_deg: 0.0, w_rot: 1.0, w_trans: 1.0}
+  paper: {yaw_augment_deg: 0.0, w_rot: 1.0, w_trans: 1.0, pose_learning_rate: 0.0}
 """
+PAPER_RUN = "@pose_learning_rate=0.0@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0"  # run_name's sorted settings
 
 
 def test_ablation_chooses_on_validation_and_scores_the_choice_on_test(workdir, tmp_path):
@@ -466,10 +467,8 @@ def test_ablation_chooses_on_validation_and_scores_the_choice_on_test(workdir, t
     assert (runs / f"{chosen}@seed=1" / "eval" / "01.json").is_file()  # the central variant: two test seeds
     assert not (runs / f"{choices['baseline_mask']['chosen']}@seed=1").exists()
     for variant in ("baseline_mask", "pairwise_matching"):
-        paper = yaml.safe_load(
-            (runs / f"{variant}@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0" / "options.yaml").read_text()
-        )
-        assert paper["w_rot"] == 1.0 and paper["yaw_augment_deg"] == 0.0
+        paper = yaml.safe_load((runs / f"{variant}{PAPER_RUN}" / "options.yaml").read_text())
+        assert paper["w_rot"] == 1.0 and paper["yaw_augment_deg"] == 0.0 and paper["pose_learning_rate"] == 0.0
     report = (workdir / "results" / "ablation" / "tiny" / "report.md").read_text()
     selection = report.split("## Settings chosen on validation")[1].split("## Claims")[0]
     assert selection.count("**yes**") == 2
@@ -478,8 +477,8 @@ def test_ablation_chooses_on_validation_and_scores_the_choice_on_test(workdir, t
         f"| own weight chosen on validation | (b) Pairwise-Matching beats the baseline | tiny | {chosen} vs " in claims
     )
     assert (
-        "| paper weights | (b) Pairwise-Matching beats the baseline | tiny | pairwise_matching@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0 vs baseline_mask@w_rot=1.0@w_trans=1.0@yaw_augment_deg=0.0 |"
-        in claims
+        f"| paper weights | (b) Pairwise-Matching beats the baseline | tiny | pairwise_matching{PAPER_RUN} vs "
+        f"baseline_mask{PAPER_RUN} |" in claims
     )
     assert not (workdir / "results" / "train" / "tiny" / "baseline_mask").exists()  # nothing in `all`'s runs
 
