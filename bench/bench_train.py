@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -37,23 +36,7 @@ def make_cache(tmp: Path, sizes: list[tuple[int, int]]) -> list[Path]:
     from preprocess.stages import build_cache, features, match_pairs, weak_poses
 
     synthetic.generate_sequence(tmp / "data", "00", dict(seed=0, width=832, height=256, num_frames=16))
-    man = tmp / "m.yaml"
-    man.write_text(
-        yaml.safe_dump(
-            {
-                "datasets": {
-                    "s": {
-                        "format": "synthetic",
-                        "root": str(tmp / "data"),
-                        "sequences": ["00"],
-                        "camera": "image_2",
-                        "stereo_camera": "image_3",
-                        "splits": {"train": ["00"]},
-                    }
-                }
-            }
-        )
-    )
+    man = synthetic.write_manifest(tmp / "m.yaml", tmp / "data")
     features.main({}, man, "s", "00", tmp / "f.h5")
     features.main({}, man, "s", "00", tmp / "fs.h5", stereo=True)
     match_pairs.main({}, tmp / "f.h5", tmp / "m.h5", threads=2)

@@ -21,7 +21,6 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import yaml  # noqa: E402
 from kitti_sample import kitti_sample_manifest  # noqa: E402
 
 from preprocess.data import synthetic  # noqa: E402
@@ -65,23 +64,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
         synthetic.generate_sequence(tmp / "data", "00", dict(seed=0, width=832, height=256, num_frames=a.frames))
-        man = tmp / "s.yaml"
-        man.write_text(
-            yaml.safe_dump(
-                {
-                    "datasets": {
-                        "s": {
-                            "format": "synthetic",
-                            "root": str(tmp / "data"),
-                            "sequences": ["00"],
-                            "camera": "image_2",
-                            "stereo_camera": "image_3",
-                            "splits": {"train": ["00"]},
-                        }
-                    }
-                }
-            )
-        )
+        man = synthetic.write_manifest(tmp / "s.yaml", tmp / "data")
         rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames))
         rows.append(run("embedded 832x256", man, "s", "00", tmp, True, a.frames, source="mono"))
         km = kitti_sample_manifest(tmp / "k.yaml", a.frames)

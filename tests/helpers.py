@@ -84,29 +84,12 @@ def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf:
     """Render one embedded sequence "00" under root/data and run the stages up to ``until`` (matches, weak,
     cache) with the default settings. Files: features.h5, features_stereo.h5, matches.h5, w.h5, w.txt,
     train_cache.h5 in root; returns (root, manifest path)."""
-    import yaml
 
     from preprocess.data import synthetic
     from preprocess.stages import build_cache, features, match_pairs, weak_poses
 
     synthetic.generate_sequence(root / "data", "00", conf)
-    man = root / "m.yaml"
-    man.write_text(
-        yaml.safe_dump(
-            {
-                "datasets": {
-                    "s": {
-                        "format": "synthetic",
-                        "root": str(root / "data"),
-                        "sequences": ["00"],
-                        "camera": "image_2",
-                        "stereo_camera": "image_3",
-                        "splits": {"train": ["00"]},
-                    }
-                }
-            }
-        )
-    )
+    man = synthetic.write_manifest(root / "m.yaml", root / "data")
     features.main({}, man, "s", "00", root / "features.h5")
     features.main({}, man, "s", "00", root / "features_stereo.h5", stereo=True)
     match_pairs.main({}, root / "features.h5", root / "matches.h5")

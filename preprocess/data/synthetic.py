@@ -106,6 +106,25 @@ def generate_sequence(out_root, sequence: str, conf: dict, log=None) -> None:
     log.info("sequence %s: %d frames of %dx%d written to %s", sequence, N, W, H, seq_dir)
 
 
+def write_manifest(path, data_root, sequences=("00",), dataset: str = "s"):
+    """A data manifest of one synthetic dataset ``dataset`` whose rendered sequences lie under ``data_root`` (the
+    ``out_root`` of ``generate_sequence``), every sequence in the train split: the manifest a benchmark or a test
+    runs the stages on. Written atomically; returns ``path``."""
+    import yaml
+
+    entry = dict(
+        format="synthetic",
+        root=str(data_root),
+        sequences=list(sequences),
+        camera="image_2",
+        stereo_camera="image_3",
+        splits=dict(train=list(sequences)),
+    )
+    with atomic_output(path, suffix=".yaml") as tmp:
+        Path(tmp).write_text(yaml.safe_dump(dict(datasets={dataset: entry})))
+    return Path(path)
+
+
 def write_preview(out_png, root, sequence: str, frames=(0, 1, 2)) -> None:
     """A picture of a few generated frames (left image) next to their depth (inverse-depth colour map)."""
     from preprocess.data.sequence import read_depth_png, read_image
