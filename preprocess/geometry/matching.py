@@ -85,12 +85,7 @@ def match_descriptors(
         if mutual:
             col_min = torch.minimum(col_min, torch.amin(D, dim=0))
     ratios = d1.clamp_min(0).sqrt() / d2.clamp_min(1e-12).sqrt()
-    keep = ratios < ratio
-    if mutual:
-        keep &= d1 <= col_min[best]
-    ia = torch.nonzero(keep).squeeze(1)
-    matches = torch.stack([ia, best[ia]], 1).numpy().astype(np.int32)
-    return matches, ratios[ia].numpy().astype(np.float32)
+    return _kept_matches(ratios, d1, best, col_min, ratio, mutual)
 
 
 def _integer_descriptors(desc: np.ndarray) -> torch.Tensor:
@@ -123,6 +118,13 @@ def _match_int8(desc_a, desc_b, ratio, mutual, block_rows) -> tuple[np.ndarray, 
         D.scatter_(1, i1[:, None], big)
         best[rows], d1[rows], d2[rows] = i1, v1, D.amin(1)
     ratios = d1.float().sqrt() / d2.float().clamp_min(1e-12).sqrt()
+    return _kept_matches(ratios, d1, best, col_min, ratio, mutual)
+
+
+def _kept_matches(ratios, d1, best, col_min, ratio, mutual) -> tuple[np.ndarray, np.ndarray]:
+    """(matches (M, 2) int32: index in a, its nearest in b; their ratios (M,) float32) of the rows of a whose
+    nearest / second-nearest distance ratio is under ``ratio`` and, with ``mutual``, whose nearest in b has
+    them as its nearest too (``d1`` squared distance to the nearest, ``col_min`` each column's smallest)."""
     keep = ratios < ratio
     if mutual:
         keep &= d1 <= col_min[best]
