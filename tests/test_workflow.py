@@ -488,7 +488,8 @@ def test_ablation_refuses_unequal_trials_and_unknown_options(workdir, tmp_path):
     bad.write_text(ABLATION_CONFIG.replace("[0.001, 0.01]", "[0.001, 0.01, 0.1]"))
     code, out = snakemake(workdir, "-n", "ablation", *TINY, str(bad))
     assert code != 0 and "every swept variant needs the same number of trials" in out, out[-2000:]
-    bad.write_text(ABLATION_CONFIG.replace("w_trans: 1.0}", "w_tran: 1.0}"))
+    assert ABLATION_CONFIG.count("w_trans: 1.0,") == 1  # the paper block's key, misspelt below
+    bad.write_text(ABLATION_CONFIG.replace("w_trans: 1.0,", "w_tran: 1.0,"))
     code, out = snakemake(workdir, "-n", "ablation", *TINY, str(bad))
     assert code != 0 and "ablation.paper: unknown training options ['w_tran']" in out, out[-2000:]
     # a test sequence is never scored as a validation one (validation scores choose the settings)
