@@ -360,6 +360,24 @@ def test_no_dates_or_sessions_in_the_code():
     assert not found, "\n".join(found)
 
 
+def test_every_figure_in_docs_is_shown_somewhere():
+    """docs/ holds the current figures only: every image in it is linked from the README or a docs page (a
+    figure replaced by a new one goes, git keeps the old), and every image a page links to exists."""
+    import re
+
+    pages = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
+    linked = set()
+    for page in pages:
+        for target in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", page.read_text()):
+            path = (page.parent / target).resolve()
+            assert path.is_file(), f"{page.relative_to(REPO)} shows {target}, which does not exist"
+            linked.add(path)
+    images = {p.resolve() for p in (REPO / "docs").rglob("*") if p.suffix.lower() in (".png", ".jpg", ".svg")}
+    assert images, "no figures found in docs/"
+    unshown = sorted(str(p.relative_to(REPO)) for p in images - linked)
+    assert not unshown, f"figures in docs/ that no page shows: {unshown}"
+
+
 def _assert_prints_help(name: str, target: str, prelude: str = "") -> None:
     """The console script ``name`` (``module:function``) run with --help in a fresh interpreter, after the Python
     statements ``prelude``, prints its usage and exits 0."""
