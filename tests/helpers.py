@@ -84,7 +84,6 @@ def synthetic_pipeline(root: Path, conf: dict, until: str = "cache", cache_conf:
     """Render one embedded sequence "00" under root/data and run the stages up to ``until`` (matches, weak,
     cache) with the default settings. Files: features.h5, features_stereo.h5, matches.h5, w.h5, w.txt,
     train_cache.h5 in root; returns (root, manifest path)."""
-
     from preprocess.data import synthetic
     from preprocess.stages import build_cache, features, match_pairs, weak_poses
 

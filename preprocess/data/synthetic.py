@@ -34,7 +34,13 @@ from preprocess.data.synthetic_render import rect_bounds, render, to_uint8, vign
 from preprocess.data.synthetic_scene import BASELINE, intrinsics, make_scene, mover_rects, sequence_path, sequence_seed
 from preprocess.utils.conf import parse_conf_json
 from preprocess.utils.errors import DataError, cli_entry, get_logger
-from preprocess.utils.outputs import atomic_output, check_output_paths, remove_quietly, temporary_path
+from preprocess.utils.outputs import (
+    atomic_output,
+    check_output_paths,
+    remove_quietly,
+    temporary_path,
+    write_text_atomic,
+)
 
 
 # ---------------------------------------------------------------------------------------------- sequence
@@ -120,8 +126,7 @@ def write_manifest(path, data_root, sequences=("00",), dataset: str = "s"):
         stereo_camera="image_3",
         splits=dict(train=list(sequences)),
     )
-    with atomic_output(path, suffix=".yaml") as tmp:
-        Path(tmp).write_text(yaml.safe_dump(dict(datasets={dataset: entry})))
+    write_text_atomic(path, yaml.safe_dump(dict(datasets={dataset: entry})))
     return Path(path)
 
 
