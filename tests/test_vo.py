@@ -203,6 +203,76 @@ def test_observations_are_sorted_point_major_and_refuse_a_point_seen_twice_by_a_
         bundle_adjust(np.tile(np.eye(4), (2, 1, 1)), np.zeros((1, 3)), Observations([0], [2], [[0, 0]]), K, [1, 1])
 
 
+def test_observations_keep_each_standard_deviation_with_its_observation():
+    o = Observations([2, 0, 2, 1], [1, 3, 0, 1], [[5, 5], [1, 1], [4, 4], [3, 3]], sigma=[5.0, 1.0, 4.0, 3.0])
+    assert o.sigma.tolist() == [1, 3, 4, 5]  # sorted with the pixels (each pixel's x equals its sigma here)
+    assert o.of_points(np.array([0, 2])).sigma.tolist() == [1, 4, 5]
+    assert o.with_uv(o.uv + 1).sigma.tolist() == [1, 3, 4, 5]
+    with pytest.raises(ValueError, match="positive"):
+        Observations([0], [0], [[0, 0]], sigma=[0.0])
+    with pytest.raises(ValueError, match="pixels"):
+        Observations([0, 1], [0, 0], [[0, 0], [1, 1]], sigma=[1.0])
+
+
+def weighted_problem(seed, outliers=0.03):
+    """A small window whose observations have standard deviations of 0.3-3 px (noise drawn with them) and a
+    share ``outliers`` of gross outliers; the free poses and the points started off."""
+    T, X, obs, mask, rng = window_problem(seed, N=5, m=60, noise=0.0)
+    sigma = rng.uniform(0.3, 3.0, mask.shape)
+    obs = obs + rng.normal(0, 1, obs.shape) * sigma[..., None]
+    obs = obs + (rng.random(mask.shape) < outliers)[..., None] * rng.normal(0, 30, obs.shape)
+    fixed = np.arange(len(T)) < 2
+    T0 = perturb(T, np.r_[np.zeros((2, 6)), rng.normal(0, 0.01, (3, 6))])
+    X0 = X + rng.normal(0, 0.3, X.shape)
+    return T0, X0, Observations.from_table(obs, mask), sigma[mask], fixed
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_weighted_ba_reaches_the_optimum_of_scipys_least_squares(seed):
+    """Independent reference: scipy's trust-region least squares on the residuals divided by their standard
+    deviations (no outliers and a Huber threshold past every residual: plain least squares, whose cost is half
+    ours), over the free poses (the same left perturbation) and the points, from the same start; and the weights
+    matter: the unweighted optimum is elsewhere. (The robust loss under weights: the next test.)"""
+    from scipy.optimize import least_squares
+
+    T0, X0, obs, sigma, fixed = weighted_problem(seed, outliers=0.0)
+    o = Observations(obs.point, obs.camera, obs.uv, sigma)  # from_table's order is point-major: sigma[mask]'s
+    conf = dict(max_iterations=200, min_relative_decrease=1e-14, huber_px=1e6)
+    T1, X1, info = bundle_adjust(T0, X0, o, K, fixed, conf)
+    free = np.nonzero(~fixed)[0]
+
+    def unpack(p):
+        step = np.zeros((len(T0), 6))
+        step[free] = p[: 6 * len(free)].reshape(-1, 6)
+        return perturb(T0, step), X0 + p[6 * len(free) :].reshape(-1, 3)
+
+    def residuals(p):
+        T, X = unpack(p)
+        uv, _, _ = project(T, X, K)
+        return ((uv[o.point, o.camera] - o.uv) / o.sigma[:, None]).ravel()
+
+    ref = least_squares(residuals, np.zeros(6 * len(free) + X0.size), xtol=1e-14, ftol=1e-14)
+    T2, X2 = unpack(ref.x)
+    assert abs(info["cost"] - 2 * ref.cost) <= 1e-6 * info["cost"]
+    np.testing.assert_allclose(T1, T2, atol=1e-6)
+    np.testing.assert_allclose(X1, X2, rtol=1e-4, atol=1e-4)  # far points' depths: scipy's tolerance, 1 mm at 50 m
+    T3, X3, _ = bundle_adjust(T0, X0, obs, K, fixed, conf)  # the same observations at 1 px each
+    assert np.abs(T3 - T1).max() > 1e-4 and np.abs(X3 - X1).max() > 1e-2
+
+
+def test_uniform_standard_deviations_equal_a_rescaled_huber_threshold():
+    """Every observation at c px with the Huber threshold 1 / c (in standard deviations) is the unweighted
+    problem with the threshold 1 px, its cost divided by c^2: the same poses and points."""
+    T0, X0, obs, _, fixed = weighted_problem(3)
+    c = 2.5
+    scaled = Observations(obs.point, obs.camera, obs.uv, np.full(len(obs), c))
+    T1, X1, i1 = bundle_adjust(T0, X0, scaled, K, fixed, dict(max_iterations=50, huber_px=1 / c))
+    T2, X2, i2 = bundle_adjust(T0, X0, obs, K, fixed, dict(max_iterations=50, huber_px=1.0))
+    np.testing.assert_allclose(T1, T2, atol=1e-9)
+    np.testing.assert_allclose(X1, X2, atol=1e-7)
+    assert i1["cost"] == pytest.approx(i2["cost"] / c**2, rel=1e-9)
+
+
 def test_ba_jacobians_match_finite_differences():
     T, X, obs, mask, rng = window_problem(0, N=4, m=30)
     T = perturb(T, rng.normal(0, 0.01, (len(T), 6)))
@@ -656,6 +726,32 @@ def test_global_bundle_adjustment_moves_all_but_the_first_two_keyframes():
     local.bundle_adjust()  # the window: keyframes 5-8, of which 7 and 8 move
     np.testing.assert_array_equal(local.T[:7], T0[:7])
     assert np.abs(local.T[7:] - T0[7:]).max() > 1e-4
+
+
+def test_window_observations_carry_their_keypoint_sizes_and_the_global_ones_do_not():
+    """The windowed adjustments' noise model: an observation's standard deviation is max(1, keypoint size /
+    ``observation_size_px``) px, the keypoint's own (not its track's); the global adjustment's are 1 px."""
+    from preprocess.vo.monocular import MonocularVO
+
+    rng = np.random.default_rng(0)
+    N, m = 3, 6
+    kps = [rng.uniform(0, 400, (m, 2)).astype(np.float32) for _ in range(N)]
+    sizes = [rng.uniform(1.5, 20.0, m).astype(np.float32) for _ in range(N)]
+    order = [rng.permutation(m) for _ in range(N)]  # keypoint order[n][k] of frame n sees point k
+    edges = [(n, n + 1, np.c_[order[n], order[n + 1]]) for n in range(N - 1)]
+    tr = build_tracks([m] * N, edges)
+    vo = MonocularVO(K, kps, tr, [{}] * N, dict(observation_size_px=4.0), sizes=sizes)
+    vo.X[:] = rng.normal(0, 1, vo.X.shape)
+    ids, obs = vo.observation_table(list(range(N)), weighted=True)
+    assert len(obs) == N * m
+    for p, n, sigma in zip(obs.point, obs.camera, obs.sigma):
+        k = int(np.nonzero(tr.track_of[n] == ids[p])[0][0])
+        assert sigma == pytest.approx(max(1.0, sizes[n][k] / 4.0))
+    assert obs.sigma.min() == 1.0 < obs.sigma.max()
+    assert vo.observation_table(list(range(N)))[1].sigma is None
+    off = MonocularVO(K, kps, tr, [{}] * N, dict(observation_size_px=0.0), sizes=sizes)
+    off.X[:] = vo.X
+    assert off.observation_table(list(range(N)), weighted=True)[1].sigma is None
 
 
 def test_written_out_2x2_products_equal_numpys():

@@ -76,6 +76,7 @@ properties:
       ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations per window"}
       global_ba_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final pinhole bundle adjustment of all keyframes, where no radial distortion is found (0 = none)"}
       radial_iterations: {type: integer, minimum: 0, description: "mono: Levenberg-Marquardt iterations of the final bundle adjustment that self-calibrates a radial distortion k1 (0 = pinhole only)"}
+      observation_size_px: {type: number, minimum: 0, description: "mono: the windowed bundle adjustments take an observation's standard deviation as max(1, its SIFT keypoint size / this) px (0 = 1 px each)"}
       radial_min_chi2: {type: number, minimum: 0, description: "mono: k1 is kept when its Wald statistic (k1 / its standard deviation)^2 exceeds this"}
       radial_min_keyframes: {type: integer, minimum: 2, description: "mono: fewest keyframes of a map that self-calibrates k1"}
       radial_min_observations: {type: integer, minimum: 0, description: "mono: fewest observations of the global adjustment that self-calibrates k1"}

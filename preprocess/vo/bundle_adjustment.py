@@ -49,21 +49,29 @@ DEFAULT_CONF = dict(
 @dataclass(frozen=True)
 class Observations:
     """A bundle adjustment's observations, flat and point-major: ``point`` (k,) indices into the points,
-    ``camera`` (k,) indices into the cameras, ``uv`` (k, 2) pixels; a point is seen at most once by each camera
-    (a ValueError otherwise). Built in any order, kept sorted by point, then camera."""
+    ``camera`` (k,) indices into the cameras, ``uv`` (k, 2) pixels and, optionally, ``sigma`` (k,) each one's
+    standard deviation in pixels (the residuals are divided by it, the Huber threshold is then in standard
+    deviations; None: 1 px each); a point is seen at most once by each camera (a ValueError otherwise). Built
+    in any order, kept sorted by point, then camera."""
 
     point: np.ndarray
     camera: np.ndarray
     uv: np.ndarray
+    sigma: np.ndarray | None = None
 
     def __post_init__(self):
         point = np.asarray(self.point, np.int64).reshape(-1)
         camera = np.asarray(self.camera, np.int64).reshape(-1)
         uv = np.asarray(self.uv, np.float64).reshape(-1, 2)
-        if not len(point) == len(camera) == len(uv):
+        sigma = None if self.sigma is None else np.asarray(self.sigma, np.float64).reshape(-1)
+        if not len(point) == len(camera) == len(uv) or (sigma is not None and len(sigma) != len(uv)):
             raise ValueError(f"observations: {len(point)} points, {len(camera)} cameras and {len(uv)} pixels")
+        if sigma is not None and not np.all(sigma > 0):
+            raise ValueError("observations: every standard deviation must be positive")
         order = np.lexsort((camera, point))
         point, camera, uv = point[order], camera[order], uv[order]
+        if sigma is not None:
+            object.__setattr__(self, "sigma", sigma[order])
         if np.any((point[1:] == point[:-1]) & (camera[1:] == camera[:-1])):
             raise ValueError("observations: a point seen twice by one camera")
         object.__setattr__(self, "point", point)
@@ -88,11 +96,12 @@ class Observations:
         new = np.full(max(int(self.point.max(initial=-1)) + 1, int(np.max(keep, initial=-1)) + 1), -1)
         new[keep] = np.arange(len(keep))
         sel = new[self.point] >= 0
-        return Observations(new[self.point[sel]], self.camera[sel], self.uv[sel])
+        sigma = None if self.sigma is None else self.sigma[sel]
+        return Observations(new[self.point[sel]], self.camera[sel], self.uv[sel], sigma)
 
     def with_uv(self, uv: np.ndarray) -> "Observations":
         """The same observations with other pixels (k, 2), in this order."""
-        return Observations(self.point, self.camera, uv)
+        return Observations(self.point, self.camera, uv, self.sigma)
 
 
 def solve_block_banded(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -285,6 +294,7 @@ class _Problem:
 
     def __init__(self, obs: Observations, K, fixed, m: int, delta: float, calibrate: bool, dense_max_cameras: int):
         self.point, self.cam, self.uv_obs = obs.point, obs.camera, obs.uv
+        self.scale = None if obs.sigma is None else 1.0 / obs.sigma  # residuals in standard deviations
         N = len(fixed)
         self.m, self.K, self.delta, self.calibrate = m, K, delta, calibrate
         self.focal = K[[0, 1], [0, 1]]
@@ -314,6 +324,8 @@ class _Problem:
         Xc, uv = _project_by_camera(T, X, self.point, self.by_view, self.K)
         ok = self.active & (Xc[:, 2] > 1e-6)
         r = np.where(ok[:, None], (radial_model.distort(uv, self.K, k1) if self.calibrate else uv) - self.uv_obs, 0.0)
+        if self.scale is not None:
+            r = r * self.scale[:, None]
         cost = _huber_cost((r**2).sum(-1), ok, self.delta) if np.array_equal(ok, self.active) else np.inf
         return r, ok, Xc, uv, cost
 
@@ -323,6 +335,8 @@ class _Problem:
         e = np.sqrt((r**2).sum(-1))
         w = np.where(ok, np.where(e <= self.delta, 1.0, self.delta / np.maximum(e, 1e-12)), 0.0)  # Huber's IRLS
         Jc = pose_jacobians(Xc, ok, self.K)
+        if self.scale is not None:
+            Jc *= self.scale[:, None, None]
         Jp = np.empty((len(self.point), 2, 3))
         for n, g in enumerate(self.by_view):  # d pixel / d X = (d pixel / d Xc) R, one product per camera
             Jp[g] = (Jc[g, :, 3:].reshape(-1, 3) @ T[n, :3, :3]).reshape(-1, 2, 3)
@@ -336,7 +350,8 @@ class _Problem:
         D *= focal[None, :, None] / focal[None, None, :]
         if points_only:
             return w, None, _times_2x2(D, Jp), None
-        return w, _times_2x2(D, Jc), _times_2x2(D, Jp), np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
+        Jk = np.where(ok[:, None], focal * xn * r2n[:, None], 0.0)
+        return w, _times_2x2(D, Jc), _times_2x2(D, Jp), Jk if self.scale is None else Jk * self.scale[:, None]
 
     def point_normal_equations(self, w, Jp, r):
         """w J^T (k, 3, 2) of every observation, and every point's J^T W J (m, 3, 3) and J^T W r (m, 3): the

@@ -25,6 +25,8 @@ def bundle_adjust_colmap(
     points re-solved between steps, as ours with ``point_iterations``)."""
     import pycolmap
 
+    if obs.sigma is not None:
+        raise ValueError("bundle_adjust_colmap: observations with standard deviations are not supported")
     pycolmap.logging.minloglevel = 2
     m, N = len(X), len(T_cw)
     rec = pycolmap.Reconstruction()

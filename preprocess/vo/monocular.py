@@ -15,8 +15,9 @@ The ``mono`` weak poses (no stereo partner, no depth). Steps:
    ``keyframe_parallax_deg``, when fewer than ``keyframe_track_ratio`` of the last keyframe's points are still
    tracked, or after ``keyframe_max_gap`` frames. A new keyframe triangulates the tracks it shares with the
    window's keyframes, then the last ``window`` keyframes and their points are bundle-adjusted (Huber
-   reprojection error; the newest ``window_free`` keyframes move, the older ones, at least two, are fixed and
-   hold the gauge and the scale), points that stay far off (``outlier_px``) are dropped, and the frames since
+   reprojection error, each observation in standard deviations of its keypoint's size, ``observation_size_px``;
+   the newest ``window_free`` keyframes move, the older ones, at least two, are fixed and hold the gauge and
+   the scale), points that stay far off (``outlier_px``) are dropped, and the frames since
    the previous keyframe are placed again by PnP on the refined points. After the last frame, a global
    bundle adjustment of all keyframes and all their points (the first two keyframes fixed;
    ``global_ba_iterations``, 0 = none) spreads the windows' errors over the sequence, every frame that is
@@ -58,7 +59,9 @@ DEFAULT_CONF = dict(
     keyframe_max_gap=8,
     ba_iterations=8,
     global_ba_iterations=20,
-    radial_iterations=40,
+    # the self-calibration starts from the size-weighted windows' map: 114 iterations to converge on the KITTI
+    # sample (29 from the unweighted windows'); the relative-decrease test ends it early where it converges
+    radial_iterations=150,
     radial_min_chi2=100.0,
     radial_min_keyframes=5,
     radial_min_observations=1000,
@@ -72,6 +75,9 @@ DEFAULT_CONF = dict(
     search_radius_px=0.0,
     search_ratio=0.8,
     search_max_distance=250.0,
+    # the windowed adjustments' noise model: an observation's standard deviation is max(1, keypoint size / this)
+    # px (0: 1 px each); large SIFT keypoints are located less precisely (docs/weak_poses.md)
+    observation_size_px=4.0,
 )
 
 
@@ -115,9 +121,10 @@ class MonocularVO:
     unverified) and the median rotation-free parallax of its inliers;
     ``conf``: DEFAULT_CONF keys plus the PnP / triangulation / guard keys of the weak-pose stage."""
 
-    def __init__(self, K, keypoints, tracks: Tracks, pair_motion, conf: dict, log=None, descriptors=None):
+    def __init__(self, K, keypoints, tracks: Tracks, pair_motion, conf: dict, log=None, descriptors=None, sizes=None):
         self.K = np.asarray(K, np.float64)
         self.kp = keypoints
+        self.sizes = sizes  # (N_f,) keypoint sizes (OpenCV's diameter) per frame, px: the windows' noise model
         self.desc = descriptors  # (N_f, D) per frame, for the map-point search (search_radius_px > 0)
         self.found = 0  # observations the map-point search added
         self.tracks = tracks
@@ -434,16 +441,22 @@ class MonocularVO:
         ):
             self.T[f] = r["T"]
 
-    def observation_table(self, frames: list[int]) -> tuple[np.ndarray, Observations]:
+    def observation_table(self, frames: list[int], weighted: bool = False) -> tuple[np.ndarray, Observations]:
         """(track ids (m,), their observations) of the tracks with a 3D point that at least two of the N
-        ``frames`` see: the points of ``bundle_adjust`` are those ids in order, its cameras the frames'."""
+        ``frames`` see: the points of ``bundle_adjust`` are those ids in order, its cameras the frames'. With
+        ``weighted`` (and keypoint sizes), each observation's standard deviation: max(1, its keypoint's size /
+        ``observation_size_px``) px."""
         obs_ids = [self.observed(f) for f in frames]
         track = np.concatenate([t for t, _ in obs_ids])
         camera = np.concatenate([np.full(len(t), n) for n, (t, _) in enumerate(obs_ids)])
         uv = np.concatenate([x for _, x in obs_ids]).reshape(-1, 2)
         mapped = np.isfinite(self.X[track, 0])
         ids, point = np.unique(track[mapped], return_inverse=True)
-        obs = Observations(point, camera[mapped], uv[mapped])
+        sigma = None
+        if weighted and self.sizes is not None and self.c["observation_size_px"] > 0:
+            size = np.concatenate([self.sizes[f][self.tracks.track_of[f] >= 0] for f in frames])
+            sigma = np.maximum(1.0, size[mapped] / self.c["observation_size_px"])
+        obs = Observations(point, camera[mapped], uv[mapped], sigma)
         multi = np.nonzero(obs.per_point(len(ids)) >= 2)[0]
         return ids[multi], obs.of_points(multi)
 
@@ -454,7 +467,7 @@ class MonocularVO:
         c = self.c
         window = self.keyframes[-c["window"] :] if frames is None else frames
         N = len(window)
-        ids, obs = self.observation_table(window)
+        ids, obs = self.observation_table(window, weighted=frames is None)
         cap = c["max_points_per_window"] if frames is None else len(ids)
         if len(ids) > cap:  # keep the longest-observed points
             order = np.argsort(-obs.per_point(len(ids)), kind="stable")[:cap]

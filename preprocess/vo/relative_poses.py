@@ -385,7 +385,10 @@ def run_mono_vo(est: WeakPoseEstimator, log=None):
     edges, motion = track_edges(est, log)
     trk = tracks.build_tracks([len(k) for k in kps], edges)
     vo_conf = {k: est.conf[k] for k in (*monocular.DEFAULT_CONF, *VO_STAGE_KEYS)}
-    vo = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log, descriptors=desc)
+    sizes = None
+    if est.conf["observation_size_px"] > 0:
+        sizes = [h5io.read_frame_features(est.feats, fid, ("scales",), False)["scales"] for fid in seq.frame_ids]
+    vo = monocular.MonocularVO(seq.K, kps, trk, motion, vo_conf, log, descriptors=desc, sizes=sizes)
     return vo, vo.run(), trk, kps
 
 
