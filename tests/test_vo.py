@@ -210,7 +210,7 @@ def test_observations_keep_each_standard_deviation_with_its_observation():
     assert o.with_uv(o.uv + 1).sigma.tolist() == [1, 3, 4, 5]
     with pytest.raises(ValueError, match="positive"):
         Observations([0], [0], [[0, 0]], sigma=[0.0])
-    with pytest.raises(ValueError, match="pixels"):
+    with pytest.raises(ValueError, match="1 standard deviations for 2 pixels"):
         Observations([0, 1], [0, 0], [[0, 0], [1, 1]], sigma=[1.0])
 
 

@@ -64,8 +64,10 @@ class Observations:
         camera = np.asarray(self.camera, np.int64).reshape(-1)
         uv = np.asarray(self.uv, np.float64).reshape(-1, 2)
         sigma = None if self.sigma is None else np.asarray(self.sigma, np.float64).reshape(-1)
-        if not len(point) == len(camera) == len(uv) or (sigma is not None and len(sigma) != len(uv)):
+        if not len(point) == len(camera) == len(uv):
             raise ValueError(f"observations: {len(point)} points, {len(camera)} cameras and {len(uv)} pixels")
+        if sigma is not None and len(sigma) != len(uv):
+            raise ValueError(f"observations: {len(sigma)} standard deviations for {len(uv)} pixels")
         if sigma is not None and not np.all(sigma > 0):
             raise ValueError("observations: every standard deviation must be positive")
         order = np.lexsort((camera, point))
