@@ -10,7 +10,8 @@ evaluates it with the workflow's own metrics (``train.evaluation.evaluate``): Ab
 scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE over the cache's snippets and over every
 window, and the full trajectory's median error after Sim(3); the rotations against the turns; and where the snippet
 ATE comes from (``error_sources``: the ATE of the true motions with only the rotation, only the translation
-direction or only the lengths taken from the prediction, and the median direction error in degrees). Prints one
+direction or only the lengths taken from the prediction, and the median direction error in degrees; and that
+error's azimuth and elevation, each as a bias and a correlation with the truth: ``direction_stats``). Prints one
 row per scored sequence and stage and, for several, their mean; the references first (constant depth with
 constant forward motion, the mean-odometry floor, the untrained networks). Writes ``curve.json`` and
 ``curve.png`` (the mean) in --out. ``--score-only`` scores a finished run's ``weights.pt`` (a training
@@ -116,6 +117,30 @@ def error_sources(pred: dict, gt_abs: np.ndarray) -> dict:
     )
 
 
+def direction_stats(pred: dict, gt_abs: np.ndarray) -> dict:
+    """The translation direction's error split into azimuth (about the camera's y axis: left / right) and elevation
+    (about its x axis: up / down), degrees, over the sources that move more than 0.1 unit, each direction taken
+    along the motion (forward, for the sources before and after the target alike): the mean signed error
+    (predicted minus true: a bias) and the correlation of predicted with true angles (1: the network follows the
+    changes of the direction from window to window; 0: it predicts their mean, or noise)."""
+    if "poses" not in pred:
+        return {}
+    G = ground_truth_motions(pred["snippets"], gt_abs)
+    tp, tg = pred["poses"][..., :3, 3], G[..., :3, 3]
+    forward = np.where(tg[..., 2:3] < 0, -1.0, 1.0)
+    tp, tg = tp * forward, tg * forward
+    moving = np.linalg.norm(tg, axis=-1) > 0.1
+    if moving.sum() < 2:
+        return {}
+    out = {}
+    for name, axis in (("az", 0), ("el", 1)):
+        p = np.degrees(np.arctan2(tp[..., axis], tp[..., 2]))[moving]
+        g = np.degrees(np.arctan2(tg[..., axis], tg[..., 2]))[moving]
+        out[f"{name}_bias"] = float(np.mean(p - g))
+        out[f"{name}_corr"] = float(np.corrcoef(p, g)[0, 1]) if np.std(p) > 0 and np.std(g) > 0 else 0.0
+    return out
+
+
 def yaw_deg(R: np.ndarray) -> float:
     """Rotation about the camera's y axis (down), degrees: the turn of a driving camera."""
     return float(np.degrees(np.arctan2(R[0, 2], R[2, 2])))
@@ -168,6 +193,10 @@ def fmt(r):
         "ate_dir",
         "ate_len",
         "dir_err",
+        "az_bias",
+        "az_corr",
+        "el_bias",
+        "el_corr",
     )
     for k in keys:
         v = r.get(k)
@@ -215,6 +244,10 @@ COLUMNS = (
     ("ATE_dir", 10),
     ("ATE_len", 10),
     ("dir_err_deg", 10),
+    ("az_bias_deg", 10),
+    ("az_corr", 10),
+    ("el_bias_deg", 10),
+    ("el_corr", 10),
 )
 MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "full_median")
 
@@ -222,7 +255,8 @@ MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "f
 def mean_row(rows: list[dict]) -> dict:
     """The mean over the scored sequences of one stage's rows (the figure a choice is made on)."""
     out = dict(rows[0], scored="mean")
-    for k in MEAN_KEYS + ("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err"):
+    parts = ("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err")
+    for k in MEAN_KEYS + parts + ("az_bias", "az_corr", "el_bias", "el_corr"):
         vals = [r.get(k) for r in rows]
         out[k] = float(np.mean(vals)) if all(v is not None for v in vals) else None
     return out
@@ -289,6 +323,7 @@ def main(argv=None):
             pred = predict(model, cache)
             metrics = evaluate_predictions(pred, gt)
             parts = rotation_stats(pred, gt["gt_poses"]) | error_sources(pred, gt["gt_poses"])
+            parts |= direction_stats(pred, gt["gt_poses"])
             stage.append(row(name, label, steps, seconds, metrics, parts))
             show(stage[-1])
         if len(stage) > 1:

@@ -127,3 +127,36 @@ def test_the_error_sources_find_the_part_of_the_motion_that_is_wrong():
     c = np.cos(np.radians(3.0)) + (1 - np.cos(np.radians(3.0))) * v[..., 1] ** 2
     assert abs(src["dir_err"] - np.median(np.degrees(np.arccos(c)))) < 1e-9
     assert all(tool.error_sources(dict(poses=w, snippets=snippets), gt)["dir_err"] < 1e-6 for w in (turned, stretched))
+
+
+def test_the_direction_stats_tell_a_bias_from_a_scatter():
+    """A translation direction turned by a fixed 3 degrees about the camera's y axis is an azimuth bias of
+    3 degrees (both source slots: the direction is taken along the motion) that still follows the truth
+    (correlation 1) with no elevation bias; one turned up / down by an independent random angle per source is
+    an elevation scatter: no bias, a correlation well below 1; one constant forward direction correlates 0."""
+    tool = _learning_curve_module()
+    rng = np.random.default_rng(5)
+    gt = _driving_poses(40, rng)
+    snippets = np.array([[i, i + 1, i + 2] for i in range(38)])
+    true = tool.ground_truth_motions(snippets, gt)
+    exact = tool.direction_stats(dict(poses=true, snippets=snippets), gt)
+    assert abs(exact["az_bias"]) < 1e-9 and abs(exact["el_bias"]) < 1e-9
+    assert exact["az_corr"] > 1 - 1e-9 and exact["el_corr"] > 1 - 1e-9
+
+    swung = true.copy()
+    swung[..., :3, 3] = swung[..., :3, 3] @ rotation_matrix([0.0, 1.0, 0.0], np.radians(3.0)).T
+    s = tool.direction_stats(dict(poses=swung, snippets=snippets), gt)
+    assert abs(s["az_bias"] - 3.0) < 0.05 and abs(s["el_bias"]) < 0.05 and s["az_corr"] > 0.99, s
+
+    scattered = true.copy()
+    for i in range(len(scattered)):
+        for k in range(2):
+            R = rotation_matrix([1.0, 0.0, 0.0], np.radians(rng.normal(0.0, 3.0)))
+            scattered[i, k, :3, 3] = R @ scattered[i, k, :3, 3]
+    s = tool.direction_stats(dict(poses=scattered, snippets=snippets), gt)
+    assert abs(s["el_bias"]) < 1.5 and s["el_corr"] < 0.8 and s["az_corr"] > 0.95, s
+
+    forward = true.copy()
+    forward[..., :3, 3] = np.sign(true[..., 2:3, 3]) * np.array([0.0, 0.0, 1.0])
+    s = tool.direction_stats(dict(poses=forward, snippets=snippets), gt)
+    assert s["az_corr"] == 0.0 and s["el_corr"] == 0.0, s
