@@ -47,6 +47,8 @@ from train.model import DepthPoseModel
 from train.options import parse_options
 from train.trainer import load_model, resolve_precision, train
 
+MOVING_UNITS = 0.1  # a source whose true step is shorter has no translation direction to score
+
 
 def ground_truth_motions(snippets: np.ndarray, gt_abs: np.ndarray) -> np.ndarray:
     """(S, L - 1, 4, 4) true target-to-source motions of each snippet's sources, in the predictions' order."""
@@ -107,7 +109,7 @@ def error_sources(pred: dict, gt_abs: np.ndarray) -> dict:
     rot[..., :3, :3] = P[..., :3, :3]
     direction[..., :3, 3] = up * lg
     length[..., :3, 3] = ug * lp
-    moving = lg[..., 0] > 0.1
+    moving = lg[..., 0] > MOVING_UNITS
     angle = np.degrees(np.arccos(np.clip((up * ug).sum(-1), -1.0, 1.0)))
     return dict(
         ate_rot=ate(rot),
@@ -129,7 +131,7 @@ def direction_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     tp, tg = pred["poses"][..., :3, 3], G[..., :3, 3]
     forward = np.where(tg[..., 2:3] < 0, -1.0, 1.0)
     tp, tg = tp * forward, tg * forward
-    moving = np.linalg.norm(tg, axis=-1) > 0.1
+    moving = np.linalg.norm(tg, axis=-1) > MOVING_UNITS
     if moving.sum() < 2:
         return {}
     out = {}
@@ -177,28 +179,7 @@ def row(name, scored, steps, seconds, m, rot=None):
 
 def fmt(r):
     cells = [f"{r['name']:>12}", f"{r['scored']:>12}", f"{r['steps']:>6}", f"{r['seconds']:>7.0f}"]
-    keys = (
-        "abs_rel",
-        "a1",
-        "border",
-        "interior",
-        "snippet_ate",
-        "ate_all",
-        "full_median",
-        "rot_pred",
-        "rot_err",
-        "yaw_corr",
-        "yaw_slope",
-        "ate_rot",
-        "ate_dir",
-        "ate_len",
-        "dir_err",
-        "az_bias",
-        "az_corr",
-        "el_bias",
-        "el_corr",
-    )
-    for k in keys:
+    for k in MEAN_KEYS + PART_KEYS:
         v = r.get(k)
         cells.append(f"{v:>10.4f}" if v is not None else f"{'-':>10}")
     return " ".join(cells)
@@ -250,13 +231,17 @@ COLUMNS = (
     ("el_corr", 10),
 )
 MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "full_median")
+# rotation_stats, error_sources and direction_stats, in the order of COLUMNS after MEAN_KEYS
+PART_KEYS = (
+    *("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err"),
+    *("az_bias", "az_corr", "el_bias", "el_corr"),
+)
 
 
 def mean_row(rows: list[dict]) -> dict:
     """The mean over the scored sequences of one stage's rows (the figure a choice is made on)."""
     out = dict(rows[0], scored="mean")
-    parts = ("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err")
-    for k in MEAN_KEYS + parts + ("az_bias", "az_corr", "el_bias", "el_corr"):
+    for k in MEAN_KEYS + PART_KEYS:
         vals = [r.get(k) for r in rows]
         out[k] = float(np.mean(vals)) if all(v is not None for v in vals) else None
     return out

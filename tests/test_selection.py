@@ -97,6 +97,14 @@ def _driving_poses(n, rng):
     return np.array(out)
 
 
+def _true_snippet_motions(tool, frames, seed):
+    """(rng, camera-to-world poses, 3-frame snippets over every window, their true target-to-source motions)."""
+    rng = np.random.default_rng(seed)
+    gt = _driving_poses(frames, rng)
+    snippets = np.array([[i, i + 1, i + 2] for i in range(frames - 2)])
+    return rng, gt, snippets, tool.ground_truth_motions(snippets, gt)
+
+
 def test_the_error_sources_find_the_part_of_the_motion_that_is_wrong():
     """The learning curve's decomposition on synthetic ground truth: the true motions score 0 in every part; a
     prediction wrong only in its rotation, only in its translation direction or only in its lengths scores its
@@ -104,10 +112,7 @@ def test_the_error_sources_find_the_part_of_the_motion_that_is_wrong():
     from train.evaluation.evaluate import snippet_ate, snippet_poses_from_predictions
 
     tool = _learning_curve_module()
-    rng = np.random.default_rng(3)
-    gt = _driving_poses(12, rng)
-    snippets = np.array([[i, i + 1, i + 2] for i in range(10)])
-    true = tool.ground_truth_motions(snippets, gt)
+    _, gt, snippets, true = _true_snippet_motions(tool, 12, 3)
     src = tool.error_sources(dict(poses=true, snippets=snippets), gt)
     assert max(src["ate_rot"], src["ate_dir"], src["ate_len"], src["dir_err"]) < 1e-9
 
@@ -135,10 +140,7 @@ def test_the_direction_stats_tell_a_bias_from_a_scatter():
     (correlation 1) with no elevation bias; one turned up / down by an independent random angle per source is
     an elevation scatter: no bias, a correlation well below 1; one constant forward direction correlates 0."""
     tool = _learning_curve_module()
-    rng = np.random.default_rng(5)
-    gt = _driving_poses(40, rng)
-    snippets = np.array([[i, i + 1, i + 2] for i in range(38)])
-    true = tool.ground_truth_motions(snippets, gt)
+    rng, gt, snippets, true = _true_snippet_motions(tool, 40, 5)
     exact = tool.direction_stats(dict(poses=true, snippets=snippets), gt)
     assert abs(exact["az_bias"]) < 1e-9 and abs(exact["el_bias"]) < 1e-9
     assert exact["az_corr"] > 1 - 1e-9 and exact["el_corr"] > 1 - 1e-9
