@@ -403,6 +403,84 @@ def test_direct_weak_pose_starts_at_a_metric_depth(small_cache):
     torch.testing.assert_close(wd.reciprocal().mean((1, 2, 3)), torch.ones(2), atol=1e-5, rtol=0)
 
 
+def test_centred_disparity_has_no_free_level(small_cache):
+    """With ``centre_disparity`` (mean normalisation) the decoder's logits are centred per image: their level
+    gets no gradient from any loss (an offset on the head's bias changes nothing), each image's mean logit is
+    the logit of the value asked for, and a head saturated at the sigmoid's bound (the collapse this
+    prevents) comes back. Without it (the default) the same head is flat and its bias gets a gradient."""
+    ds = SnippetDataset([small_cache])
+    x = collate([ds[0], ds[1]])["target"]
+    lo, hi = 1 / 100.0, 1 / 0.1
+    middle = (np.sqrt(lo * hi) - lo) / (hi - lo)  # the sigmoid value of the inverse depth sqrt(lo hi)
+    opts = small_opts(small_cache, "unused", variant="baseline_mask", centre_disparity=middle)
+    assert opts.depth_normalization == "mean" and (opts.min_depth, opts.max_depth) == (0.1, 100.0)
+    torch.manual_seed(0)
+    model = DepthPoseModel(opts)
+    weights = torch.rand(2, 1, *x.shape[-2:])
+    disp, depth = model.depth(x)
+    (disp * weights).sum().backward()
+    head = model.decoder.disp[1]
+    assert head.bias.grad.abs().item() < 1e-4 * head.weight.grad.abs().max().item()  # float32 rounding
+    logits = torch.logit(disp.double())
+    torch.testing.assert_close(logits.mean((1, 2, 3)), torch.full((2,), np.log(middle / (1 - middle))).double())
+    torch.testing.assert_close(depth.log().mean((1, 2, 3)).exp(), torch.full((2,), 3.16), atol=1.5, rtol=0)
+    with torch.no_grad():
+        head.bias.add_(15.0)  # every logit far past the sigmoid's bound
+        torch.testing.assert_close(model.depth(x)[0], disp.detach(), atol=1e-5, rtol=1e-4)
+    free = DepthPoseModel(small_opts(small_cache, "unused", variant="baseline_mask"))
+    assert free.opts.centre_disparity == 0 and free.decoder.logit_centre is None
+    with torch.no_grad():
+        free.decoder.disp[1].bias.add_(15.0)
+        flat = free.depth(x)[0]
+        free.decoder.disp[1].bias.sub_(15.0)
+    assert (flat.amax((1, 2, 3)) - flat.amin((1, 2, 3))).max() < 1e-5 < (disp.amax() - disp.amin()).item()
+    (free.depth(x)[0] * weights).sum().backward()
+    assert free.decoder.disp[1].bias.grad.abs().item() > 1e-3
+    with pytest.raises(ValueError, match="centre_disparity must be 0"):
+        small_opts(small_cache, "unused", centre_disparity=1.0)
+
+
+@pytest.mark.slow
+def test_a_flat_disparity_is_reported_once(small_cache, tmp_path):
+    """A run whose disparity saturates (here: the head's bias pushed far past the sigmoid's bound before
+    training) is warned about once, at the first logged step, and its summary names that step."""
+    import train.trainer as trainer_module
+
+    opts = small_opts(small_cache, tmp_path, variant="baseline_mask", max_steps=4)
+    real = trainer_module.DepthPoseModel
+
+    class Saturated(real):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            with torch.no_grad():
+                self.decoder.disp[1].bias.fill_(40.0)
+
+    messages = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(trainer_module, "DepthPoseModel", Saturated)
+        out = train(opts, log=messages.append)
+    flat = [m for m in messages if "disparity is flat" in m]
+    assert len(flat) == 1 and "at step 1 " in flat[0] and out["flat_disparity_from_step"] == 1, messages
+    healthy = train(small_opts(small_cache, tmp_path / "h", variant="baseline_mask", max_steps=2), log=messages.append)
+    assert healthy["flat_disparity_from_step"] is None and len([m for m in messages if "is flat" in m]) == 1
+
+
+def test_weights_saved_without_the_centring_load_with_the_free_level(small_cache, tmp_path):
+    """Weights whose options predate ``centre_disparity`` were trained with the free level and load so; a
+    run that pinned it loads pinned."""
+    from train.trainer import load_model
+    from train.weights_io import save_weights_file
+
+    opts = small_opts(small_cache, "unused", variant="baseline_mask", centre_disparity=0.5)
+    model = DepthPoseModel(opts)
+    saved = {k: v for k, v in opts.to_dict().items() if k != "centre_disparity"}
+    obj = dict(encoder=model.encoder.state_dict(), decoder=model.decoder.state_dict(), pose=model.pose.state_dict())
+    save_weights_file(dict(obj, options=saved, num_sources=2), tmp_path / "old.pt")
+    assert load_model(tmp_path / "old.pt").decoder.logit_centre is None
+    save_weights_file(dict(obj, options=opts.to_dict(), num_sources=2), tmp_path / "new.pt")
+    assert load_model(tmp_path / "new.pt").decoder.logit_centre == 0.0
+
+
 def test_snippet_ate_scores_a_reversed_trajectory_badly():
     from train.evaluation.evaluate import snippet_errors
 

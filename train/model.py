@@ -7,6 +7,12 @@ is in those units. Direct-Weak-Pose warps with the metric weak poses, so it uses
 (``depth_normalization: none``), and the decoder starts at a depth of ``init_depth`` metres everywhere (the
 disparity head's bias is set so; ``DepthDecoder.init_depth``), the depth range of a driving scene, so the
 first warps are already in the weak poses' metric scale.
+
+Under the mean normalisation the level of the disparity logits is free: no loss sees it except through the
+sigmoid's shape, and the smoothness of the mean-normalised disparity falls as the sigmoid saturates. Left
+free, it can drift there and stay (docs/training.md: a seed whose logits reached 12-17, its depth flat from
+step 60 on). ``centre_disparity`` pins each image's mean logit (``DepthDecoder.centre_logits``); it is off by
+default, as the original code: on validation it cost the default variant's pose more than it gave its depth.
 """
 
 from __future__ import annotations
@@ -37,6 +43,8 @@ class DepthPoseModel(nn.Module):
         self.encoder = ResnetEncoder(opts.num_layers)
         self.decoder = DepthDecoder(self.encoder.num_ch_enc)
         self.decoder.init_depth(opts.init_depth, opts.min_depth, opts.max_depth)
+        if opts.depth_normalization == "mean" and opts.centre_disparity:
+            self.decoder.centre_logits(opts.centre_disparity)
         self.pose = (
             PoseNet(num_sources, opts.pose_rotation_scale, opts.pose_translation_scale)
             if opts.pose_source == "network"

@@ -69,6 +69,12 @@ class Options:
         "metric weak poses)",
         choices=["mean", "none"],
     )
+    centre_disparity: float = opt(
+        0.0,
+        "with depth_normalization mean: pin each image's mean disparity logit at the logit of this sigmoid "
+        "value, in (0, 1); the scale-free losses give the level no gradient, and left free it can drift to "
+        "the sigmoid's bound, where the depth is flat and stops learning (0 = free, the original code's)",
+    )
     init_depth: float = opt(
         0.0,
         "initial depth of the decoder everywhere, metres (0 = default initialisation; "
@@ -147,6 +153,8 @@ class Options:
                 raise ValueError(f"{f.name} must be one of {f.metadata['choices']}, got {v!r}")
         if self.variant not in VARIANTS:
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if not 0 <= self.centre_disparity < 1:
+            raise ValueError(f"centre_disparity must be 0 (off) or in (0, 1), got {self.centre_disparity}")
         if not 0 < self.mask_percentile <= 1:
             raise ValueError("mask_percentile must be in (0, 1]")
         if not 0 <= self.yaw_augment_deg < 45:

@@ -32,6 +32,9 @@ from .options import Options, dump, parse_options
 from .weights_io import load_weights_file, refuse_networks, save_weights_file
 
 CHECKPOINT = "checkpoint.pt"
+# A smoothness term under this is a flat disparity: every pixel at the sigmoid's bound (the collapse of
+# docs/training.md, 2e-8 to 9e-8 there); the runs that learn depth stay above 3e-4.
+FLAT_SMOOTHNESS = 1e-5
 # options that do not change the result: a checkpoint written under other values of these is resumed
 RUNTIME_OPTIONS = {
     "max_steps",
@@ -320,10 +323,20 @@ class Trainer:
         """A row of the CSV log (and TensorBoard) with every loss term as floats."""
         terms = terms_to_floats(terms)
         self.log_rows.append(dict(step=self.step, seconds=round(time.perf_counter() - t0, 3), **terms))
+        if self.flat_disparity_from_step() == self.step:
+            self.log(
+                f"warning: the disparity is flat at step {self.step} (smoothness {terms['smoothness']:.1e}): "
+                "its sigmoid is saturated and the depth no longer learns; another seed or --centre-disparity "
+                "(docs/training.md) avoids it"
+            )
         if board is not None:
             for k, v in terms.items():
                 board.add_scalar(f"train/{k}", v, self.step)
         return terms
+
+    def flat_disparity_from_step(self) -> int | None:
+        """The first logged step whose smoothness term says the disparity is flat (``FLAT_SMOOTHNESS``)."""
+        return next((r["step"] for r in self.log_rows if r.get("smoothness", 1.0) < FLAT_SMOOTHNESS), None)
 
     def validate_step(self, board) -> None:
         self.val_rows.append(dict(step=self.step, **validate(self.model, self.val, self.opts, self.device)))
@@ -443,6 +456,7 @@ class Trainer:
         return dict(
             step=self.step,
             last=self.log_rows[-1] if self.log_rows else {},
+            flat_disparity_from_step=self.flat_disparity_from_step(),
             val=self.val_rows[-1] if self.val_rows else {},
         )
 

@@ -3,7 +3,8 @@
 From the encoder's 1/32 features upwards: 3x3 conv + ELU, nearest x2 upsampling, concatenation with the
 encoder feature of that scale, 3x3 conv + ELU; a 3x3 conv + sigmoid gives the disparity at full resolution
 (one scale, as the paper trains). ``disp_to_depth`` maps the sigmoid output to a depth in
-[min_depth, max_depth] metres (linear in inverse depth).
+[min_depth, max_depth] metres (linear in inverse depth). ``centre_logits`` pins each image's mean logit,
+for training where only the disparity's shape matters, not its level.
 """
 
 from __future__ import annotations
@@ -31,6 +32,15 @@ class DepthDecoder(nn.Module):
             skip = self.num_ch_enc[i - 1] if i > 0 else 0
             self.up1.append(conv_elu(num_ch_dec[i] + skip, num_ch_dec[i]))
         self.disp = nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(num_ch_dec[0], 1, 3))
+        self.logit_centre = None  # None: the logits as the head gives them
+
+    def centre_logits(self, sigmoid_value: float) -> None:
+        """Shift each image's logits so that their mean is the logit of ``sigmoid_value`` (in (0, 1)). Only
+        the level of the logits changes, so a loss blind to the depth's scale gives it no gradient and it
+        cannot drift to the sigmoid's bound, where the disparity is flat and gets no gradient either."""
+        if not 0.0 < sigmoid_value < 1.0:
+            raise ValueError(f"centre_disparity {sigmoid_value} must lie in (0, 1)")
+        self.logit_centre = math.log(sigmoid_value / (1.0 - sigmoid_value))
 
     def init_depth(self, depth: float, min_depth: float, max_depth: float) -> None:
         """Start at ``depth`` (metres) everywhere: the disparity head's bias is set to the logit of that depth's
@@ -58,7 +68,10 @@ class DepthDecoder(nn.Module):
                     x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
                 x = torch.cat([x, skip], 1)
             x = self.up1[k](x)
-        return torch.sigmoid(self.disp(x))
+        z = self.disp(x)
+        if self.logit_centre is not None:
+            z = z - z.mean((2, 3), keepdim=True) + self.logit_centre
+        return torch.sigmoid(z)
 
 
 def disp_to_depth(sigmoid_disp: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
