@@ -378,10 +378,10 @@ def test_mono_vo_self_calibrates_a_distorted_camera(distorted_render, tmp_path):
     1.5x of the undistorted run's ATE; on the undistorted keypoints it keeps the pinhole model."""
     root, man, _, distorted = distorted_render
     out = {}
+    # the keypoints are distorted, the images are not: aligning them to the images would undo the distortion
+    conf = dict(source="mono", track_refinement=dict(half_px=0))
     for name, feats in (("pinhole", root / "features.h5"), ("distorted", distorted)):
-        r = weak_poses.main(
-            dict(source="mono"), man, "s", "00", feats, root / "matches.h5", tmp_path / "w.h5", tmp_path / "w.txt"
-        )
+        r = weak_poses.main(conf, man, "s", "00", feats, root / "matches.h5", tmp_path / "w.h5", tmp_path / "w.txt")
         out[name] = (r["result"]["vo"], r["evaluation"]["ate_sim3"]["rmse"])
     (vo_p, ate_p), (vo_d, ate_d) = out["pinhole"], out["distorted"]
     assert vo_p["radial_k1"] == 0.0 and vo_p["radial_calibration"]["chi2"] < 100, vo_p["radial_calibration"]

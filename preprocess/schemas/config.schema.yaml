@@ -87,6 +87,15 @@ properties:
       search_radius_px: {type: number, minimum: 0, description: "mono: radius of the search for the window's map points in each tracked frame, px (0 = no search)"}
       search_ratio: {type: number, exclusiveMinimum: 0, maximum: 1, description: "mono: Lowe's ratio of that search, nearest over second-nearest descriptor in the radius"}
       search_max_distance: {type: number, exclusiveMinimum: 0, description: "mono: largest descriptor distance (L2, uint8 SIFT units) that search accepts"}
+      track_refinement:
+        type: object
+        additionalProperties: false
+        description: "mono: every track observation after its first aligned (affine Lucas-Kanade) to the track's first image patch"
+        properties:
+          half_px: {type: integer, minimum: 0, description: "half the side of the aligned patch, px (0 = SIFT's positions unchanged)"}
+          max_shift_px: {type: number, exclusiveMinimum: 0, description: "an alignment that moves the keypoint farther than this from SIFT's position is dropped, px"}
+          min_zncc: {type: number, minimum: -1, maximum: 1, description: "an alignment whose normalised cross-correlation is lower is dropped"}
+          iterations: {type: integer, minimum: 1, description: "Gauss-Newton iterations of one alignment at most"}
       stereo:
         type: object
         additionalProperties: false

@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from preprocess.data.sequence import Sequence
+from preprocess.data.sequence import Sequence, read_image
 from preprocess.geometry import matching, stereo, two_view
 from preprocess.geometry.pnp import solve_pnp
 from preprocess.geometry.two_view import interpolate_half, rotation_free_parallax_deg, to_matrix, triangulate_two_view
 from preprocess.utils import h5io
 from preprocess.utils.errors import get_logger
-from preprocess.vo import monocular, tracks
+from preprocess.vo import monocular, track_refinement, tracks
 
 # inliers (evenly strided) whose cheirality picks the pose of a verified F for the guards: the pose is E's,
 # the points only choose among its four decompositions (the vote on all ~2000 would cost about 3 ms a pair)
@@ -53,6 +53,8 @@ DEFAULT_CONF = dict(
     min_parallax_deg=0.2,
     static_match_px=2.0,
     **monocular.DEFAULT_CONF,
+    # mono: the tracks' observations aligned to their first patch before the VO (half_px 0: SIFT's positions)
+    track_refinement=dict(track_refinement.DEFAULT_CONF),
     # the stereo matcher's settings; its depth cap is max_depth above (one home for every source)
     stereo=dict(stereo.DEFAULT_CONF),
 )
@@ -377,13 +379,22 @@ VO_STAGE_KEYS = (
 
 def run_mono_vo(est: WeakPoseEstimator, log=None):
     """(the VO after its run, its result or None where no initial pair was found, the tracks, every frame's
-    keypoints as read, pixels): the keyframe VO of ``preprocess.vo`` on the tracks of the verified matches."""
+    keypoints as the VO used them, pixels): the keyframe VO of ``preprocess.vo`` on the tracks of the verified
+    matches, their observations aligned to their first patch (``track_refinement``)."""
+    log = log or get_logger()
     seq = est.seq
     search = est.conf["search_radius_px"] > 0  # the map-point search needs every frame's descriptors
     kps = [est.keypoints(fid) for fid in seq.frame_ids]
     desc = [est.features(fid)["descriptors"] for fid in seq.frame_ids] if search else None
     edges, motion = track_edges(est, log)
     trk = tracks.build_tracks([len(k) for k in kps], edges)
+    refine = est.conf["track_refinement"]
+    if refine["half_px"] > 0:
+        kps, moved = track_refinement.refine_track_positions(
+            lambda f: read_image(seq.image_paths[f], gray=True), kps, trk, refine
+        )
+        later = len(trk.track) - trk.count
+        log.info("%s: %d of %d later track observations aligned to their first patch", seq.name, moved, later)
     vo_conf = {k: est.conf[k] for k in (*monocular.DEFAULT_CONF, *VO_STAGE_KEYS)}
     sizes = None
     if est.conf["observation_size_px"] > 0:
