@@ -24,7 +24,6 @@ from preprocess.vo.tracks import Tracks
 DEFAULT_CONF = dict(half_px=3, max_shift_px=1.0, min_zncc=0.8, iterations=20)
 CONVERGED_PX = 1e-3  # an update of the patch centre below this ends the fit
 DETERMINANT_RANGE = (1.0 / 3.0, 3.0)  # a warp that shrinks or grows the patch's area more is a failed fit
-IMAGES_KEPT = 64  # frames held in memory: the first patches of the tracks still open
 
 
 def sample_bilinear(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -99,51 +98,42 @@ def align_affine(img: np.ndarray, templates, half: int, A0: np.ndarray, c0: np.n
 def refine_track_positions(load_image, keypoints: list, tracks: Tracks, conf: dict | None = None):
     """Keypoints (a copy, per frame (N_f, 2) px) with every track observation after its track's first moved
     onto its affine alignment to the first observation's patch, and the number of observations moved.
-    ``load_image(f)`` gives frame f's grey image (H, W); frames are read in order, the last IMAGES_KEPT held
-    (an older track's first frame is read again). ``conf["half_px"]`` 0: the keypoints unchanged."""
+    ``load_image(f)`` gives frame f's grey image (H, W); each frame with an observation is read once, in
+    order, and each track's first patch is sampled once, in its first frame. ``conf["half_px"]`` 0: the
+    keypoints unchanged."""
     c = {**DEFAULT_CONF, **(conf or {})}
     half = int(c["half_px"])
     kp = [np.asarray(k, np.float64).copy() for k in keypoints]
-    if half <= 0:
+    if half <= 0 or len(tracks.track) == 0:
         return kp, 0
     track, frames, keys = tracks.track, tracks.frames, tracks.keypoints
-    first = np.r_[True, track[1:] != track[:-1]] if len(track) else np.zeros(0, bool)
-    anchor = np.maximum.accumulate(np.where(first, np.arange(len(track)), 0))
+    starts = np.r_[True, track[1:] != track[:-1]]
+    ends = np.r_[track[1:] != track[:-1], True]
+    anchor = np.maximum.accumulate(np.where(starts, np.arange(len(track)), 0))
     warp = np.tile(np.eye(2), (len(track), 1, 1))
-    later = np.nonzero(~first)[0]
-    later = later[np.argsort(frames[later], kind="stable")]  # by frame; within a track, frames increase
-    images: dict = {}
-
-    def image(f: int) -> np.ndarray:
-        img = images.get(f)
-        if img is None:
-            img = images[f] = np.asarray(load_image(f), np.float64)
-            for old in sorted(images)[:-IMAGES_KEPT]:
-                del images[old]
-        return img
-
+    order = np.argsort(frames, kind="stable")  # by frame; within a track, frames increase
+    bounds = np.r_[0, np.nonzero(np.diff(frames[order]))[0] + 1, len(order)]
+    open_patches: dict = {}  # a track's first observation -> its patch_templates row, until the track ends
     moved = 0
-    bounds = np.r_[0, np.nonzero(np.diff(frames[later]))[0] + 1, len(later)]
     for lo, hi in zip(bounds[:-1], bounds[1:]):
-        obs = later[lo:hi]
-        b = int(frames[obs[0]])
-        first_obs = anchor[obs]
-        P = (2 * half + 1) ** 2
-        T, S, Hi, ok = (
-            np.zeros((len(obs), P)),
-            np.zeros((len(obs), P, 6)),
-            np.zeros((len(obs), 6, 6)),
-            np.zeros(len(obs), bool),
-        )
-        for fa in np.unique(frames[first_obs]):
-            m = frames[first_obs] == fa
-            T[m], S[m], Hi[m], ok[m] = patch_templates(image(int(fa)), kp[fa][keys[first_obs[m]]], half)
-        sift = kp[b][keys[obs]]
-        A, centre, zncc = align_affine(image(b), (T, S, Hi, ok), half, warp[obs - 1], sift, int(c["iterations"]))
-        det = np.linalg.det(A)
-        ok &= np.isfinite(centre).all(1) & (np.linalg.norm(centre - sift, axis=1) <= c["max_shift_px"])
-        ok &= (zncc >= c["min_zncc"]) & (det > DETERMINANT_RANGE[0]) & (det < DETERMINANT_RANGE[1])
-        kp[b][keys[obs[ok]]] = centre[ok]
-        warp[obs] = np.where(ok[:, None, None], A, warp[obs - 1])
-        moved += int(ok.sum())
+        here = order[lo:hi]
+        f = int(frames[here[0]])
+        img = np.asarray(load_image(f), np.float64)
+        obs = here[~starts[here]]
+        if len(obs):
+            T, S, Hi, ok = (np.stack(part) for part in zip(*(open_patches[a] for a in anchor[obs])))
+            sift = kp[f][keys[obs]]
+            A, centre, zncc = align_affine(img, (T, S, Hi, ok), half, warp[obs - 1], sift, int(c["iterations"]))
+            det = np.linalg.det(A)
+            ok &= np.isfinite(centre).all(1) & (np.linalg.norm(centre - sift, axis=1) <= c["max_shift_px"])
+            ok &= (zncc >= c["min_zncc"]) & (det > DETERMINANT_RANGE[0]) & (det < DETERMINANT_RANGE[1])
+            kp[f][keys[obs[ok]]] = centre[ok]
+            warp[obs] = np.where(ok[:, None, None], A, warp[obs - 1])
+            moved += int(ok.sum())
+        new = here[starts[here]]
+        if len(new):
+            for a, *row in zip(new, *patch_templates(img, kp[f][keys[new]], half)):
+                open_patches[a] = row
+        for a in anchor[here[ends[here]]]:
+            del open_patches[a]
     return kp, moved
