@@ -74,7 +74,7 @@ def test_affine_alignment_recovers_a_known_warp():
         pa = rng.uniform([20, 20], [W - 20, H - 20], (60, 2))
         truth = pa @ A.T + t
         templ = patch_templates(img_a, pa, 3)
-        assert templ[3].all()
+        assert templ[-1].all()  # every patch textured enough
         A0 = np.tile(np.eye(2) * (1 + rng.choice([-0.03, 0.03])), (len(pa), 1, 1))
         c0 = truth + 0.8 * np.stack([np.cos(a := rng.uniform(0, 2 * np.pi, len(pa))), np.sin(a)], 1)
         A_fit, c_fit, zncc = align_affine(img_b, templ, 3, A0, c0, iterations=30)

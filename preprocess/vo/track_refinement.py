@@ -33,11 +33,13 @@ def sample_bilinear(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
     h, w = img.shape
     x = np.clip(xy[..., 0], 0.0, w - 1.0)
     y = np.clip(xy[..., 1], 0.0, h - 1.0)
-    x0 = np.minimum(np.floor(x).astype(np.int64), w - 2)
-    y0 = np.minimum(np.floor(y).astype(np.int64), h - 2)
+    x0 = np.minimum(x.astype(np.int64), w - 2)  # x >= 0: truncation is the floor
+    y0 = np.minimum(y.astype(np.int64), h - 2)
     fx, fy = x - x0, y - y0
-    top = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    bottom = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
+    flat = img.ravel()
+    i = y0 * w + x0
+    top = flat[i] * (1 - fx) + flat[i + 1] * fx
+    bottom = flat[i + w] * (1 - fx) + flat[i + w + 1] * fx
     return top * (1 - fy) + bottom * fy
 
 
@@ -53,9 +55,10 @@ def patch_offsets(half: int) -> np.ndarray:
 
 
 def patch_templates(img: np.ndarray, centres: np.ndarray, half: int):
-    """The normalised patches (N, P) of ``img`` at ``centres`` (N, 2) px, their steepest-descent images
-    (N, P, 6) for the parameters (A11, A12, A21, A22, c1, c2) and the inverse Gauss-Newton matrices
-    (N, 6, 6); ``ok`` (N,) where the patch has enough texture to fix all six."""
+    """The normalised patches (N, P) of ``img`` at ``centres`` (N, 2) px, their Gauss-Newton step matrices
+    (N, 6, P): the inverse Hessian times the transposed steepest-descent images, for the parameters (A11, A12,
+    A21, A22, c1, c2), so that a fit's increment is this matrix times its residual; ``ok`` (N,) where the
+    patch has enough texture to fix all six."""
     d = patch_offsets(half + 1)
     m = 2 * half + 3
     values = sample_bilinear(img, centres[:, None, :] + d[None]).reshape(-1, m, m)
@@ -68,15 +71,15 @@ def patch_templates(img: np.ndarray, centres: np.ndarray, half: int):
     steepest = np.stack([gx * o[:, 0], gx * o[:, 1], gy * o[:, 0], gy * o[:, 1], gx, gy], -1)
     hessian = np.einsum("npi,npj->nij", steepest, steepest)
     ok = np.linalg.cond(hessian) < 1e8
-    inverse = np.zeros_like(hessian)
-    inverse[ok] = np.linalg.inv(hessian[ok])
-    return _normalise(inner), steepest, inverse, ok
+    step = np.zeros((len(centres), 6, steepest.shape[1]))
+    step[ok] = np.linalg.solve(hessian[ok], steepest[ok].transpose(0, 2, 1))
+    return _normalise(inner), step, ok
 
 
 def align_affine(img: np.ndarray, templates, half: int, A0: np.ndarray, c0: np.ndarray, iterations: int):
     """Inverse-compositional fit of each template of ``patch_templates`` to ``img``: warps A (N, 2, 2) and
     centres c (N, 2) px of x = A d + c from (A0, c0), and each fit's zero-mean normalised cross-correlation."""
-    T, steepest, inverse, ok = templates
+    T, gauss_newton, ok = templates
     o = patch_offsets(half)
     A, c = A0.astype(np.float64).copy(), c0.astype(np.float64).copy()
     active = ok.copy()
@@ -84,14 +87,14 @@ def align_affine(img: np.ndarray, templates, half: int, A0: np.ndarray, c0: np.n
         idx = np.nonzero(active)[0]
         if len(idx) == 0:
             break
-        warped = _normalise(sample_bilinear(img, np.einsum("nij,pj->npi", A[idx], o) + c[idx, None, :]))
-        step = np.einsum("nij,npj,np->ni", inverse[idx], steepest[idx], warped - T[idx])
+        warped = _normalise(sample_bilinear(img, o @ A[idx].transpose(0, 2, 1) + c[idx, None, :]))
+        step = (gauss_newton[idx] @ (warped - T[idx])[..., None])[..., 0]
         # compose with the inverse of the increment: M <- M dM^-1, dM = [[I + dA, dc], [0, 1]]
         A_new = A[idx] @ np.linalg.inv(step[:, :4].reshape(-1, 2, 2) + np.eye(2))
-        c[idx] -= np.einsum("nij,nj->ni", A_new, step[:, 4:])
+        c[idx] -= (A_new @ step[:, 4:, None])[..., 0]
         A[idx] = A_new
         active[idx[np.abs(step[:, 4:]).max(1) < CONVERGED_PX]] = False
-    warped = _normalise(sample_bilinear(img, np.einsum("nij,pj->npi", A, o) + c[:, None, :]))
+    warped = _normalise(sample_bilinear(img, o @ A.transpose(0, 2, 1) + c[:, None, :]))
     return A, c, (warped * T).mean(1)
 
 
@@ -121,9 +124,9 @@ def refine_track_positions(load_image, keypoints: list, tracks: Tracks, conf: di
         img = np.asarray(load_image(f), np.float64)
         obs = here[~starts[here]]
         if len(obs):
-            T, S, Hi, ok = (np.stack(part) for part in zip(*(open_patches[a] for a in anchor[obs])))
+            T, G, ok = (np.stack(part) for part in zip(*(open_patches[a] for a in anchor[obs])))
             sift = kp[f][keys[obs]]
-            A, centre, zncc = align_affine(img, (T, S, Hi, ok), half, warp[obs - 1], sift, int(c["iterations"]))
+            A, centre, zncc = align_affine(img, (T, G, ok), half, warp[obs - 1], sift, int(c["iterations"]))
             det = np.linalg.det(A)
             ok &= np.isfinite(centre).all(1) & (np.linalg.norm(centre - sift, axis=1) <= c["max_shift_px"])
             ok &= (zncc >= c["min_zncc"]) & (det > DETERMINANT_RANGE[0]) & (det < DETERMINANT_RANGE[1])
