@@ -124,7 +124,10 @@ def direction_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     (about its x axis: up / down), degrees, over the sources that move more than 0.1 unit, each direction taken
     along the motion (forward, for the sources before and after the target alike): the mean signed error
     (predicted minus true: a bias) and the correlation of predicted with true angles (1: the network follows the
-    changes of the direction from window to window; 0: it predicts their mean, or noise)."""
+    changes of the direction from window to window; 0: it predicts their mean, or noise). And ``az_yaw_slope``,
+    the least-squares slope of the azimuth error against the true yaw of the same step, both taken along the
+    motion (deg per deg): 0 where the direction's error does not depend on the turn; a network that explains
+    part of each turn by a sideways translation (the rotation-translation ambiguity) has a slope far from 0."""
     if "poses" not in pred:
         return {}
     G = ground_truth_motions(pred["snippets"], gt_abs)
@@ -140,6 +143,10 @@ def direction_stats(pred: dict, gt_abs: np.ndarray) -> dict:
         g = np.degrees(np.arctan2(tg[..., axis], tg[..., 2]))[moving]
         out[f"{name}_bias"] = float(np.mean(p - g))
         out[f"{name}_corr"] = float(np.corrcoef(p, g)[0, 1]) if np.std(p) > 0 and np.std(g) > 0 else 0.0
+        if name == "az":
+            # the yaw of a backward motion (forward -1) is minus its step's: taken along the motion, as the azimuth
+            yaw = (np.degrees(np.arctan2(G[..., 0, 2], G[..., 2, 2])) * forward[..., 0])[moving]
+            out["az_yaw_slope"] = float(np.polyfit(yaw, p - g, 1)[0]) if np.std(yaw) > 0 else 0.0
     return out
 
 
@@ -227,6 +234,7 @@ COLUMNS = (
     ("dir_err_deg", 10),
     ("az_bias_deg", 10),
     ("az_corr", 10),
+    ("az_yaw_slp", 10),
     ("el_bias_deg", 10),
     ("el_corr", 10),
 )
@@ -234,7 +242,7 @@ MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "f
 # rotation_stats, error_sources and direction_stats, in the order of COLUMNS after MEAN_KEYS
 PART_KEYS = (
     *("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err"),
-    *("az_bias", "az_corr", "el_bias", "el_corr"),
+    *("az_bias", "az_corr", "az_yaw_slope", "el_bias", "el_corr"),
 )
 
 

@@ -162,3 +162,26 @@ def test_the_direction_stats_tell_a_bias_from_a_scatter():
     forward[..., :3, 3] = np.sign(true[..., 2:3, 3]) * np.array([0.0, 0.0, 1.0])
     s = tool.direction_stats(dict(poses=forward, snippets=snippets), gt)
     assert s["az_corr"] == 0.0 and s["el_corr"] == 0.0, s
+
+
+def test_the_direction_stats_measure_how_the_azimuth_error_follows_the_turns():
+    """Each source's translation direction swung about the camera's y axis by k times its step's true yaw (taken
+    along the motion: the backward source's yaw is minus its step's) has an azimuth error slope of k against the
+    yaw; the truth and a constant 3 degree swing have slope 0."""
+    tool = _learning_curve_module()
+    _, gt, snippets, true = _true_snippet_motions(tool, 40, 7)
+    forward = np.where(true[..., 2, 3] < 0, -1.0, 1.0)
+    yaw = np.degrees(np.arctan2(true[..., 0, 2], true[..., 2, 2])) * forward
+    assert np.std(yaw) > 0.2, "the driving poses must turn"
+    for k in (-4.0, 2.5):
+        swung = true.copy()
+        for i in range(len(true)):
+            for j in range(true.shape[1]):
+                R = rotation_matrix([0.0, 1.0, 0.0], np.radians(k * yaw[i, j]))
+                swung[i, j, :3, 3] = R @ true[i, j, :3, 3]
+        s = tool.direction_stats(dict(poses=swung, snippets=snippets), gt)
+        assert abs(s["az_yaw_slope"] - k) < 0.02, (k, s)
+    assert abs(tool.direction_stats(dict(poses=true, snippets=snippets), gt)["az_yaw_slope"]) < 1e-9
+    const = true.copy()
+    const[..., :3, 3] = const[..., :3, 3] @ rotation_matrix([0.0, 1.0, 0.0], np.radians(3.0)).T
+    assert abs(tool.direction_stats(dict(poses=const, snippets=snippets), gt)["az_yaw_slope"]) < 0.02
