@@ -76,8 +76,8 @@ def rotation_stats(pred: dict, gt_abs: np.ndarray) -> dict:
             pa.append(rotation_angle_deg(P[k][:3, :3]))
             ga.append(rotation_angle_deg(G[:3, :3]))
             err.append(rotation_angle_deg(P[k][:3, :3] @ G[:3, :3].T))
-            py.setdefault(k, []).append(yaw_deg(P[k][:3, :3]))
-            gy.setdefault(k, []).append(yaw_deg(G[:3, :3]))
+            py.setdefault(k, []).append(float(yaw_deg(P[k][:3, :3])))
+            gy.setdefault(k, []).append(float(yaw_deg(G[:3, :3])))
     corr = [np.corrcoef(py[k], gy[k])[0, 1] if np.std(py[k]) > 0 else 0.0 for k in py]
     slope = [np.polyfit(gy[k], py[k], 1)[0] for k in py]  # 1: the turns at their true size, 0: none
     return dict(
@@ -137,22 +137,23 @@ def direction_stats(pred: dict, gt_abs: np.ndarray) -> dict:
     moving = np.linalg.norm(tg, axis=-1) > MOVING_UNITS
     if moving.sum() < 2:
         return {}
-    out = {}
+    out, error = {}, {}
     for name, axis in (("az", 0), ("el", 1)):
         p = np.degrees(np.arctan2(tp[..., axis], tp[..., 2]))[moving]
         g = np.degrees(np.arctan2(tg[..., axis], tg[..., 2]))[moving]
+        error[name] = p - g
         out[f"{name}_bias"] = float(np.mean(p - g))
         out[f"{name}_corr"] = float(np.corrcoef(p, g)[0, 1]) if np.std(p) > 0 and np.std(g) > 0 else 0.0
-        if name == "az":
-            # the yaw of a backward motion (forward -1) is minus its step's: taken along the motion, as the azimuth
-            yaw = (np.degrees(np.arctan2(G[..., 0, 2], G[..., 2, 2])) * forward[..., 0])[moving]
-            out["az_yaw_slope"] = float(np.polyfit(yaw, p - g, 1)[0]) if np.std(yaw) > 0 else 0.0
+    # the yaw of a backward motion (forward -1) is minus its step's: taken along the motion, as the azimuth
+    yaw = (yaw_deg(G[..., :3, :3]) * forward[..., 0])[moving]
+    out["az_yaw_slope"] = float(np.polyfit(yaw, error["az"], 1)[0]) if np.std(yaw) > 0 else 0.0
     return out
 
 
-def yaw_deg(R: np.ndarray) -> float:
-    """Rotation about the camera's y axis (down), degrees: the turn of a driving camera."""
-    return float(np.degrees(np.arctan2(R[0, 2], R[2, 2])))
+def yaw_deg(R: np.ndarray) -> np.ndarray:
+    """Rotation about the camera's y axis (down), degrees, of each rotation R (..., 3, 3): the turn of a driving
+    camera."""
+    return np.degrees(np.arctan2(R[..., 0, 2], R[..., 2, 2]))
 
 
 def constant_forward_snippets(snippets: np.ndarray) -> np.ndarray:

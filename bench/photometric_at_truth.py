@@ -17,6 +17,7 @@ import argparse
 import torch
 
 from train.data import SnippetDataset
+from train.losses import unit
 from train.model import batch_losses
 from train.trainer import load_model
 
@@ -44,7 +45,7 @@ def photometric_at_truth(model, caches, batch_size: int = 8) -> tuple[dict, int]
                 T = network_poses(batch["target"], batch["sources"])
                 G = batch["gt_pose"].to(T.dtype)
                 length = T[..., :3, 3].norm(dim=-1, keepdim=True)
-                direction = G[..., :3, 3] / G[..., :3, 3].norm(dim=-1, keepdim=True).clamp(min=1e-9)
+                direction = unit(G[..., :3, 3])
                 candidates = {
                     "predicted": T,
                     "true (at the predicted length)": with_motion(T, G[..., :3, :3], direction * length),
