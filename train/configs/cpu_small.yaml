@@ -14,7 +14,13 @@
 # turning (full median 5.5 m against 2.7), w_pose 1 lost on every metric (0.0326 m); then the pose network's
 # learning rate: 1e-3 scored 0.0250 m against 0.0280 / 0.0321 / 0.0340 m at 3e-4 / 1e-4 (the paper's, shared) /
 # 3e-3 (which stopped turning: yaw slope 0.00), full median 2.69 m against 2.71 at 1e-4. The cache size and the
-# 2000 steps are set by the 20-minute budget of `all` on 2 cores, not chosen on any sequence.
+# 2000 steps are set by the 20-minute budget of `all` on 2 cores, not chosen on any sequence. Last, the pose
+# network's rotation scale 0.1 (SfMLearner's 0.01: a unit of rotation output moved the warp a tenth as far as a
+# unit of translation output, and the photometric variants read turns as sideways steps) with each image's mean
+# disparity logit pinned at 0 (centre_disparity 0.5: at rotation scale 0.1 the free level ran to the sigmoid's
+# bound on seed 1, the depth flat): on 04 + 05, 2000 steps, prior_weak_pose scored 0.0205 / 0.0204 m on seeds
+# 0 / 1 against 0.0250 / 0.0317 m before; baseline_mask 0.0392 m and pairwise_matching 0.0369 m over seeds 0-2
+# against 0.0894 / 0.0635 m (seed 0), no seed flat.
 # Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
 batch_size: 4
@@ -25,6 +31,8 @@ flip: false
 yaw_augment_deg: 1.0
 w_rot: 100.0
 pose_learning_rate: 1.0e-3
+pose_rotation_scale: 0.1
+centre_disparity: 0.5
 log_every: 10
 val_every: 500
 checkpoint_every: 500
