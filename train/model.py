@@ -12,8 +12,8 @@ Under the mean normalisation the level of the disparity logits is free: no loss 
 sigmoid's shape, and the smoothness of the mean-normalised disparity falls as the sigmoid saturates. Left
 free, it can drift there and stay (docs/training.md: a seed whose logits reached 12-17, its depth flat from
 step 60 on). ``centre_disparity`` pins each image's mean logit (``DepthDecoder.centre_logits``); it is off by
-default, as the original code, and on in the CPU setting, where the pose network's larger rotation scale made
-the drift more likely (docs/training.md).
+default, as the original code, and on in the CPU setting, where at the pose network's larger rotation scale a
+seed's depth went flat without it (docs/training.md).
 """
 
 from __future__ import annotations
