@@ -32,8 +32,11 @@ ablation:
   # sequences; block 2 with the paper's weights unchanged (ablation.paper on top of the setting file). The
   # report gives each of the paper's claims a 95 % interval over seeds and a verdict. Steps and sizes are chosen
   # so that the whole ablation fits 150 minutes on 2 CPU cores (README, "Ablation").
-  # options on top of train.options for every ablation run
-  options: {max_steps: 500, val_every: 0}
+  # options on top of train.options for every ablation run. At these 500 steps the setting file's rotation scale
+  # 0.1 with the pinned disparity level (chosen at 2000 steps) lost on validation 04 + 05 for both photometric
+  # variants (seed 0: baseline_mask 0.0563 m against 0.0390, pairwise_matching 0.1957 m against 0.0455), so
+  # every ablation run keeps SfMLearner's 0.01 and the free level (docs/results.md, "rotation scale")
+  options: {max_steps: 500, val_every: 0, pose_rotation_scale: 0.01, centre_disparity: 0.0}
   # threads of each ablation run: with --cores 2, two runs train side by side
   threads: 1
   # metric that chooses each variant's weight, on the validation sequences (snippet_ate, abs_rel, a1, full_median)
