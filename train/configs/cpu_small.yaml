@@ -19,9 +19,9 @@
 # unit of translation output, and the photometric variants read turns as sideways steps) with each image's mean
 # disparity logit pinned at 0 (centre_disparity 0.5: at rotation scale 0.1 the free level ran to the sigmoid's
 # bound on seed 1, the depth flat): on 04 + 05, 2000 steps, prior_weak_pose scored 0.0205 / 0.0204 / 0.0239 m
-# on seeds 0 / 1 / 2 against 0.0250 / 0.0317 / 0.0270 m before; baseline_mask 0.0392 m and pairwise_matching 0.0369 m over seeds 0-2
-# against 0.0894 / 0.0635 m (seed 0), no seed flat. `all`'s own two-thread run of seed 0 then scored 0.0335 m on
-# 04 + 05: the seed spread (0.020-0.034 m) is larger than the gain.
+# on seeds 0 / 1 / 2 against 0.0250 / 0.0317 / 0.0270 m before; baseline_mask 0.0392 m and pairwise_matching
+# 0.0369 m over seeds 0-2 against 0.0894 / 0.0635 m (seed 0), no seed flat. `all`'s own two-thread run of seed 0
+# then scored 0.0335 m on 04 + 05: the seed spread (0.020-0.034 m) is larger than the gain.
 # Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
 batch_size: 4
