@@ -15,11 +15,14 @@ error's azimuth and elevation, each as a bias and a correlation with the truth: 
 row per scored sequence and stage and, for several, their mean; the references first (constant depth with
 constant forward motion, the mean-odometry floor, the untrained networks). Writes ``curve.json`` and
 ``curve.png`` (the mean) in --out. ``--score-only`` scores a finished run's ``weights.pt`` (a training
-sequence too: how well the networks fit what they trained on).
+sequence too: how well the networks fit what they trained on) and writes ``score.json`` beside it.
+``--whole-runs`` gathers the ``score.json`` of whole runs (each its own step schedule) into one curve per
+variant against steps, the seeds' mean and each seed, with the floors: ``steps.json`` and ``steps.png`` in --out.
 
     python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
         --train-caches results/synthetic/0{0,1,2,3}/train_cache.h5 --score-caches results/synthetic/0{4,5}/train_cache.h5 \\
         -- --config train/configs/cpu_small.yaml --variant pairwise_matching
+    python bench/learning_curve.py --out results/bench/steps --whole-runs results/bench/runs/*/
 """
 
 from __future__ import annotations
@@ -33,13 +36,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from preprocess.utils.errors import cli_entry
+from preprocess.utils.errors import DataError, cli_entry
+from preprocess.utils.outputs import atomic_output, write_text_atomic
 from train.evaluation.evaluate import (
     evaluate_predictions,
     load_cache_arrays,
     mean_odometry,
     snippet_ate,
     snippet_poses_from_predictions,
+    straight_line_full,
     window_ate,
 )
 from train.evaluation.infer import predict
@@ -281,9 +286,25 @@ def main(argv=None):
     p.add_argument(
         "--score-only",
         action="store_true",
-        help="score --out's weights.pt on --score-caches (a finished run, no training; prints, writes nothing)",
+        help="score --out's weights.pt on --score-caches (a finished run, no training; prints, writes score.json)",
+    )
+    p.add_argument(
+        "--whole-runs",
+        type=Path,
+        nargs="+",
+        help="run folders scored by --score-only: their curve against steps (steps.json, steps.png in --out)",
     )
     a = p.parse_args(own)
+    if a.whole_runs:
+        try:
+            curve = whole_run_curve([read_score(r) for r in a.whole_runs])
+        except ValueError as err:
+            p.error(str(err))
+        for line in whole_run_table(curve):
+            print(line)
+        write_text_atomic(a.out / "steps.json", json.dumps(curve, indent=1) + "\n")
+        plot_whole_runs(curve, a.out / "steps.png")
+        return
     if a.plot_only:
         curve = json.loads((a.out / "curve.json").read_text())
         plot(curve["rows"], curve["scored"], a.out / "curve.png")
@@ -307,7 +328,16 @@ def main(argv=None):
         show(row("constant", name, 0, 0.0, const))
         # SfMLearner's mean-odometry floor over every window (the report's row): the floor the pose must beat
         floor = window_ate(mean_odometry(gt["gt_poses"]), gt["gt_poses"], gt["snippets"].shape[1])
-        show(row("mean_odom", name, 0, 0.0, dict(snippet_ate_all=floor)))
+        # its full trajectory is a straight line at constant speed: the straight line's error, the other floor
+        show(
+            row(
+                "mean_odom",
+                name,
+                0,
+                0.0,
+                dict(snippet_ate_all=floor, full_trajectory=straight_line_full(gt["gt_poses"])),
+            )
+        )
     if len(scored) > 1:
         show(mean_row([r for r in rows if r["name"] == "mean_odom"]))
 
@@ -327,6 +357,8 @@ def main(argv=None):
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(model.opts.precision, torch.device("cpu"))
         score(model, "trained", int(model.opts.max_steps), 0.0)
+        run = dict(variant=model.opts.variant, seed=int(model.opts.seed), steps=int(model.opts.max_steps))
+        write_text_atomic(a.out / "score.json", json.dumps(dict(run, scored=scored, rows=rows), indent=1) + "\n")
         return
     t0 = time.perf_counter()
     for k, steps in enumerate(sorted(a.steps)):
@@ -346,6 +378,139 @@ def main(argv=None):
         score(model, "trained", steps, time.perf_counter() - t0)
     (a.out / "curve.json").write_text(json.dumps(dict(options=rest, scored=scored, rows=rows), indent=1) + "\n")
     plot(rows, scored, a.out / "curve.png")
+
+
+def read_score(run: Path) -> dict:
+    """A run folder's score.json (``--score-only``); a DataError naming the file if it is missing or not one."""
+    path = Path(run) / "score.json"
+    try:
+        score = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(
+            path, "no score.json: score the run first (--score-only --out RUN --score-caches ...)"
+        ) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DataError(path, f"not a score.json: {err}") from None
+    if not isinstance(score, dict) or not {"variant", "seed", "steps", "scored", "rows"} <= set(score):
+        raise DataError(path, "not a score.json: it needs variant, seed, steps, scored and rows")
+    return score
+
+
+CURVE_KEYS = ("abs_rel", "ate_all", "full_median", "yaw_slope")
+
+
+def whole_run_curve(scores: list[dict]) -> dict:
+    """Whole runs grouped by variant and steps: per (variant, steps) the seeds and each metric's per-seed values
+    and mean (each seed's figure is the mean over the scored sequences), with the floors (constant depth's Abs
+    Rel, the mean-odometry snippet ATE, the straight line's full median). Every run must score the same
+    sequences; two runs of one variant, steps and seed are refused (a run scored twice)."""
+    if not scores:
+        raise ValueError("no runs")
+    scored = scores[0]["scored"]
+    if any(s["scored"] != scored for s in scores):
+        raise ValueError(f"the runs scored different sequences: {sorted({tuple(s['scored']) for s in scores})}")
+    label = scored[0] if len(scored) == 1 else "mean"
+
+    def pick(score, name):
+        rows = [r for r in score["rows"] if r["name"] == name and r["scored"] == label]
+        if len(rows) != 1:
+            raise ValueError(f"{score['variant']} seed {score['seed']}: {len(rows)} {name!r} rows for {label!r}")
+        return rows[0]
+
+    def floor(name, key):
+        refs = [r[key] for r in scores[0]["rows"] if r["name"] == name and r["scored"] in scored]
+        return float(np.mean(refs)) if refs and all(v is not None for v in refs) else None
+
+    groups: dict = {}
+    for s in scores:
+        g = groups.setdefault((s["variant"], int(s["steps"])), dict(seeds=[], **{k: [] for k in CURVE_KEYS}))
+        if s["seed"] in g["seeds"]:
+            raise ValueError(f"{s['variant']} at {s['steps']} steps: seed {s['seed']} given twice")
+        g["seeds"].append(s["seed"])
+        trained = pick(s, "trained")
+        for k in CURVE_KEYS:
+            g[k].append(trained.get(k))
+    points = []
+    for (variant, steps), g in sorted(groups.items()):
+        mean = {k: float(np.mean(g[k])) if all(v is not None for v in g[k]) else None for k in CURVE_KEYS}
+        points.append(
+            dict(variant=variant, steps=steps, seeds=g["seeds"], runs={k: g[k] for k in CURVE_KEYS}, mean=mean)
+        )
+    floors = dict(
+        constant_depth=floor("constant", "abs_rel"),
+        mean_odometry=floor("mean_odom", "ate_all"),
+        straight_line=floor("mean_odom", "full_median"),
+    )
+    return dict(scored=scored, floors=floors, points=points)
+
+
+def whole_run_table(curve: dict) -> list[str]:
+    """The curve as a markdown table: per variant and steps the seeds, and the seeds' means, each pose figure as
+    a multiple of its floor."""
+    f = curve["floors"]
+
+    def x(v, ref, digits):
+        return f"{v:.{digits}f} ({v / ref:.2f}x)" if v is not None and ref else "-"
+
+    lines = [
+        f"scored: {', '.join(curve['scored'])}; floors: constant depth Abs Rel {f['constant_depth']:.3f}, mean "
+        f"odometry {f['mean_odometry']:.4f} m, straight line full median {f['straight_line']:.2f} m",
+        "| variant | steps | seeds | Abs Rel | snippet ATE, every window (m, x floor) | full median (m, x straight line) "
+        "| yaw slope |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for p in curve["points"]:
+        m = p["mean"]
+        yaw = f"{m['yaw_slope']:.2f}" if m["yaw_slope"] is not None else "-"
+        lines.append(
+            f"| {p['variant']} | {p['steps']} | {', '.join(map(str, p['seeds']))} | {m['abs_rel']:.3f} | "
+            f"{x(m['ate_all'], f['mean_odometry'], 4)} | {x(m['full_median'], f['straight_line'], 2)} | {yaw} |"
+        )
+    return lines
+
+
+def plot_whole_runs(curve: dict, path: Path) -> None:
+    """steps.png: Abs Rel, snippet ATE over every window and the full median against steps, one line per variant
+    through the seeds' means and each seed a dot; the floors and the targets (half the mean-odometry floor, half
+    the straight line) as horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f = curve["floors"]
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
+    panels = (
+        ("abs_rel", "Abs Rel", ((f["constant_depth"], "k--", "constant depth"),)),
+        (
+            "ate_all",
+            "snippet ATE over every window, m",
+            ((f["mean_odometry"], "g-.", "mean odometry"), (f["mean_odometry"] / 2, "g:", "half of it")),
+        ),
+        (
+            "full_median",
+            "full trajectory median, m",
+            ((f["straight_line"], "m-.", "straight line"), (f["straight_line"] / 2, "m:", "half of it")),
+        ),
+    )
+    variants = sorted({p["variant"] for p in curve["points"]})
+    for axis, (key, title, refs) in zip(ax, panels):
+        for i, variant in enumerate(variants):
+            pts = [p for p in curve["points"] if p["variant"] == variant and p["mean"][key] is not None]
+            colour = f"C{i}"
+            axis.plot([p["steps"] for p in pts], [p["mean"][key] for p in pts], "o-", color=colour, label=variant)
+            for p in pts:
+                axis.plot([p["steps"]] * len(p["runs"][key]), p["runs"][key], ".", color=colour, alpha=0.5)
+        for value, style, name in refs:
+            if value is not None:
+                axis.axhline(value, color=style[0], linestyle=style[1:], label=name)
+        axis.set_title(f"{title} ({', '.join(curve['scored'])})", fontsize=8)
+        axis.set_xlabel("steps (each point whole runs)")
+        axis.legend(fontsize=6)
+    fig.tight_layout()
+    with atomic_output(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
 
 
 def plot(rows: list[dict], scored: list[str], path: Path) -> None:

@@ -7,6 +7,7 @@ import sys
 
 import cv2
 import numpy as np
+import pytest
 import yaml
 from helpers import REPO, odom_entry
 
@@ -185,3 +186,69 @@ def test_the_direction_stats_measure_how_the_azimuth_error_follows_the_turns():
     const = true.copy()
     const[..., :3, 3] = const[..., :3, 3] @ rotation_matrix([0.0, 1.0, 0.0], np.radians(3.0)).T
     assert abs(tool.direction_stats(dict(poses=const, snippets=snippets), gt)["az_yaw_slope"]) < 0.02
+
+
+def _score(variant, seed, steps, ate, full, abs_rel=0.3, scored=("s/04", "s/05")):
+    """A score.json as --score-only writes it: the references of each scored sequence and the trained mean."""
+    rows = []
+    for k, name in enumerate(scored):
+        rows.append(dict(name="constant", scored=name, abs_rel=0.5 + 0.1 * k, ate_all=None, full_median=None))
+        rows.append(dict(name="mean_odom", scored=name, abs_rel=None, ate_all=0.03 + 0.01 * k, full_median=6.0 + 2 * k))
+    rows.append(dict(name="mean_odom", scored="mean", abs_rel=None, ate_all=0.035, full_median=7.0))
+    rows.append(
+        dict(name="trained", scored="mean", abs_rel=abs_rel, ate_all=ate, full_median=full, yaw_slope=0.5, steps=steps)
+    )
+    return dict(variant=variant, seed=seed, steps=steps, scored=list(scored), rows=rows)
+
+
+def test_the_whole_run_curve_groups_runs_by_variant_and_steps():
+    tool = _learning_curve_module()
+    curve = tool.whole_run_curve(
+        [
+            _score("prior_weak_pose", 1, 2000, 0.02, 3.0),
+            _score("prior_weak_pose", 0, 2000, 0.01, 2.0, abs_rel=0.2),
+            _score("prior_weak_pose", 0, 5000, 0.005, 1.0),
+            _score("baseline_mask", 0, 2000, 0.04, 5.0),
+        ]
+    )
+    # the floors: the mean over the scored sequences' own reference rows (not the references' mean row)
+    assert curve["floors"] == dict(constant_depth=pytest.approx(0.55), mean_odometry=0.035, straight_line=7.0)
+    points = {(p["variant"], p["steps"]): p for p in curve["points"]}
+    assert sorted(points) == [("baseline_mask", 2000), ("prior_weak_pose", 2000), ("prior_weak_pose", 5000)]
+    p = points[("prior_weak_pose", 2000)]
+    assert p["seeds"] == [1, 0] and p["runs"]["ate_all"] == [0.02, 0.01]
+    assert p["mean"]["ate_all"] == pytest.approx(0.015) and p["mean"]["full_median"] == pytest.approx(2.5)
+    assert p["mean"]["abs_rel"] == pytest.approx(0.25)
+    table = "\n".join(tool.whole_run_table(curve))
+    assert "| prior_weak_pose | 5000 | 0 | 0.300 | 0.0050 (0.14x) | 1.00 (0.14x) | 0.50 |" in table
+    assert "| prior_weak_pose | 2000 | 1, 0 | 0.250 | 0.0150 (0.43x) | 2.50 (0.36x) | 0.50 |" in table
+
+
+def test_the_whole_run_curve_refuses_a_run_twice_or_other_sequences():
+    tool = _learning_curve_module()
+    with pytest.raises(ValueError, match="seed 0 given twice"):
+        tool.whole_run_curve([_score("baseline_mask", 0, 2000, 0.04, 5.0)] * 2)
+    with pytest.raises(ValueError, match="different sequences"):
+        tool.whole_run_curve(
+            [_score("baseline_mask", 0, 2000, 0.04, 5.0), _score("baseline_mask", 1, 2000, 0.04, 5.0, scored=("s/04",))]
+        )
+
+
+def test_the_whole_run_curve_cli_writes_its_figure_and_names_a_bad_run(tmp_path):
+    import json
+
+    for k, (variant, seed, steps) in enumerate([("a", 0, 500), ("a", 1, 500), ("a", 0, 2000)]):
+        run = tmp_path / f"run{k}"
+        run.mkdir()
+        (run / "score.json").write_text(json.dumps(_score(variant, seed, steps, 0.04 - 0.01 * k, 5.0)))
+    tool = [sys.executable, str(REPO / "bench" / "learning_curve.py"), "--out", str(tmp_path / "out"), "--whole-runs"]
+    r = subprocess.run(tool + [str(tmp_path / f"run{k}") for k in range(3)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "| a | 500 | 0, 1 | 0.300 | 0.0350 (1.00x)" in r.stdout
+    assert (tmp_path / "out" / "steps.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "out" / "steps.json").read_text())["points"][1]["steps"] == 2000
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "score.json").write_text("{not json")
+    for bad in ("bad", "missing"):
+        r = subprocess.run(tool + [str(tmp_path / "run0"), str(tmp_path / bad)], capture_output=True, text=True)
+        assert r.returncode == 2 and "Traceback" not in r.stderr and f"{bad}/score.json" in r.stderr, r.stderr[-2000:]
