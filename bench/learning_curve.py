@@ -17,7 +17,7 @@ constant forward motion, the mean-odometry floor, the untrained networks). Write
 ``curve.png`` (the mean) in --out. ``--score-only`` scores a finished run's ``weights.pt`` (a training
 sequence too: how well the networks fit what they trained on) and writes ``score.json`` beside it.
 ``--whole-runs`` gathers the ``score.json`` of whole runs (each its own step schedule) into one curve per
-variant against steps, the seeds' mean and each seed, with the floors: ``steps.json`` and ``steps.png`` in --out.
+setting against steps, the seeds' mean and each seed, with the floors: ``steps.json`` and ``steps.png`` in --out.
 
     python bench/learning_curve.py --out results/bench/curve --steps 100 200 300 \\
         --train-caches results/synthetic/0{0,1,2,3}/train_cache.h5 --score-caches results/synthetic/0{4,5}/train_cache.h5 \\
@@ -357,7 +357,8 @@ def main(argv=None):
         model = load_model(a.out / "weights.pt")
         model.precision = resolve_precision(model.opts.precision, torch.device("cpu"))
         score(model, "trained", int(model.opts.max_steps), 0.0)
-        run = dict(variant=model.opts.variant, seed=int(model.opts.seed), steps=int(model.opts.max_steps))
+        o = model.opts
+        run = dict(variant=o.variant, seed=int(o.seed), steps=int(o.max_steps), options=o.to_dict())
         write_text_atomic(a.out / "score.json", json.dumps(dict(run, scored=scored, rows=rows), indent=1) + "\n")
         return
     t0 = time.perf_counter()
@@ -397,13 +398,31 @@ def read_score(run: Path) -> dict:
 
 
 CURVE_KEYS = ("abs_rel", "ate_all", "full_median", "yaw_slope")
+# options that do not make a run another setting: what a curve varies (seed, steps) and how a run was carried out
+NOT_SETTING = {"seed", "max_steps", "out_dir", "threads", "num_workers", "log_every", "val_every", "checkpoint_every"}
+
+
+def setting_labels(scores: list[dict]) -> list[str]:
+    """Each run's setting: its variant, and where runs of one variant differ in an option other than
+    NOT_SETTING's, those options (``baseline_mask, pose_rotation_scale=0.01``), so that no curve mixes settings."""
+
+    def setting(s):
+        return {k: v for k, v in (s.get("options") or {}).items() if k not in NOT_SETTING}
+
+    labels = []
+    for s in scores:
+        mine = setting(s)
+        others = [setting(t) for t in scores if t["variant"] == s["variant"]]
+        differ = sorted(k for k in mine if any(o.get(k) != mine[k] for o in others))
+        labels.append(", ".join([s["variant"], *(f"{k}={mine[k]}" for k in differ)]))
+    return labels
 
 
 def whole_run_curve(scores: list[dict]) -> dict:
-    """Whole runs grouped by variant and steps: per (variant, steps) the seeds and each metric's per-seed values
+    """Whole runs grouped by setting (``setting_labels``) and steps: per (setting, steps) the seeds and each metric's per-seed values
     and mean (each seed's figure is the mean over the scored sequences), with the floors (constant depth's Abs
     Rel, the mean-odometry snippet ATE, the straight line's full median). Every run must score the same
-    sequences; two runs of one variant, steps and seed are refused (a run scored twice)."""
+    sequences; two runs of one setting, steps and seed are refused (a run scored twice)."""
     if not scores:
         raise ValueError("no runs")
     scored = scores[0]["scored"]
@@ -422,19 +441,19 @@ def whole_run_curve(scores: list[dict]) -> dict:
         return float(np.mean(refs)) if refs and all(v is not None for v in refs) else None
 
     groups: dict = {}
-    for s in scores:
-        g = groups.setdefault((s["variant"], int(s["steps"])), dict(seeds=[], **{k: [] for k in CURVE_KEYS}))
+    for s, setting in zip(scores, setting_labels(scores)):
+        g = groups.setdefault((setting, int(s["steps"])), dict(seeds=[], **{k: [] for k in CURVE_KEYS}))
         if s["seed"] in g["seeds"]:
-            raise ValueError(f"{s['variant']} at {s['steps']} steps: seed {s['seed']} given twice")
+            raise ValueError(f"{setting} at {s['steps']} steps: seed {s['seed']} given twice")
         g["seeds"].append(s["seed"])
         trained = pick(s, "trained")
         for k in CURVE_KEYS:
             g[k].append(trained.get(k))
     points = []
-    for (variant, steps), g in sorted(groups.items()):
+    for (setting, steps), g in sorted(groups.items()):
         mean = {k: float(np.mean(g[k])) if all(v is not None for v in g[k]) else None for k in CURVE_KEYS}
         points.append(
-            dict(variant=variant, steps=steps, seeds=g["seeds"], runs={k: g[k] for k in CURVE_KEYS}, mean=mean)
+            dict(setting=setting, steps=steps, seeds=g["seeds"], runs={k: g[k] for k in CURVE_KEYS}, mean=mean)
         )
     floors = dict(
         constant_depth=floor("constant", "abs_rel"),
@@ -445,7 +464,7 @@ def whole_run_curve(scores: list[dict]) -> dict:
 
 
 def whole_run_table(curve: dict) -> list[str]:
-    """The curve as a markdown table: per variant and steps the seeds, and the seeds' means, each pose figure as
+    """The curve as a markdown table: per setting and steps the seeds, and the seeds' means, each pose figure as
     a multiple of its floor."""
     f = curve["floors"]
 
@@ -455,7 +474,7 @@ def whole_run_table(curve: dict) -> list[str]:
     lines = [
         f"scored: {', '.join(curve['scored'])}; floors: constant depth Abs Rel {f['constant_depth']:.3f}, mean "
         f"odometry {f['mean_odometry']:.4f} m, straight line full median {f['straight_line']:.2f} m",
-        "| variant | steps | seeds | Abs Rel | snippet ATE, every window (m, x floor) | full median (m, x straight line) "
+        "| setting | steps | seeds | Abs Rel | snippet ATE, every window (m, x floor) | full median (m, x straight line) "
         "| yaw slope |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -463,14 +482,14 @@ def whole_run_table(curve: dict) -> list[str]:
         m = p["mean"]
         yaw = f"{m['yaw_slope']:.2f}" if m["yaw_slope"] is not None else "-"
         lines.append(
-            f"| {p['variant']} | {p['steps']} | {', '.join(map(str, p['seeds']))} | {m['abs_rel']:.3f} | "
+            f"| {p['setting']} | {p['steps']} | {', '.join(map(str, p['seeds']))} | {m['abs_rel']:.3f} | "
             f"{x(m['ate_all'], f['mean_odometry'], 4)} | {x(m['full_median'], f['straight_line'], 2)} | {yaw} |"
         )
     return lines
 
 
 def plot_whole_runs(curve: dict, path: Path) -> None:
-    """steps.png: Abs Rel, snippet ATE over every window and the full median against steps, one line per variant
+    """steps.png: Abs Rel, snippet ATE over every window and the full median against steps, one line per setting
     through the seeds' means and each seed a dot; the floors and the targets (half the mean-odometry floor, half
     the straight line) as horizontal lines."""
     import matplotlib
@@ -493,12 +512,12 @@ def plot_whole_runs(curve: dict, path: Path) -> None:
             ((f["straight_line"], "m-.", "straight line"), (f["straight_line"] / 2, "m:", "half of it")),
         ),
     )
-    variants = sorted({p["variant"] for p in curve["points"]})
+    settings = sorted({p["setting"] for p in curve["points"]})
     for axis, (key, title, refs) in zip(ax, panels):
-        for i, variant in enumerate(variants):
-            pts = [p for p in curve["points"] if p["variant"] == variant and p["mean"][key] is not None]
+        for i, setting in enumerate(settings):
+            pts = [p for p in curve["points"] if p["setting"] == setting and p["mean"][key] is not None]
             colour = f"C{i}"
-            axis.plot([p["steps"] for p in pts], [p["mean"][key] for p in pts], "o-", color=colour, label=variant)
+            axis.plot([p["steps"] for p in pts], [p["mean"][key] for p in pts], "o-", color=colour, label=setting)
             for p in pts:
                 axis.plot([p["steps"]] * len(p["runs"][key]), p["runs"][key], ".", color=colour, alpha=0.5)
         for value, style, name in refs:

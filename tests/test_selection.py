@@ -188,7 +188,7 @@ def test_the_direction_stats_measure_how_the_azimuth_error_follows_the_turns():
     assert abs(tool.direction_stats(dict(poses=const, snippets=snippets), gt)["az_yaw_slope"]) < 0.02
 
 
-def _score(variant, seed, steps, ate, full, abs_rel=0.3, scored=("s/04", "s/05")):
+def _score(variant, seed, steps, ate, full, abs_rel=0.3, scored=("s/04", "s/05"), **options):
     """A score.json as --score-only writes it: the references of each scored sequence and the trained mean."""
     rows = []
     for k, name in enumerate(scored):
@@ -198,7 +198,8 @@ def _score(variant, seed, steps, ate, full, abs_rel=0.3, scored=("s/04", "s/05")
     rows.append(
         dict(name="trained", scored="mean", abs_rel=abs_rel, ate_all=ate, full_median=full, yaw_slope=0.5, steps=steps)
     )
-    return dict(variant=variant, seed=seed, steps=steps, scored=list(scored), rows=rows)
+    opts = dict(variant=variant, seed=seed, max_steps=steps, threads=1, w_rot=100.0) | options
+    return dict(variant=variant, seed=seed, steps=steps, options=opts, scored=list(scored), rows=rows)
 
 
 def test_the_whole_run_curve_groups_runs_by_variant_and_steps():
@@ -213,7 +214,7 @@ def test_the_whole_run_curve_groups_runs_by_variant_and_steps():
     )
     # the floors: the mean over the scored sequences' own reference rows (not the references' mean row)
     assert curve["floors"] == dict(constant_depth=pytest.approx(0.55), mean_odometry=0.035, straight_line=7.0)
-    points = {(p["variant"], p["steps"]): p for p in curve["points"]}
+    points = {(p["setting"], p["steps"]): p for p in curve["points"]}
     assert sorted(points) == [("baseline_mask", 2000), ("prior_weak_pose", 2000), ("prior_weak_pose", 5000)]
     p = points[("prior_weak_pose", 2000)]
     assert p["seeds"] == [1, 0] and p["runs"]["ate_all"] == [0.02, 0.01]
@@ -252,3 +253,21 @@ def test_the_whole_run_curve_cli_writes_its_figure_and_names_a_bad_run(tmp_path)
     for bad in ("bad", "missing"):
         r = subprocess.run(tool + [str(tmp_path / "run0"), str(tmp_path / bad)], capture_output=True, text=True)
         assert r.returncode == 2 and "Traceback" not in r.stderr and f"{bad}/score.json" in r.stderr, r.stderr[-2000:]
+
+
+def test_the_whole_run_curve_keeps_settings_apart():
+    """Runs of one variant that differ in an option (not the seed, the steps or the threads) are two curves,
+    each named by the options that differ; runs that differ only in the threads are one."""
+    tool = _learning_curve_module()
+    curve = tool.whole_run_curve(
+        [
+            _score("baseline_mask", 0, 2000, 0.04, 5.0),
+            _score("baseline_mask", 1, 2000, 0.02, 5.0, threads=2),
+            _score("baseline_mask", 0, 2000, 0.08, 5.0, w_rot=1.0),
+            _score("prior_weak_pose", 0, 2000, 0.01, 2.0, w_rot=1.0),
+        ]
+    )
+    points = {p["setting"]: p for p in curve["points"]}
+    assert sorted(points) == ["baseline_mask, w_rot=1.0", "baseline_mask, w_rot=100.0", "prior_weak_pose"]
+    assert points["baseline_mask, w_rot=100.0"]["seeds"] == [0, 1]
+    assert points["baseline_mask, w_rot=1.0"]["mean"]["ate_all"] == 0.08
