@@ -504,12 +504,12 @@ def plot_whole_runs(curve: dict, path: Path) -> None:
         (
             "ate_all",
             "snippet ATE over every window, m",
-            ((f["mean_odometry"], "g-.", "mean odometry"), (f["mean_odometry"] / 2, "g:", "half of it")),
+            ((f["mean_odometry"], "k-.", "mean odometry"), (f["mean_odometry"] / 2, "k:", "half of it")),
         ),
         (
             "full_median",
             "full trajectory median, m",
-            ((f["straight_line"], "m-.", "straight line"), (f["straight_line"] / 2, "m:", "half of it")),
+            ((f["straight_line"], "k-.", "straight line"), (f["straight_line"] / 2, "k:", "half of it")),
         ),
     )
     settings = sorted({p["setting"] for p in curve["points"]})
