@@ -381,6 +381,11 @@ def main(argv=None):
     plot(rows, scored, a.out / "curve.png")
 
 
+def summary_label(scored: list[str]) -> str:
+    """The ``scored`` name of the rows a curve is drawn from: the one sequence, or the mean over several."""
+    return scored[0] if len(scored) == 1 else "mean"
+
+
 def read_score(run: Path) -> dict:
     """A run folder's score.json (``--score-only``); a DataError naming the file if it is missing or not one."""
     path = Path(run) / "score.json"
@@ -406,13 +411,10 @@ def setting_labels(scores: list[dict]) -> list[str]:
     """Each run's setting: its variant, and where runs of one variant differ in an option other than
     NOT_SETTING's, those options (``baseline_mask, pose_rotation_scale=0.01``), so that no curve mixes settings."""
 
-    def setting(s):
-        return {k: v for k, v in (s.get("options") or {}).items() if k not in NOT_SETTING}
-
+    settings = [{k: v for k, v in (s.get("options") or {}).items() if k not in NOT_SETTING} for s in scores]
     labels = []
-    for s in scores:
-        mine = setting(s)
-        others = [setting(t) for t in scores if t["variant"] == s["variant"]]
+    for s, mine in zip(scores, settings):
+        others = [o for t, o in zip(scores, settings) if t["variant"] == s["variant"]]
         differ = sorted(k for k in mine if any(o.get(k) != mine[k] for o in others))
         labels.append(", ".join([s["variant"], *(f"{k}={mine[k]}" for k in differ)]))
     return labels
@@ -428,7 +430,7 @@ def whole_run_curve(scores: list[dict]) -> dict:
     scored = scores[0]["scored"]
     if any(s["scored"] != scored for s in scores):
         raise ValueError(f"the runs scored different sequences: {sorted({tuple(s['scored']) for s in scores})}")
-    label = scored[0] if len(scored) == 1 else "mean"
+    label = summary_label(scored)
 
     def pick(score, name):
         rows = [r for r in score["rows"] if r["name"] == name and r["scored"] == label]
@@ -541,7 +543,7 @@ def plot(rows: list[dict], scored: list[str], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    label = scored[0] if len(scored) == 1 else "mean"
+    label = summary_label(scored)
     tr = [r for r in rows if r["name"] == "trained" and r["scored"] == label]
     fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
     for axis, key, title in (

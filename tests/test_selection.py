@@ -63,11 +63,7 @@ def test_the_learning_curve_refuses_a_test_sequence(tmp_path, odometry_root):
 
 
 def test_a_validation_sequence_passes_the_check(tmp_path, odometry_root):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("learning_curve", REPO / "bench" / "learning_curve.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = _learning_curve_module()
     man = manifest_with_splits(tmp_path, odometry_root)
     assert tool.refuse_test_sequence(fake_cache(tmp_path / "c01.h5", "o", "01"), man) == "o/01"
 
