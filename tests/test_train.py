@@ -361,6 +361,32 @@ def test_pose_prior_is_zero_at_the_weak_pose_and_positive_elsewhere():
     assert losses.pose_prior_loss(off, T, torch.zeros(2, dtype=torch.bool)) == 0
 
 
+def test_pose_prior_gradients_match_their_closed_form():
+    """The pulls bench/prior_balance.py reports: on the Euler angles the Euler term's gradient is the unit
+    vector of their difference (norm 1, whatever the factor); on the translation the direction term's is
+    (I - u u^T) / |t| times the unit vector of u - w (u, w: the predicted and weak directions)."""
+    g = torch.Generator().manual_seed(3)
+    vec = torch.randn(16, 6, generator=g, dtype=torch.float64) * torch.tensor([0.3, 0.1, 1.0, 0.05, 0.05, 0.05])
+    vec[:, 2] += 1.0
+    weak_vec = vec + torch.randn(16, 6, generator=g, dtype=torch.float64) * 0.05
+    weak = pose_vec_to_matrix(weak_vec)
+    ones = torch.ones(16, dtype=torch.bool)
+    x = vec.clone().requires_grad_()
+    (grad_euler,) = torch.autograd.grad(losses.pose_prior_loss(pose_vec_to_matrix(x), weak, ones, 1.0, 0.0) * 16, x)
+    d = vec[:, 3:] - weak_vec[:, 3:]
+    torch.testing.assert_close(grad_euler[:, 3:], d / d.norm(dim=-1, keepdim=True), atol=1e-6, rtol=0)
+    assert grad_euler[:, :3].abs().max() == 0
+    x = vec.clone().requires_grad_()
+    (grad_dir,) = torch.autograd.grad(losses.pose_prior_loss(pose_vec_to_matrix(x), weak, ones, 0.0, 1.0) * 16, x)
+    t = vec[:, :3]
+    u = t / t.norm(dim=-1, keepdim=True)
+    w = weak_vec[:, :3] / weak_vec[:, :3].norm(dim=-1, keepdim=True)
+    e = (u - w) / (u - w).norm(dim=-1, keepdim=True)
+    expected = (e - u * (u * e).sum(-1, keepdim=True)) / t.norm(dim=-1, keepdim=True)
+    torch.testing.assert_close(grad_dir[:, :3], expected, atol=1e-8, rtol=1e-6)
+    assert grad_dir[:, 3:].abs().max() == 0
+
+
 def test_direct_weak_pose_skips_invalid_weak_poses(small_cache):
     """A source whose weak pose is a fallback contributes nothing: replacing that pose by garbage leaves the
     loss unchanged, and with no valid weak pose the photometric term is zero."""

@@ -2,7 +2,7 @@
 # (64 x 208, data_manifest.yaml), the paper's learning rate, batch and loss weights, 2000 steps, the networks in
 # bfloat16 where the CPU has bfloat16 units (warp, mask and losses stay float32). Its additions to the paper's:
 # a yaw augmentation of +-1 deg (the weak pose turned with the image, so every variant may train with it); the
-# weak-pose prior's Euler angles weighed 100x (w_rot: radians are 100x smaller than unit translations); the
+# weak-pose prior's Euler angles weighed 10x (w_rot, against the unit translation's direction); the
 # learning rate x 0.1 over the last 20 % of the steps (`lr_schedule: step`); no horizontal flips; the pose
 # network's learning rate 10x the depth network's (pose_learning_rate 1e-3).
 # Which sequences chose it: the validation sequences 04 and 05 of the default dataset, by
@@ -21,7 +21,13 @@
 # bound on seed 1, the depth flat): on 04 + 05, 2000 steps, prior_weak_pose scored 0.0205 / 0.0204 / 0.0239 m
 # on seeds 0 / 1 / 2 against 0.0250 / 0.0317 / 0.0270 m before; baseline_mask 0.0392 m and pairwise_matching
 # 0.0369 m over seeds 0-2 against 0.0894 / 0.0635 m (seed 0), no seed flat. `all`'s own two-thread run of seed 0
-# then scored 0.0335 m on 04 + 05: the seed spread (0.020-0.034 m) is larger than the gain.
+# then scored 0.0335 m on 04 + 05: the seed spread (0.020-0.034 m) is larger than the gain. Last, w_rot 10:
+# at rotation scale 0.1 the Euler term at w_rot 100 pulled 7.0x as hard on the pose network's raw output as
+# the translation direction's term, where at 0.01 it pulled 0.75x as hard (bench/prior_balance.py on 04 + 05);
+# w_rot 10 gives 0.70x. On 04 + 05, prior_weak_pose, 2000 steps, float32 on a CPU with AVX-512 bfloat16
+# units (its own draws: the figures above are an AVX2 CPU's), it scored 0.0210 / 0.0207 m on seeds 0 / 1
+# against 0.0298 / 0.0252 m at w_rot 100; w_trans 10 instead (the same balance, a stronger prior) scored
+# 0.0239 / 0.0206 m.
 # Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
 batch_size: 4
@@ -30,7 +36,7 @@ lr_schedule: step
 precision: auto
 flip: false
 yaw_augment_deg: 1.0
-w_rot: 100.0
+w_rot: 10.0
 pose_learning_rate: 1.0e-3
 pose_rotation_scale: 0.1
 centre_disparity: 0.5
