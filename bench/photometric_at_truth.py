@@ -12,14 +12,12 @@ objective itself prefers them; if higher, the pose network has not found the obj
 
 from __future__ import annotations
 
-import argparse
-
 import torch
+from pose_run import parse_pose_run
 
 from train.data import SnippetDataset
 from train.losses import unit
 from train.model import batch_losses
-from train.trainer import load_model
 
 
 def with_motion(T: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -63,15 +61,7 @@ def photometric_at_truth(model, caches, batch_size: int = 8) -> tuple[dict, int]
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--run", required=True, help="run folder with weights.pt (a variant with a pose network)")
-    p.add_argument("--caches", nargs="+", required=True, help="train_cache.h5 files with ground-truth poses")
-    p.add_argument("--threads", type=int, default=1, help="CPU threads for torch")
-    a = p.parse_args()
-    torch.set_num_threads(a.threads)
-    model = load_model(f"{a.run}/weights.pt")
-    if model.pose is None:
-        raise SystemExit(f"{a.run}: variant {model.opts.variant} has no pose network")
+    a, model = parse_pose_run(__doc__.splitlines()[0], "train_cache.h5 files with ground-truth poses")
     means, count = photometric_at_truth(model, a.caches)
     print(f"{a.run}: {count} snippets")
     print("| motion | image term of the loss | ratio to predicted |")

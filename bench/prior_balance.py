@@ -15,14 +15,12 @@ those motions. The direction term's pull grows as 1 / |t_pred| (the network's un
 
 from __future__ import annotations
 
-import argparse
-
 import torch
+from pose_run import parse_pose_run
 
 from train.data import SnippetDataset
 from train.geometry import pose_vec_to_matrix
 from train.losses import pose_prior_loss
-from train.trainer import load_model
 
 ROTATION_SCALES = (0.01, 0.1)
 ROTATION_WEIGHTS = (1.0, 10.0, 100.0)
@@ -56,15 +54,7 @@ def prior_gradients(model, caches, batch_size: int = 8) -> dict:
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--run", required=True, help="run folder with weights.pt (a variant with a pose network)")
-    p.add_argument("--caches", nargs="+", required=True, help="train_cache.h5 files with weak poses")
-    p.add_argument("--threads", type=int, default=1, help="CPU threads for torch")
-    a = p.parse_args()
-    torch.set_num_threads(a.threads)
-    model = load_model(f"{a.run}/weights.pt")
-    if model.pose is None:
-        raise SystemExit(f"{a.run}: variant {model.opts.variant} has no pose network")
+    a, model = parse_pose_run(__doc__.splitlines()[0], "train_cache.h5 files with weak poses")
     g = prior_gradients(model, a.caches)
     opts = model.opts
     ts = opts.pose_translation_scale
