@@ -27,7 +27,7 @@
 # w_rot 10 gives 0.70x. On 04 + 05, prior_weak_pose, 2000 steps, float32 on a CPU with AVX-512 bfloat16
 # units (its own draws: the figures above are an AVX2 CPU's), it scored 0.0210 / 0.0207 m on seeds 0 / 1
 # against 0.0298 / 0.0252 m at w_rot 100; w_trans 10 instead (the same balance, a stronger prior) scored
-# 0.0239 / 0.0206 m.
+# 0.0239 / 0.0206 m. Seed 2, after the choice: 0.0203 m against 0.0289 m.
 # Figures and commands: docs/results.md. The paper's setting is the Options defaults (ResNet-50, 200k steps).
 num_layers: 18
 batch_size: 4
