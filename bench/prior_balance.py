@@ -40,13 +40,15 @@ def prior_gradients(model, caches, batch_size: int = 8) -> dict:
             keep = valid[:, s]
             if not keep.any():
                 continue
-            for weights, out in (((1.0, 0.0), rot), ((0.0, 1.0), trans)):
-                x = vec[keep, s].clone().requires_grad_()
-                ones = torch.ones(len(x), dtype=torch.bool)
-                # the prior is a mean over samples: times their count, each sample's own gradient
-                loss = pose_prior_loss(pose_vec_to_matrix(x), weak[keep, s], ones, *weights) * len(x)
-                (grad,) = torch.autograd.grad(loss, x)
-                out.append(grad[:, 3:].norm(dim=-1) if weights[0] else grad[:, :3].norm(dim=-1))
+            x = vec[keep, s].clone().requires_grad_()
+            T, ones = pose_vec_to_matrix(x), torch.ones(len(x), dtype=torch.bool)
+            # the prior is a mean over samples: times their count, each sample's own gradient
+            euler = pose_prior_loss(T, weak[keep, s], ones, 1.0, 0.0) * len(x)
+            direction = pose_prior_loss(T, weak[keep, s], ones, 0.0, 1.0) * len(x)
+            (grad_euler,) = torch.autograd.grad(euler, x, retain_graph=True)
+            (grad_direction,) = torch.autograd.grad(direction, x)
+            rot.append(grad_euler[:, 3:].norm(dim=-1))
+            trans.append(grad_direction[:, :3].norm(dim=-1))
             length.append(vec[keep, s, :3].norm(dim=-1))
     if not rot:
         raise SystemExit("no valid weak pose in the caches")
