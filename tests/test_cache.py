@@ -195,3 +195,78 @@ def test_yaw_augmentation_is_a_consistent_turn_of_the_source_camera(cache):
             assert abs(np.count_nonzero(~cover[int(round(K[1, 2]))]) - expected) <= 1, (expected, yaw)
             assert kept > 0.5
     assert len({round(y, 3) for y in yaws}) == len(yaws) and max(yaws) > 0 > min(yaws)
+
+
+def _centre_in_target(T):
+    """The source camera's centre in the target frame (m), from a target-to-source pose X_s = R X_t + t."""
+    return -T[:3, :3].T @ T[:3, 3]
+
+
+def test_mount_augmentation_is_a_consistent_turn_of_the_whole_camera(cache):
+    from preprocess.data.synthetic_scene import rot_x, rot_y
+    from train.data import turn_camera
+
+    root, _ = cache
+    plain = SnippetDataset([root / "train_cache.h5"], seed=5)
+    for k, (yaw, pitch) in enumerate([(2.5, 0.0), (-1.5, 2.0), (0.5, -2.5)]):
+        a = plain[k]
+        dR = rot_y(np.radians(yaw)) @ rot_x(np.radians(pitch))
+        imgs = torch.cat([a["sources"][:1], a["target"][None], a["sources"][1:]]).permute(0, 2, 3, 1).numpy()
+        poses = dict(gt_pose=a["gt_pose"].double().numpy(), weak_pose=a["weak_pose"].double().numpy())
+        K = a["K"].double().numpy()
+        out, matches, turned, depth, valid = turn_camera(
+            imgs, K, a["matches"].double().numpy(), poses, a["depth"].numpy(), dR
+        )
+        b = dict(
+            target=torch.from_numpy(out[1]).permute(2, 0, 1),
+            sources=torch.from_numpy(out[[0, 2]]).permute(0, 3, 1, 2),
+            source_valid=torch.from_numpy(valid[[0, 2]]),
+            depth=torch.from_numpy(depth),
+            K=a["K"],
+        )
+        for s in range(2):
+            T, T0 = turned["gt_pose"][s], poses["gt_pose"][s]
+            # the same motion seen from the turned camera: its length and angle kept, its direction turned by dR
+            np.testing.assert_allclose(_centre_in_target(T), dR @ _centre_in_target(T0), atol=1e-9)
+            assert np.isclose(np.trace(T[:3, :3]), np.trace(T0[:3, :3]), atol=1e-9)
+            W, W0 = turned["weak_pose"][s], poses["weak_pose"][s]  # the weak pose turned with the same camera
+            np.testing.assert_allclose(_centre_in_target(W), dR @ _centre_in_target(W0), atol=1e-9)
+            assert np.isclose(np.trace(W[:3, :3]), np.trace(W0[:3, :3]), atol=1e-9)
+            # the moved matches are epipolar-consistent with the turned pose, not with the pose turned the wrong
+            # way (D^-1 T D) or the recorded one
+            D = np.eye(4)
+            D[:3, :3] = dR
+            m = matches[s].astype(np.float64)
+            e, e_wrong, e_back = (
+                np.median(sampson_distance(fundamental_from_pose(P[:3, :3], P[:3, 3], K), m[:, :2], m[:, 2:]))
+                for P in (T, T0, D.T @ T0 @ D)
+            )
+            assert e < 0.1 and e_wrong > 2 * e and e_back > 4 * e, (e, e_wrong, e_back)
+            # the turned images, turned depth and turned pose explain each other as the recorded ones do; the
+            # recorded pose and the wrong-way turn explain them worse
+            e_plain, _ = _photometric_error(a, s, a["gt_pose"][s])
+            e_turned, kept = _photometric_error(b, s, torch.from_numpy(T).float())
+            e_wrong, _ = _photometric_error(b, s, a["gt_pose"][s])
+            e_back, _ = _photometric_error(b, s, torch.from_numpy(D.T @ T0 @ D).float())
+            assert e_turned < 1.1 * e_plain + 0.002 and kept > 0.5, (e_plain, e_turned, kept)
+            assert e_wrong > 1.1 * e_turned and e_back > 1.4 * e_turned, (e_turned, e_wrong, e_back)
+        # the band without content, on the row through the principal point (as for the yaw augmentation)
+        if pitch == 0.0:
+            cover = valid[1, 0] > 0
+            W, f, cx = cover.shape[1], K[0, 0], K[0, 2]
+            x_rec = cx + f * np.tan(np.arctan((np.arange(W) - cx) / f) - np.radians(yaw))
+            expected = np.count_nonzero((x_rec < 0) | (x_rec > W - 1))
+            assert expected > 0 and abs(np.count_nonzero(~cover[int(round(K[1, 2]))]) - expected) <= 1
+    # the dataset draws a fresh turn per item within the bound, the same for every frame of the snippet
+    mounted = SnippetDataset([root / "train_cache.h5"], augment=Augment(mount_deg=3.0), seed=5)
+    swings = []
+    for k in range(4):
+        a, b = plain[k], mounted[k]
+        assert b["target_valid"].shape == (1,) + a["target"].shape[1:] and 0.5 < b["target_valid"].mean() < 1.0
+        assert torch.equal(a["target_valid"], torch.ones_like(a["target_valid"]))
+        for s in range(2):
+            c0, c = (_centre_in_target(x["gt_pose"][s].double().numpy()) for x in (a, b))
+            swing = np.degrees(np.arccos(np.clip(c @ c0 / np.linalg.norm(c) / np.linalg.norm(c0), -1, 1)))
+            assert np.isclose(np.linalg.norm(c), np.linalg.norm(c0), atol=1e-5) and swing <= 3.0 * np.sqrt(2) + 1e-3
+            swings.append(swing)
+    assert len({round(x, 4) for x in swings[::2]}) == 4 and max(swings) > 0.3

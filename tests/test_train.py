@@ -730,3 +730,23 @@ def test_setting_values_checked_after_merging_are_one_line(tmp_path, capsys):
 def test_missing_inputs_are_one_line_and_exit_2(tmp_path, capsys, module, argv, message):
     code, err = call_cli(module, [a.format(tmp=tmp_path) for a in argv], capsys)
     assert code == 2 and err.count("\n") == 1 and err.startswith("error: ") and message.format(tmp=tmp_path) in err, err
+
+
+def test_image_loss_reads_only_target_pixels_with_content(small_cache):
+    """``target_valid`` (the mount augmentation's band) masks target pixels out of the image term: all ones is
+    the batch without it, all zeros leaves no image term, and a band changes it while the other terms stay."""
+    ds = SnippetDataset([small_cache])
+    batch = collate([ds[0], ds[1]])
+    opts = small_opts(small_cache, "unused", variant="baseline_mask")
+    torch.manual_seed(0)
+    model = DepthPoseModel(opts)
+    ones = torch.ones_like(batch["target"][:, :1])
+    with torch.no_grad():
+        base = terms_to_floats(batch_losses(model, batch, opts)[1])
+        assert terms_to_floats(batch_losses(model, dict(batch, target_valid=ones), opts)[1]) == base
+        none = terms_to_floats(batch_losses(model, dict(batch, target_valid=torch.zeros_like(ones)), opts)[1])
+        assert none["photometric"] == 0.0 and none["smoothness"] == base["smoothness"]
+        band = ones.clone()
+        band[..., : band.shape[-1] // 4] = 0
+        banded = terms_to_floats(batch_losses(model, dict(batch, target_valid=band), opts)[1])
+        assert banded["photometric"] != base["photometric"] and banded["smoothness"] == base["smoothness"]

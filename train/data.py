@@ -14,7 +14,8 @@ Each item is one snippet (target in the middle, sources around it) at the traini
   trajectory's scale) and ``weak_valid`` (L - 1,) bool (every adjacent pair between them valid);
 - ``gt_pose`` (L - 1, 4, 4) target-to-source ground truth, ``depth`` (1, H, W) ground truth, where cached;
 - ``source_valid`` (L - 1, 1, H, W) float32 in {0, 1}: the source pixels that hold image content (all ones
-  unless the yaw augmentation rotated a source, which leaves a band it has no content for);
+  unless the yaw or the mount augmentation rotated a source, which leaves a band it has no content for);
+  ``target_valid`` (1, H, W) the same for the target (all ones unless the mount augmentation turned it);
 - ``index``: the item index.
 
 HDF5 files are opened lazily, read-only, once per worker process (never in ``__init__``, so the dataset
@@ -30,6 +31,13 @@ stays exact; the source's matches move by the same homography, its target-to-sou
 the band the turned camera sees but the recorded one did not is marked in ``source_valid`` (the losses drop
 the pixels that sample it). It decouples the rotation from the scene: on a few sequences whose turns all go one
 way, a pose network otherwise learns which scene turns which way instead of reading the turn from the images.
+The mount augmentation turns the camera of the whole snippet (target and sources) by one random yaw and pitch
+dR, as if it were mounted at another angle: every image and both ends of every match move by K dR K^-1, every
+target-to-source pose T becomes D T D^-1 (D = dR as a 4 x 4), the ground-truth depth z becomes the turned
+camera's z of the same point, and the bands without content are marked in ``target_valid`` and
+``source_valid``. The motion is unchanged but its direction in the camera frame turns by dR, so the pose
+network cannot learn the direction of travel per scene and must read it from the images (the focus of
+expansion).
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ import h5py
 import numpy as np
 import torch
 
+from preprocess.data.synthetic_scene import rot_x, rot_y
 from preprocess.utils.errors import DataError
 from preprocess.utils.h5io import open_cache
 
@@ -53,6 +62,37 @@ class Augment:
     flip: bool = False  # horizontal flip with probability 0.5
     max_scale: float = 1.15
     yaw_deg: float = 0.0  # each source turned by a further yaw drawn uniformly from [-yaw_deg, yaw_deg]
+    mount_deg: float = 0.0  # the whole snippet's camera turned by a yaw and a pitch, each uniform in +-mount_deg
+
+
+def turn_camera(imgs, K, matches, poses, depth, dR):
+    """The mount augmentation (see the module docstring) for one rotation ``dR`` (3 x 3, the turned camera's
+    axes X' = dR X): ``imgs`` (L, H, W, 3) are resampled through H = K dR K^-1 (pixels, centres at integers);
+    ``matches`` (L - 1, N, 4) x_t, y_t, x_s, y_s both ends through H; every target-to-source pose (L - 1, 4, 4)
+    T -> D T D^-1; ``depth`` (1, H, W) the target's z in metres, 0 where unknown, resampled (nearest) and made
+    the turned camera's z. Returns (images, matches, poses, depth, valid (L, 1, H, W) the pixels with content)."""
+    import cv2
+
+    h, w = imgs.shape[1:3]
+    Hm = K @ dR @ np.linalg.inv(K)
+    flags = dict(flags=cv2.INTER_LINEAR)
+    out = np.stack([cv2.warpPerspective(im, Hm, (w, h), borderMode=cv2.BORDER_REPLICATE, **flags) for im in imgs])
+    cover = cv2.warpPerspective(np.ones((h, w), np.float32), Hm, (w, h), borderValue=0.0, **flags)
+    valid = np.broadcast_to((cover >= 1.0 - 1e-4).astype(np.float32), (len(imgs), 1, h, w)).copy()
+    moved = matches.copy()
+    for c in (0, 2):
+        q = np.concatenate([matches[..., c : c + 2], np.ones(matches.shape[:-1] + (1,))], -1) @ Hm.T
+        moved[..., c : c + 2] = q[..., :2] / q[..., 2:]
+    D = np.eye(4)
+    D[:3, :3] = dR
+    turned = {k: (D @ v @ D.T if v.ndim == 3 else v) for k, v in poses.items()}
+    if depth is not None:
+        z = cv2.warpPerspective(depth[0], Hm, (w, h), flags=cv2.INTER_NEAREST, borderValue=0.0)
+        xs, ys = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        rays = np.stack([xs, ys, np.ones_like(xs)], -1) @ np.linalg.inv(Hm).T  # the recorded pixel, homogeneous
+        rays = rays @ np.linalg.inv(K).T  # its ray at z = 1 in the recorded camera
+        depth = (z * (rays @ dR.T)[..., 2] / rays[..., 2]).astype(np.float32)[None]
+    return out, moved.astype(np.float32), turned, depth, valid
 
 
 class SnippetDataset(torch.utils.data.Dataset):
@@ -146,16 +186,22 @@ class SnippetDataset(torch.utils.data.Dataset):
             out["gt_pose"] = np.stack([np.linalg.inv(gt[s - frames[0]]) @ gt[t - frames[0]] for s in srcs])
         depth = f["gt_depth"][t].astype(np.float32)[None] if meta["has_depth"] else None
         imgs, K, matches, out, depth = self._augment(imgs, K, matches, out, depth, rng)
-        src_valid = np.ones((len(srcs), 1) + imgs.shape[1:3], np.float32)
+        valid_px = np.ones((len(frames), 1) + imgs.shape[1:3], np.float32)
+        if self.augment.mount_deg > 0:
+            yaw, pitch = np.deg2rad(rng.uniform(-self.augment.mount_deg, self.augment.mount_deg, 2))
+            dR = rot_y(yaw) @ rot_x(pitch)
+            imgs, matches, out, depth, valid_px = turn_camera(imgs, K, matches, out, depth, dR)
+        tgt_valid, src_valid = valid_px[mid], np.delete(valid_px, mid, 0)
         if self.augment.yaw_deg > 0:
-            imgs, matches, out, src_valid = self._turn_sources(imgs, K, matches, out, mid, rng)
+            imgs, matches, out, src_valid = self._turn_sources(imgs, K, matches, out, mid, src_valid, rng)
         item = dict(
             target=torch.from_numpy(np.ascontiguousarray(imgs[mid].transpose(2, 0, 1))),
             sources=torch.from_numpy(np.ascontiguousarray(np.delete(imgs, mid, 0).transpose(0, 3, 1, 2))),
             K=torch.from_numpy(K.astype(np.float32)),
             matches=torch.from_numpy(matches),
             match_valid=torch.from_numpy(valid),
-            source_valid=torch.from_numpy(src_valid),
+            source_valid=torch.from_numpy(np.ascontiguousarray(src_valid)),
+            target_valid=torch.from_numpy(np.ascontiguousarray(tgt_valid)),
             index=k,
             **{key: torch.from_numpy(np.asarray(v, np.float32 if v.dtype != bool else bool)) for key, v in out.items()},
         )
@@ -203,26 +249,25 @@ class SnippetDataset(torch.utils.data.Dataset):
                 depth = depth[:, :, ::-1].copy()
         return imgs, K, matches, poses, depth
 
-    def _turn_sources(self, imgs, K, matches, poses, mid, rng):
+    def _turn_sources(self, imgs, K, matches, poses, mid, src_valid, rng):
         """The yaw augmentation (see the module docstring): source j is resampled through H_j = K dR_j K^-1
         (pixels, centres at integers, as ``cv2.warpPerspective`` maps them), dR_j a turn about the camera's y
         axis (down) by an angle uniform in +-``yaw_deg``; matches (x_s, y_s) -> H_j (x_s, y_s); every
-        target-to-source pose T -> dR_j T. Returns (images, matches, poses, source_valid)."""
+        target-to-source pose T -> dR_j T; the content mask ``src_valid`` (L - 1, 1, H, W) moves with the image.
+        Returns (images, matches, poses, source_valid)."""
         import cv2
 
         H_img, W_img = imgs.shape[1:3]
         imgs, matches = imgs.copy(), matches.copy()
         poses = {k: v.copy() for k, v in poses.items()}
         valid = np.empty((len(imgs) - 1, 1, H_img, W_img), np.float32)
-        ones = np.ones((H_img, W_img), np.float32)
         for j, i in enumerate(i for i in range(len(imgs)) if i != mid):
-            a = np.deg2rad(rng.uniform(-self.augment.yaw_deg, self.augment.yaw_deg))
-            dR = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+            dR = rot_y(np.deg2rad(rng.uniform(-self.augment.yaw_deg, self.augment.yaw_deg)))
             Hj = K @ dR @ np.linalg.inv(K)
             size = (W_img, H_img)
             imgs[i] = cv2.warpPerspective(imgs[i], Hj, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            cover = cv2.warpPerspective(ones, Hj, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
-            valid[j, 0] = cover >= 1.0 - 1e-4  # all four bilinear neighbours inside the recorded image
+            cover = cv2.warpPerspective(src_valid[j, 0], Hj, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
+            valid[j, 0] = cover >= 1.0 - 1e-4  # all four bilinear neighbours inside the recorded content
             q = np.c_[matches[j, :, 2:], np.ones(len(matches[j]))] @ Hj.T
             matches[j, :, 2:] = (q[:, :2] / q[:, 2:]).astype(np.float32)
             D = np.eye(4)

@@ -84,7 +84,8 @@ def batch_losses(model: DepthPoseModel, batch: dict, opts: Options) -> tuple[tor
     0-d tensors: the caller turns them into numbers only when it logs, so a step never waits on the device).
 
     The image term is summed over sources (each a masked mean over the pixels whose 3 x 3 window lies inside
-    the source view and reads only source pixels with content, ``source_valid``); L_geo and L_pose likewise. Direct-Weak-Pose: a source whose weak pose is not valid
+    the source view and reads only source pixels with content, ``source_valid``, from a target pixel with
+    content, ``target_valid``); L_geo and L_pose likewise. Direct-Weak-Pose: a source whose weak pose is not valid
     (``weak_valid`` false: a fallback) is not warped: its pixels are all masked out."""
     target, sources, K = batch["target"], batch["sources"], batch["K"]
     disp, depth = model.depth(target)
@@ -103,6 +104,8 @@ def batch_losses(model: DepthPoseModel, batch: dict, opts: Options) -> tuple[tor
             warped, valid = inverse_warp(torch.cat([sources[:, s], source_valid[:, s]], 1), warp_depth, T[:, s], K)
             warped, covered = warped[:, :3], warped[:, 3:]
             valid = valid * (covered >= 1.0 - 1e-4).to(valid.dtype)
+        if "target_valid" in batch:  # the target pixels with content (the mount augmentation's band has none)
+            valid = valid * batch["target_valid"].to(valid.dtype)
         valid = losses.window_valid(valid)
         if opts.pose_source == "weak":
             valid = valid * batch["weak_valid"][:, s].to(valid.dtype)[:, None, None, None]

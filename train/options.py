@@ -57,6 +57,13 @@ class Options:
         "without content masked): decouples the rotation from the scene, so a pose network "
         "trained on few sequences learns to read turns from the images; 0 = off (the paper)",
     )
+    mount_augment_deg: float = opt(
+        0.0,
+        "turn the camera of the whole snippet (target and sources) by a random yaw and a random pitch, each "
+        "uniform in +- this many degrees (images and matches by the homography K dR K^-1, every pose T -> D T "
+        "D^-1, the bands without content masked): the direction of travel in the camera frame turns with it, so "
+        "the pose network must read it from the images rather than learn it per scene; 0 = off (the paper)",
+    )
     # model
     variant: str = opt("pairwise_matching", "one of " + ", ".join(VARIANTS), choices=list(VARIANTS))
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])

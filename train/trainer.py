@@ -227,6 +227,7 @@ class Trainer:
             scale_crop=opts.augment,
             flip=opts.augment or opts.flip,
             yaw_deg=opts.yaw_augment_deg,
+            mount_deg=opts.mount_augment_deg,
         )
         self.ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
         if len(self.ds) < opts.batch_size * ctx.world:
