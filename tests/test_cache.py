@@ -270,3 +270,28 @@ def test_mount_augmentation_is_a_consistent_turn_of_the_whole_camera(cache):
             assert np.isclose(np.linalg.norm(c), np.linalg.norm(c0), atol=1e-5) and swing <= 3.0 * np.sqrt(2) + 1e-3
             swings.append(swing)
     assert len({round(x, 4) for x in swings[::2]}) == 4 and max(swings) > 0.3
+
+
+def test_photometric_jitter_alone_changes_only_the_colours(cache):
+    """Augment(photometric=True): every frame of a snippet gets the same gain, contrast (about the frame's own
+    mean) and colour, so each jittered frame is an affine map per channel of the recorded one, with one slope
+    for all frames of the snippet; K, matches and poses are untouched."""
+    root, _ = cache
+    plain = SnippetDataset([root / "train_cache.h5"], seed=2)
+    jittered = SnippetDataset([root / "train_cache.h5"], augment=Augment(photometric=True), seed=2)
+    for k in range(3):
+        a, b = plain[k], jittered[k]
+        for key in ("K", "matches", "gt_pose", "weak_pose", "source_valid"):
+            assert torch.equal(a[key], b[key]), key
+        x = torch.cat([a["target"][None], a["sources"]]).double()
+        y = torch.cat([b["target"][None], b["sources"]]).double()
+        assert not torch.equal(x, y)
+        inside = (y > 1e-3) & (y < 1 - 1e-3)  # away from the clip
+        for c in range(3):
+            slopes = []
+            for i in range(len(x)):
+                xc, yc = x[i, c][inside[i, c]].numpy(), y[i, c][inside[i, c]].numpy()
+                slope, offset = np.polyfit(xc, yc, 1)
+                assert np.abs(slope * xc + offset - yc).max() < 1e-5
+                slopes.append(slope)
+            assert np.ptp(slopes) < 1e-4 and abs(slopes[0] - 1) > 1e-3

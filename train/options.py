@@ -45,6 +45,11 @@ class Options:
         "photometric jitter, scale-crop and flip (K, matches and poses transformed with "
         "the images, so every variant may use it)",
     )
+    photometric_augment: bool = opt(
+        False,
+        "photometric jitter alone (gain, contrast and colour, the same for every frame of a snippet); "
+        "``augment`` turns it on together with the scale-crop and the flip",
+    )
     flip: bool = opt(
         False,
         "horizontal flip of the whole snippet with probability 0.5 (K, matches, weak and "

@@ -223,7 +223,7 @@ class Trainer:
         torch.manual_seed(opts.seed)
         np.random.seed(opts.seed)
         aug = Augment(
-            photometric=opts.augment,
+            photometric=opts.augment or opts.photometric_augment,
             scale_crop=opts.augment,
             flip=opts.augment or opts.flip,
             yaw_deg=opts.yaw_augment_deg,
