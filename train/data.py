@@ -75,9 +75,10 @@ def turn_camera(imgs, K, matches, poses, depth, dR):
 
     h, w = imgs.shape[1:3]
     Hm = K @ dR @ np.linalg.inv(K)
-    flags = dict(flags=cv2.INTER_LINEAR)
-    out = np.stack([cv2.warpPerspective(im, Hm, (w, h), borderMode=cv2.BORDER_REPLICATE, **flags) for im in imgs])
-    cover = cv2.warpPerspective(np.ones((h, w), np.float32), Hm, (w, h), borderValue=0.0, **flags)
+    out = np.stack(
+        [cv2.warpPerspective(im, Hm, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for im in imgs]
+    )
+    cover = cv2.warpPerspective(np.ones((h, w), np.float32), Hm, (w, h), flags=cv2.INTER_LINEAR, borderValue=0.0)
     valid = np.broadcast_to((cover >= 1.0 - 1e-4).astype(np.float32), (len(imgs), 1, h, w)).copy()
     moved = matches.copy()
     for c in (0, 2):
