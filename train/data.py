@@ -65,6 +65,22 @@ class Augment:
     mount_deg: float = 0.0  # the whole snippet's camera turned by a yaw and a pitch, each uniform in +-mount_deg
 
 
+def _through_homography(points, H):
+    """Pixel points (..., 2) mapped by the 3 x 3 homography ``H`` (float64)."""
+    q = np.concatenate([points, np.ones(points.shape[:-1] + (1,))], -1) @ H.T
+    return q[..., :2] / q[..., 2:]
+
+
+def _content_after_warp(content, H):
+    """Where an image warped by ``H`` (``cv2.warpPerspective``, bilinear) holds content: all four bilinear
+    neighbours inside the ``content`` mask (H, W) of the recorded image. Float32 in {0, 1}."""
+    import cv2
+
+    h, w = content.shape
+    cover = cv2.warpPerspective(content, H, (w, h), flags=cv2.INTER_LINEAR, borderValue=0.0)
+    return (cover >= 1.0 - 1e-4).astype(np.float32)
+
+
 def turn_camera(imgs, K, matches, poses, depth, dR):
     """The mount augmentation (see the module docstring) for one rotation ``dR`` (3 x 3, the turned camera's
     axes X' = dR X): ``imgs`` (L, H, W, 3) are resampled through H = K dR K^-1 (pixels, centres at integers);
@@ -78,12 +94,11 @@ def turn_camera(imgs, K, matches, poses, depth, dR):
     out = np.stack(
         [cv2.warpPerspective(im, Hm, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE) for im in imgs]
     )
-    cover = cv2.warpPerspective(np.ones((h, w), np.float32), Hm, (w, h), flags=cv2.INTER_LINEAR, borderValue=0.0)
-    valid = np.broadcast_to((cover >= 1.0 - 1e-4).astype(np.float32), (len(imgs), 1, h, w)).copy()
+    cover = _content_after_warp(np.ones((h, w), np.float32), Hm)
+    valid = np.broadcast_to(cover, (len(imgs), 1, h, w)).copy()
     moved = matches.copy()
     for c in (0, 2):
-        q = np.concatenate([matches[..., c : c + 2], np.ones(matches.shape[:-1] + (1,))], -1) @ Hm.T
-        moved[..., c : c + 2] = q[..., :2] / q[..., 2:]
+        moved[..., c : c + 2] = _through_homography(matches[..., c : c + 2], Hm)
     D = np.eye(4)
     D[:3, :3] = dR
     turned = {k: (D @ v @ D.T if v.ndim == 3 else v) for k, v in poses.items()}
@@ -267,10 +282,8 @@ class SnippetDataset(torch.utils.data.Dataset):
             Hj = K @ dR @ np.linalg.inv(K)
             size = (W_img, H_img)
             imgs[i] = cv2.warpPerspective(imgs[i], Hj, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            cover = cv2.warpPerspective(src_valid[j, 0], Hj, size, flags=cv2.INTER_LINEAR, borderValue=0.0)
-            valid[j, 0] = cover >= 1.0 - 1e-4  # all four bilinear neighbours inside the recorded content
-            q = np.c_[matches[j, :, 2:], np.ones(len(matches[j]))] @ Hj.T
-            matches[j, :, 2:] = (q[:, :2] / q[:, 2:]).astype(np.float32)
+            valid[j, 0] = _content_after_warp(src_valid[j, 0], Hj)
+            matches[j, :, 2:] = _through_homography(matches[j, :, 2:], Hj)
             D = np.eye(4)
             D[:3, :3] = dR
             for k, v in poses.items():
