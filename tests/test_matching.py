@@ -145,3 +145,53 @@ def test_auto_precision_is_int8_only_where_the_cpu_has_int8_units(monkeypatch):
     m32, r32 = match_descriptors(da, db, precision="fp32")
     np.testing.assert_array_equal(m_auto, m32)
     np.testing.assert_array_equal(r_auto, r32)
+
+
+def test_matrix_units_count_only_under_the_onednn_isa_cap(monkeypatch):
+    import torch
+
+    from preprocess.utils import hardware
+    from train.trainer import resolve_precision
+
+    monkeypatch.setattr(hardware, "cpu_flags", lambda: frozenset({"avx2", "avx512_vnni", "avx512_bf16"}))
+    expected = {  # cap: (bf16 units usable, int8 units usable)
+        None: (True, True),
+        "ALL": (True, True),
+        "AVX2": (False, False),
+        "avx2_vnni": (False, False),  # the CPU has no VEX avx_vnni
+        "AVX512_CORE": (False, False),
+        "AVX512_CORE_VNNI": (False, True),
+        "AVX512_CORE_BF16": (True, True),
+        "AVX512_CORE_AMX": (True, True),
+    }
+    for cap, (bf16, int8) in expected.items():
+        monkeypatch.delenv("DNNL_MAX_CPU_ISA", raising=False)
+        if cap is None:
+            monkeypatch.delenv("ONEDNN_MAX_CPU_ISA", raising=False)
+        else:
+            monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", cap)
+        assert (hardware.cpu_has_bf16(), hardware.cpu_has_int8()) == (bf16, int8), cap
+        assert resolve_precision("auto", torch.device("cpu")) == ("bf16" if bf16 else "fp32"), cap
+    monkeypatch.delenv("ONEDNN_MAX_CPU_ISA")
+    monkeypatch.setenv("DNNL_MAX_CPU_ISA", "AVX2")  # the older name
+    assert not hardware.cpu_has_bf16()
+
+
+def test_isa_cap_agrees_with_the_isa_onednn_reports():
+    """The cap as oneDNN itself applies it on this machine: its verbose log names the ISA it dispatches to."""
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import torch; torch.set_num_threads(1); torch.nn.Conv2d(16, 32, 3, padding=1)(torch.randn(4, 16, 64, 208));"
+        "from preprocess.utils.hardware import cpu_has_bf16, cpu_has_int8; print('UNITS', cpu_has_bf16(), cpu_has_int8())"
+    )
+    for cap in ("", "AVX2", "AVX512_CORE_VNNI", "AVX512_CORE_BF16"):
+        env = dict(os.environ, ONEDNN_MAX_CPU_ISA=cap, ONEDNN_VERBOSE="1")
+        env.pop("DNNL_MAX_CPU_ISA", None)
+        out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True).stdout
+        isa = next(line for line in out.splitlines() if ",isa:" in line).split(",isa:")[1]
+        units = next(line for line in out.splitlines() if line.startswith("UNITS")).split()[1:]
+        assert units[0] == str("bfloat16" in isa or "AMX" in isa), (cap, isa, units)
+        assert units[1] == str("DL Boost" in isa or "AMX" in isa), (cap, isa, units)
