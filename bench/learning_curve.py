@@ -416,8 +416,15 @@ def setting_labels(scores: list[dict]) -> list[str]:
     for s, mine in zip(scores, settings):
         others = [o for t, o in zip(scores, settings) if t["variant"] == s["variant"]]
         differ = sorted(k for k in mine if any(o.get(k) != mine[k] for o in others))
-        labels.append(", ".join([s["variant"], *(f"{k}={mine[k]}" for k in differ)]))
+        labels.append(", ".join([s["variant"], *(f"{k}={option_text(mine[k])}" for k in differ)]))
     return labels
+
+
+def option_text(value) -> str:
+    """An option's value in a curve's name: a list of cache files as their folders (``00+01+08``), else as is."""
+    if isinstance(value, list) and value and all(isinstance(v, str) and v.endswith(".h5") for v in value):
+        return "+".join(Path(v).parent.name for v in value)
+    return str(value)
 
 
 def whole_run_curve(scores: list[dict]) -> dict:

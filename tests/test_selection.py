@@ -267,3 +267,14 @@ def test_the_whole_run_curve_keeps_settings_apart():
     assert sorted(points) == ["baseline_mask, w_rot=1.0", "baseline_mask, w_rot=100.0", "prior_weak_pose"]
     assert points["baseline_mask, w_rot=100.0"]["seeds"] == [0, 1]
     assert points["baseline_mask, w_rot=1.0"]["mean"]["ate_all"] == 0.08
+    drives = [f"results/synthetic/{s}/train_cache.h5" for s in ("00", "01", "08")]
+    curve = tool.whole_run_curve(
+        [
+            _score("prior_weak_pose", 0, 2000, 0.01, 2.0, train_caches=drives[:2]),
+            _score("prior_weak_pose", 0, 2000, 0.01, 2.0, train_caches=drives),
+        ]
+    )
+    assert [p["setting"] for p in curve["points"]] == [
+        "prior_weak_pose, train_caches=00+01",
+        "prior_weak_pose, train_caches=00+01+08",
+    ]
