@@ -28,6 +28,7 @@ setting against steps, the seeds' mean and each seed, with the floors: ``steps.j
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -49,7 +50,7 @@ from train.evaluation.evaluate import (
 )
 from train.evaluation.infer import predict
 from train.model import DepthPoseModel
-from train.options import parse_options
+from train.options import Options, parse_options
 from train.trainer import load_model, resolve_precision, train
 
 MOVING_UNITS = 0.1  # a source whose true step is shorter has no translation direction to score
@@ -411,7 +412,11 @@ def setting_labels(scores: list[dict]) -> list[str]:
     """Each run's setting: its variant, and where runs of one variant differ in an option other than
     NOT_SETTING's, those options (``baseline_mask, pose_rotation_scale=0.01``), so that no curve mixes settings."""
 
-    settings = [{k: v for k, v in (s.get("options") or {}).items() if k not in NOT_SETTING} for s in scores]
+    # an option a run's options do not hold was added after it, at a default that keeps the old computation
+    defaults = {f.name: f.default for f in dataclasses.fields(Options) if f.default is not dataclasses.MISSING}
+    settings = [
+        {k: v for k, v in (defaults | (s.get("options") or {})).items() if k not in NOT_SETTING} for s in scores
+    ]
     labels = []
     for s, mine in zip(scores, settings):
         others = [o for t, o in zip(scores, settings) if t["variant"] == s["variant"]]

@@ -267,6 +267,18 @@ def test_the_whole_run_curve_keeps_settings_apart():
     assert sorted(points) == ["baseline_mask, w_rot=1.0", "baseline_mask, w_rot=100.0", "prior_weak_pose"]
     assert points["baseline_mask, w_rot=100.0"]["seeds"] == [0, 1]
     assert points["baseline_mask, w_rot=1.0"]["mean"]["ate_all"] == 0.08
+    # a run older than an option (no key) is the same setting as one that holds the option at its default
+    curve = tool.whole_run_curve(
+        [
+            _score("prior_weak_pose", 0, 2000, 0.01, 2.0),
+            _score("prior_weak_pose", 1, 2000, 0.01, 2.0, mount_augment_deg=0.0),
+            _score("prior_weak_pose", 2, 2000, 0.01, 2.0, mount_augment_deg=1.0),
+        ]
+    )
+    assert [(p["setting"], p["seeds"]) for p in curve["points"]] == [
+        ("prior_weak_pose, mount_augment_deg=0.0", [0, 1]),
+        ("prior_weak_pose, mount_augment_deg=1.0", [2]),
+    ]
     drives = [f"results/synthetic/{s}/train_cache.h5" for s in ("00", "01", "08")]
     curve = tool.whole_run_curve(
         [
