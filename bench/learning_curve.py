@@ -512,7 +512,9 @@ def plot_whole_runs(curve: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     f = curve["floors"]
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.4))
+    settings = sorted({p["setting"] for p in curve["points"]})
+    legend_in = 0.17 * len(settings) + 0.15  # inches under the panels for the settings' legend
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.2 + legend_in))
     panels = (
         ("abs_rel", "Abs Rel", ((f["constant_depth"], "k--", "constant depth"),)),
         (
@@ -526,12 +528,14 @@ def plot_whole_runs(curve: dict, path: Path) -> None:
             ((f["straight_line"], "k-.", "straight line"), (f["straight_line"] / 2, "k:", "half of it")),
         ),
     )
-    settings = sorted({p["setting"] for p in curve["points"]})
+    setting_lines = []
     for axis, (key, title, refs) in zip(ax, panels):
         for i, setting in enumerate(settings):
             pts = [p for p in curve["points"] if p["setting"] == setting and p["mean"][key] is not None]
             colour = f"C{i}"
-            axis.plot([p["steps"] for p in pts], [p["mean"][key] for p in pts], "o-", color=colour, label=setting)
+            (line,) = axis.plot([p["steps"] for p in pts], [p["mean"][key] for p in pts], "o-", color=colour)
+            if axis is ax[0]:
+                setting_lines.append(line)
             for p in pts:
                 axis.plot([p["steps"]] * len(p["runs"][key]), p["runs"][key], ".", color=colour, alpha=0.5)
         for value, style, name in refs:
@@ -539,8 +543,9 @@ def plot_whole_runs(curve: dict, path: Path) -> None:
                 axis.axhline(value, color=style[0], linestyle=style[1:], label=name)
         axis.set_title(f"{title} ({', '.join(curve['scored'])})", fontsize=8)
         axis.set_xlabel("steps (each point whole runs)")
-        axis.legend(fontsize=6)
-    fig.tight_layout()
+        axis.legend(fontsize=6)  # the floors; the settings share one legend under the panels
+    fig.legend(setting_lines, settings, loc="lower center", fontsize=7, ncol=1, frameon=False)
+    fig.tight_layout(rect=(0, legend_in / (3.2 + legend_in), 1, 1))
     with atomic_output(path, ".png") as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)

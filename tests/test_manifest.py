@@ -23,7 +23,7 @@ def test_shipped_manifests_are_valid():
     assert ds["format"] == "synthetic" and ds["root"].startswith("/")
     assert ds["synthetic"]["num_frames"] == 100  # defaults filled / values kept
     shipped = sorted((REPO / "workflow" / "manifests").glob("*.yaml"))
-    assert {p.name for p in shipped} >= {"kitti07_held_out.yaml", "synthetic_mono.yaml"}
+    assert {p.name for p in shipped} >= {"kitti07_held_out.yaml", "synthetic_mono.yaml", "synthetic_8_drives.yaml"}
     for p in shipped:
         if "shared/data" in p.read_text() and not (REPO.parent / "shared" / "data").is_dir():
             continue  # the KITTI sample's manifests need the sample beside the repository
