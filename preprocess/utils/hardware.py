@@ -1,8 +1,9 @@
 """What the machine's processor offers: bfloat16 and int8 matrix units (AMX, AVX-512 BF16 / VNNI).
 
 A unit counts only where oneDNN may use it: ``ONEDNN_MAX_CPU_ISA`` (or its older name ``DNNL_MAX_CPU_ISA``)
-caps the instruction sets oneDNN dispatches to, so ``ONEDNN_MAX_CPU_ISA=AVX2`` on a newer CPU runs the
-reference machine's float32 kernels and ``auto`` precisions resolve as they would there.
+caps the instruction sets oneDNN dispatches to, so with ``ONEDNN_MAX_CPU_ISA=AVX2`` a newer CPU runs the AVX2
+float32 kernels and ``auto`` precisions resolve as on an AVX2-only CPU (a training still does not reproduce an
+AVX2 machine's run: measured in docs/training.md).
 """
 
 from __future__ import annotations
