@@ -11,7 +11,9 @@ scaling, cap 80 m, full frame), the border / interior Abs Rel, snippet ATE over 
 window, and the full trajectory's median error after Sim(3); the rotations against the turns; and where the snippet
 ATE comes from (``error_sources``: the ATE of the true motions with only the rotation, only the translation
 direction or only the lengths taken from the prediction, and the median direction error in degrees; and that
-error's azimuth and elevation, each as a bias and a correlation with the truth: ``direction_stats``). Prints one
+error's azimuth and elevation, each as a bias and a correlation with the truth: ``direction_stats``); where the
+full trajectory's median comes from, by the same three parts, and its step lengths' correlation with the true
+ones (``train.evaluation.evaluate.full_error_sources``). Prints one
 row per scored sequence and stage and, for several, their mean; the references first (constant depth with
 constant forward motion, the mean-odometry floor, the untrained networks). Writes ``curve.json`` and
 ``curve.png`` (the mean) in --out. ``--score-only`` scores a finished run's ``weights.pt`` (a training
@@ -187,8 +189,17 @@ def row(name, scored, steps, seconds, m, rot=None):
         snippet_ate=sn.get("mean"),
         ate_all=every.get("mean"),
         full_median=full.get("median"),
+        **full_parts(m.get("full_trajectory_sources", {})),
         **(rot or {}),
     )
+
+
+def full_parts(sources: dict) -> dict:
+    """The full median's sources (``evaluate.full_error_sources``) under the row's keys; empty for a reference."""
+    if not sources:
+        return {}
+    keys = dict(rotation="full_rot", direction="full_dir", length="full_len", length_correlation="len_corr")
+    return {key: sources.get(name) for name, key in keys.items()}
 
 
 def fmt(r):
@@ -244,12 +255,18 @@ COLUMNS = (
     ("az_yaw_slp", 10),
     ("el_bias_deg", 10),
     ("el_corr", 10),
+    ("full_R_only", 11),
+    ("full_dir", 10),
+    ("full_len", 10),
+    ("len_corr", 10),
 )
 MEAN_KEYS = ("abs_rel", "a1", "border", "interior", "snippet_ate", "ate_all", "full_median")
-# rotation_stats, error_sources and direction_stats, in the order of COLUMNS after MEAN_KEYS
+# rotation_stats, error_sources, direction_stats and the full median's sources, in the order of COLUMNS after
+# MEAN_KEYS
 PART_KEYS = (
     *("rot_pred", "rot_err", "yaw_corr", "yaw_slope", "ate_rot", "ate_dir", "ate_len", "dir_err"),
     *("az_bias", "az_corr", "az_yaw_slope", "el_bias", "el_corr"),
+    *("full_rot", "full_dir", "full_len", "len_corr"),
 )
 
 

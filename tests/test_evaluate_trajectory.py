@@ -295,3 +295,52 @@ def test_every_window_is_scored_beside_the_caches_snippets():
     pred.pop("windows"), pred.pop("window_poses")  # predictions of older code: the cache's snippets alone
     old = evaluate_predictions(dict(pred, depth=np.ones((n, 4, 4))), dict(gt_poses=gt))
     assert "snippet_ate_all" not in old and old["full_trajectory"]["median"] < 1e-6  # every pair in a kept one
+
+
+def _with_motions(gt, change):
+    """gt's camera-to-world poses with each frame-to-frame motion (camera k+1 -> camera k) passed through
+    ``change(k, motion)``, chained from gt's first pose."""
+    out = [gt[0]]
+    for k, rel in enumerate(np.linalg.inv(gt[:-1]) @ gt[1:]):
+        out.append(out[-1] @ change(k, rel.copy()))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_full_error_sources_put_each_injected_error_on_its_part(seed):
+    """One kind of error at a time (per-frame step lengths, translation directions or rotations, random) shows
+    in the full trajectory's median and in that part alone; a stop in the ground truth keeps every part defined."""
+    from train.evaluation.evaluate import full_error_sources
+
+    rng = np.random.default_rng(seed)
+    gt = _drive(120, yaw_per_m_deg=0.3)
+    gt = _with_motions(gt, lambda k, r: r if not 40 <= k < 46 else np.eye(4))  # the car stands still 6 frames
+    exact = full_error_sources(gt.copy(), gt)
+    assert max(exact[p] for p in ("rotation", "direction", "length")) < 1e-9 and exact["length_correlation"] > 0.999
+
+    lengths = rng.uniform(0.5, 1.5, len(gt) - 1)
+    tilts = [cv2.Rodrigues(rng.normal(0, 0.05, 3))[0] for _ in range(len(gt) - 1)]
+    turns = [cv2.Rodrigues(np.array([0.0, rng.normal(0, 0.01), 0.0]))[0] for _ in range(len(gt) - 1)]
+
+    def scaled(k, r):
+        r[:3, 3] *= lengths[k]
+        return r
+
+    def tilted(k, r):
+        r[:3, 3] = tilts[k] @ r[:3, 3]
+        return r
+
+    def turned(k, r):
+        r[:3, :3] = turns[k] @ r[:3, :3]
+        return r
+
+    for change, part in ((scaled, "length"), (tilted, "direction"), (turned, "rotation")):
+        est = _with_motions(gt, change)
+        full = ate(est, gt, "sim3")["median"]
+        src = full_error_sources(est, gt)
+        assert full > 0.05, part
+        assert abs(src[part] - full) < 1e-9 * max(1.0, full), (part, src, full)  # the whole error is on it
+        others = [p for p in ("rotation", "direction", "length") if p != part]
+        assert max(src[p] for p in others) < 1e-9, (part, src)
+    noisy = full_error_sources(_with_motions(gt, scaled), gt)["length_correlation"]
+    assert 0.2 < noisy < 0.95  # the speed profile is only partly kept under random step lengths

@@ -85,6 +85,9 @@ def evaluation(abs_rel, a1, ate, median, pose=True) -> dict:
         )
         out["snippet_ate"] = dict(protocol="snippet3", mean=ate / 2, std=0.001, snippets=N_FRAMES - 3)
         out["full_trajectory"] = dict(protocol="full", alignment="sim3", median=median, rmse=1.2 * median)
+        out["full_trajectory_sources"] = dict(
+            rotation=0.25 * median, direction=0.125 * median, length=0.75 * median, length_correlation=median / 4
+        )
     return out
 
 
@@ -532,3 +535,23 @@ def test_choose_setting_cli_writes_the_choice_and_refuses_what_it_cannot_score(t
     bad.write_text(json.dumps(dict(candidates=[], chosen="y")))
     with pytest.raises(report.DataError, match="not a choice file"):
         report.read_choice(bad)
+
+
+def test_full_trajectory_sources_table_of_each_trained_run(tmp_path):
+    """The report says where each trained run's full-trajectory error comes from, beside the straight line's
+    median on the same sequence; the initial networks are not in it."""
+    text, gt = build_report(tmp_path, MASK_HELPS, ablation=False)
+    part = text.split("Where the full trajectory's error comes from")[1].split("![")[0]
+    line = f"{evaluate.straight_line_full(gt)['median']:.3f}"
+    assert row_of(part, "baseline_mask@seed=1")[1:] == [
+        "synthetic",
+        "03",
+        "1.100",
+        "0.275",
+        "0.138",
+        "0.825",
+        "0.28",
+        line,
+    ]
+    assert row_of(part, "baseline_nomask")[3:] == ["2.000", "0.500", "0.250", "1.500", "0.50", line]
+    assert len(rows_of(part, "baseline_mask")) == 1 and not rows_of(part, f"baseline_mask {report_tables.INITIAL}")

@@ -22,6 +22,8 @@ a depth network must beat.
   cache's snippets for predictions of older code), averaged over the windows that contain it ("simple motion averaging": translations averaged, rotations averaged as
   matrices and projected back onto SO(3)), chained into a trajectory, aligned to ground truth by Sim(3)
   (Umeyama) and scored by the translation error (median and RMSE, metres), as in the paper's Table III.
+  ``full_trajectory_sources``: where that error comes from (``full_error_sources``: the full median of the true
+  motions with only the rotations, only the translation directions or only the step lengths taken from it).
 - ``snippet_ate5`` (protocol ``snippet5``): the snippet ATE over every 5-frame window of that chained trajectory,
   so that a network trained on 3-frame snippets is scored on the 5-frame windows of SfMLearner's Table III too.
 - ``kitti_odometry``: the devkit's t_rel (%) and r_rel (deg / 100 m) over 100-800 m segments of the chained
@@ -226,6 +228,45 @@ def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray)
     ), traj
 
 
+def chain_motions(rel: np.ndarray) -> np.ndarray:
+    """(N - 1, 4, 4) frame-to-frame motions (camera k+1 -> camera k) -> (N, 4, 4) camera-to-first-frame poses."""
+    out = np.tile(np.eye(4), (len(rel) + 1, 1, 1))
+    for k, r in enumerate(rel):
+        out[k + 1] = out[k] @ r
+    return out
+
+
+def full_error_sources(traj: np.ndarray, gt: np.ndarray) -> dict:
+    """Where the full trajectory's error comes from. traj, gt (N, 4, 4) camera-to-world, both from their first
+    frame. The ground truth's frame-to-frame motions with one part replaced by the trajectory's, chained and
+    scored by the full protocol (Sim(3), median translation error, metres): ``rotation`` (its rotations),
+    ``direction`` (its translation directions at the true step lengths), ``length`` (its step lengths along
+    the true directions; along the camera's optical axis where the true step is zero); None where its positions
+    are collinear. A part whose median is near the trajectory's own carries its error. ``length_correlation``: the Pearson correlation of the
+    trajectory's step lengths with the true ones (scale-free; 1 where the speed profile is right)."""
+    est_rel = np.linalg.inv(traj[:-1]) @ traj[1:]
+    gt_rel = np.linalg.inv(gt[:-1]) @ gt[1:]
+    t_est, t_gt = est_rel[:, :3, 3], gt_rel[:, :3, 3]
+    n_est = np.linalg.norm(t_est, axis=1, keepdims=True)
+    n_gt = np.linalg.norm(t_gt, axis=1, keepdims=True)
+    forward = np.array([0.0, 0.0, 1.0])
+    u_gt = np.where(n_gt > 1e-9, t_gt / np.maximum(n_gt, 1e-12), forward)
+    u_est = np.where(n_est > 1e-9, t_est / np.maximum(n_est, 1e-12), forward)
+    rot, direction, length = gt_rel.copy(), gt_rel.copy(), gt_rel.copy()
+    rot[:, :3, :3] = est_rel[:, :3, :3]
+    direction[:, :3, 3] = u_est * n_gt
+    length[:, :3, 3] = u_gt * n_est
+    out = {}
+    for name, rel in (("rotation", rot), ("direction", direction), ("length", length)):
+        try:
+            out[name] = float(trajectory.ate(chain_motions(rel), gt, "sim3")["median"])
+        except ValueError:  # collinear positions: no Sim(3) alignment (``trajectory.umeyama``)
+            out[name] = None
+    a, b = n_est[:, 0], n_gt[:, 0]
+    out["length_correlation"] = float(np.corrcoef(a, b)[0, 1]) if a.std() > 0 and b.std() > 0 else None
+    return out
+
+
 def relative_windows(traj: np.ndarray, windows: np.ndarray) -> np.ndarray:
     """The poses of a camera-to-world trajectory in each window (S, L frame indices), relative to the window's
     first frame: (S, L, 4, 4)."""
@@ -292,6 +333,7 @@ def evaluate_predictions(pred: dict, cache_arrays: dict, cap: float = 80.0) -> d
         if five is not None:
             out["snippet_ate5"] = dict(five, source="windows of the chained trajectory")
         gt = np.linalg.inv(cache_arrays["gt_poses"][0]) @ cache_arrays["gt_poses"]
+        out["full_trajectory_sources"] = full_error_sources(traj, gt)
         kitti = kitti_metric(traj, gt)
         if kitti is not None:
             out["kitti_odometry"] = kitti

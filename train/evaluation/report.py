@@ -44,6 +44,7 @@ from .report_tables import (
     border_table,
     datasets_without,
     depth_table,
+    full_sources_table,
     pose_rows,
     run_info,
     seq_key,
@@ -182,6 +183,18 @@ def build(
         if no_pose:
             lines += [f"No ground-truth poses in the test split of {', '.join(no_pose)}: not in the pose table.", ""]
         lines += pose_rows(runs, evals, weak, ext, gt_by_seq, snippets_by_seq) + [""]
+        sources = full_sources_table(runs, evals, gt_by_seq)
+        if sources:
+            lines += [
+                "Where the full trajectory's error comes from: the full median of the ground truth's frame-to-frame "
+                "motions with one part taken from the run's chained trajectory (its rotations; its translation "
+                "directions at the true step lengths; its step lengths along the true directions). The part whose "
+                "median is near the run's own carries its error; the step lengths' correlation with the true ones "
+                "says whether the network reads the speed (1: the speed profile is right up to scale).",
+                "",
+                *sources,
+                "",
+            ]
     if ablation:
         lines += [
             "## Ablation over seeds",

@@ -191,6 +191,33 @@ def border_table(runs, evals) -> list[str]:
     return lines
 
 
+def full_sources_table(runs, evals, gt_by_seq) -> list[str]:
+    """Where each trained run's full-trajectory error comes from on each test sequence
+    (``evaluate.full_error_sources``), beside the straight line's median; no lines where no evaluation has it."""
+    lines = []
+    for r in runs:
+        for seq, e in evals[r["path"]].items():
+            src = e.get("trained", {}).get("full_trajectory_sources")
+            if not src:
+                continue
+            ds, s = seq.split("/")
+            gt = gt_by_seq.get(seq)
+            line = f"{straight_line_full(gt)['median']:.3f}" if gt is not None else "-"
+            cells = [f"{src[k]:.3f}" if src.get(k) is not None else "-" for k in ("rotation", "direction", "length")]
+            corr = src.get("length_correlation")
+            cells.append(f"{corr:.2f}" if corr is not None else "-")
+            full = e["trained"]["full_trajectory"]["median"]
+            lines.append(f"| {r['run']} | {ds} | {s} | {full:.3f} | " + " | ".join(cells) + f" | {line} |")
+    if not lines:
+        return []
+    return [
+        "| run | dataset | sequence | full: median (m) | with only its rotations | with only its translation "
+        "directions | with only its step lengths | step lengths' correlation with the truth | straight line (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *lines,
+    ]
+
+
 def split_depth_table(runs, split_evals) -> list[str]:
     """Depth on the test split files (``split_eval/*.json``: the KITTI Eigen split), every protocol: each run,
     its initial networks and the constant depth."""
