@@ -295,3 +295,41 @@ def test_photometric_jitter_alone_changes_only_the_colours(cache):
                 assert np.abs(slope * xc + offset - yc).max() < 1e-5
                 slopes.append(slope)
             assert np.ptp(slopes) < 1e-4 and abs(slopes[0] - 1) > 1e-3
+
+
+def test_stride_augmentation_takes_the_frames_two_away_with_their_poses(cache):
+    """Augment(stride=1): each snippet whose frames t - 2 and t + 2 exist has them as sources, the recorded
+    images, the weak and ground-truth motions of those longer pairs (checked against the cache's absolute poses)
+    and no valid matches; those sources reconstruct the target under the true motion as well as the adjacent
+    ones do; a snippet at the sequence's ends keeps its adjacent frames and has matches."""
+    root, seq = cache
+    plain = SnippetDataset([root / "train_cache.h5"], seed=3)
+    strided = SnippetDataset([root / "train_cache.h5"], augment=Augment(stride=1.0), seed=3)
+    with h5io.open_cache(root / "train_cache.h5", "train_cache") as f:
+        images, snippets = f["images"][()], f["snippets"][()]
+        weak_abs, gt_abs = f["weak_absolute"][()], f["gt_poses"][()]
+    n = len(images)
+    checked = kept = 0
+    for k, frames in enumerate(snippets):
+        a, b = plain[k], strided[k]
+        t = int(frames[1])
+        assert torch.equal(a["target"], b["target"])
+        if t - 2 < 0 or t + 2 >= n:
+            for key in ("sources", "weak_pose", "gt_pose"):
+                assert torch.equal(a[key], b[key]), key
+            assert b["match_valid"].any()  # matches of the adjacent pairs (another draw of them)
+            kept += 1
+            continue
+        for j, s in enumerate((t - 2, t + 2)):
+            np.testing.assert_allclose(b["sources"][j].numpy().transpose(1, 2, 0), images[s] / 255.0, atol=1e-6)
+            np.testing.assert_allclose(b["weak_pose"][j], np.linalg.inv(weak_abs[s]) @ weak_abs[t], atol=1e-5)
+            np.testing.assert_allclose(b["gt_pose"][j], np.linalg.inv(gt_abs[s]) @ gt_abs[t], atol=1e-5)
+            true = _photometric_error(b, j, b["gt_pose"][j])[0]
+            still = _photometric_error(b, j, torch.eye(4))[0]
+            assert true < 0.5 * still and true < 2.0 * _photometric_error(a, j, a["gt_pose"][j])[0], (true, still)
+        assert not b["match_valid"].any() and a["match_valid"].any()
+        checked += 1
+    assert checked >= 2 and kept >= 2
+    half = SnippetDataset([root / "train_cache.h5"], augment=Augment(stride=0.5), seed=3)
+    moved = [k for k in range(len(snippets)) if not torch.equal(half[k]["sources"], plain[k]["sources"])]
+    assert 0 < len(moved) < len(snippets)  # a draw per item

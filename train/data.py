@@ -31,7 +31,11 @@ stays exact; the source's matches move by the same homography, its target-to-sou
 the band the turned camera sees but the recorded one did not is marked in ``source_valid`` (the losses drop
 the pixels that sample it). It decouples the rotation from the scene: on a few sequences whose turns all go one
 way, a pose network otherwise learns which scene turns which way instead of reading the turn from the images.
-The mount augmentation turns the camera of the whole snippet (target and sources) by one random yaw and pitch
+The stride augmentation takes, with its probability, the sources two frames from the target instead of one (the
+snippet's frames t - 2, t, t + 2 for three), where the sequence has them: the same scene at twice the speed,
+with the weak and ground-truth poses of those pairs and no matches (``match_valid`` false: matches are cached
+for adjacent frames only). A pose network trained on few drives otherwise learns each scene's speed rather
+than reading the step length from the images. The mount augmentation turns the camera of the whole snippet (target and sources) by one random yaw and pitch
 dR, as if it were mounted at another angle: every image and both ends of every match move by K dR K^-1, every
 target-to-source pose T becomes D T D^-1 (D = dR as a 4 x 4), the ground-truth depth z becomes the turned
 camera's z of the same point, and the bands without content are marked in ``target_valid`` and
@@ -63,6 +67,7 @@ class Augment:
     max_scale: float = 1.15
     yaw_deg: float = 0.0  # each source turned by a further yaw drawn uniformly from [-yaw_deg, yaw_deg]
     mount_deg: float = 0.0  # the whole snippet's camera turned by a yaw and a pitch, each uniform in +-mount_deg
+    stride: float = 0.0  # probability of sources two frames from the target instead of one
 
 
 def _through_homography(points, H):
@@ -132,6 +137,7 @@ class SnippetDataset(torch.utils.data.Dataset):
                         has_depth="gt_depth" in f,
                         has_poses="gt_poses" in f,
                         size=tuple(f["images"].shape[1:3]),
+                        frames=int(f["images"].shape[0]),
                     )
                 )
                 self.items += [(c, k) for k in range(len(sn))]
@@ -185,13 +191,23 @@ class SnippetDataset(torch.utils.data.Dataset):
         t = frames[mid]
         srcs = frames[:mid] + frames[mid + 1 :]
         rng = np.random.default_rng([self.seed, self.epoch, k])
-        imgs = f["images"][frames[0] : frames[-1] + 1].astype(np.float32) / 255.0  # consecutive frames: one read
+        strided = self.augment.stride > 0 and rng.random() < self.augment.stride
+        if strided and frames[0] - mid >= 0 and frames[-1] + mid < meta["frames"]:
+            frames = [t + 2 * (i - t) for i in frames]
+            srcs = frames[:mid] + frames[mid + 1 :]
+        else:
+            strided = False
+        imgs = f["images"][frames[0] : frames[-1] + 1].astype(np.float32) / 255.0  # the span: one read
         imgs = imgs[[i - frames[0] for i in frames]]
         if imgs.shape[-1] == 1:
             imgs = np.repeat(imgs, 3, -1)
         K = f["K"][()].astype(np.float64)
-        mt, mv = zip(*(self._pair_matches(f, meta, t, s, rng) for s in srcs))
-        matches, valid = np.stack(mt), np.stack(mv)
+        if strided:  # matches are cached for adjacent frames only: none for these pairs
+            matches = np.zeros((len(srcs), self.num_matches, 4), np.float32)
+            valid = np.zeros((len(srcs), self.num_matches), bool)
+        else:
+            mt, mv = zip(*(self._pair_matches(f, meta, t, s, rng) for s in srcs))
+            matches, valid = np.stack(mt), np.stack(mv)
         weak_abs = f["weak_absolute"][frames[0] : frames[-1] + 1]
         wv = f["weak_valid"][()]
         weak = np.stack([np.linalg.inv(weak_abs[s - frames[0]]) @ weak_abs[t - frames[0]] for s in srcs])

@@ -69,6 +69,14 @@ class Options:
         "D^-1, the bands without content masked): the direction of travel in the camera frame turns with it, so "
         "the pose network must read it from the images rather than learn it per scene; 0 = off (the paper)",
     )
+    stride_augment: float = opt(
+        0.0,
+        "probability that a snippet's sources are taken two frames from the target instead of one (where the "
+        "sequence has those frames; weak and ground-truth poses of the longer pairs; no matches, which are "
+        "cached for adjacent frames only): the same scene at twice the speed, so a pose network trained on "
+        "few sequences reads the step length from the images rather than learning it per scene; 0 = off "
+        "(the paper)",
+    )
     # model
     variant: str = opt("pairwise_matching", "one of " + ", ".join(VARIANTS), choices=list(VARIANTS))
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])
@@ -169,6 +177,8 @@ class Options:
             raise ValueError(f"centre_disparity must be 0 (off) or in (0, 1), got {self.centre_disparity}")
         if not 0 < self.mask_percentile <= 1:
             raise ValueError("mask_percentile must be in (0, 1]")
+        if not 0 <= self.stride_augment <= 1:
+            raise ValueError(f"stride_augment must be a probability in [0, 1], got {self.stride_augment}")
         if not 0 <= self.yaw_augment_deg < 45:
             raise ValueError(f"yaw_augment_deg must be in [0, 45) degrees, got {self.yaw_augment_deg}")
 

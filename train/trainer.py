@@ -228,6 +228,7 @@ class Trainer:
             flip=opts.augment or opts.flip,
             yaw_deg=opts.yaw_augment_deg,
             mount_deg=opts.mount_augment_deg,
+            stride=opts.stride_augment,
         )
         self.ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
         if len(self.ds) < opts.batch_size * ctx.world:
