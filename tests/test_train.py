@@ -387,6 +387,42 @@ def test_pose_prior_gradients_match_their_closed_form():
     assert grad_dir[:, 3:].abs().max() == 0
 
 
+def test_step_ratio_prior_compares_the_snippets_speed_profile_in_any_unit():
+    """step_ratio_loss is zero where the predicted step lengths are the weak ones in another unit (whatever the
+    directions), equals |r_pred - r_weak| written out, skips an invalid or standing snippet, and a free pair of
+    translations descending it alone reaches the weak poses' ratio."""
+    g = torch.Generator().manual_seed(5)
+    weak_vec = torch.randn(8, 2, 6, generator=g, dtype=torch.float64) * 0.05
+    weak_vec[..., 2] += torch.rand(8, 2, generator=g, dtype=torch.float64) * 1.5 + 0.05
+    weak = pose_vec_to_matrix(weak_vec.view(-1, 6)).view(8, 2, 4, 4)
+    ones = torch.ones(8, 2, dtype=torch.bool)
+    turned = weak.clone()
+    turned[..., :3, 3] = 0.07 * torch.flip(weak[..., :3, 3], [-1])  # other directions, the same lengths x 0.07
+    assert losses.step_ratio_loss(turned, weak, ones) < 1e-12
+    pred_vec = weak_vec.clone()
+    pred_vec[..., :3] = torch.randn(8, 2, 3, generator=g, dtype=torch.float64)
+    pred = pose_vec_to_matrix(pred_vec.view(-1, 6)).view(8, 2, 4, 4)
+    lp, lw = pred_vec[..., :3].norm(dim=-1), weak_vec[..., :3].norm(dim=-1)
+    r = ((lp[:, 0] - lp[:, 1]) / lp.sum(-1) - (lw[:, 0] - lw[:, 1]) / lw.sum(-1)).abs()
+    torch.testing.assert_close(losses.step_ratio_loss(pred, weak, ones), r.mean(), atol=1e-12, rtol=0)
+    skip = ones.clone()
+    skip[0, 1] = False  # one weak motion invalid
+    standing = weak.clone()
+    standing[1, :, :3, 3] *= 0.01 / weak[1, :, :3, 3].norm(dim=-1).sum()  # the car stands: 1 cm in all
+    torch.testing.assert_close(losses.step_ratio_loss(pred, standing, skip), r[2:].mean(), atol=1e-12, rtol=0)
+    t = torch.tensor([[[0.0, 0.0, 1.0], [0.1, 0.0, 0.5]]], dtype=torch.float64, requires_grad=True)
+    target = weak[:1]
+    opt = torch.optim.Adam([t], lr=0.02)
+    for _ in range(400):
+        T = torch.eye(4, dtype=torch.float64).repeat(1, 2, 1, 1)
+        T = torch.cat([torch.cat([T[..., :3, :3], t[..., None]], -1), T[..., 3:, :]], -2)
+        loss = losses.step_ratio_loss(T, target, ones[:1])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss < 1e-3
+
+
 def test_direct_weak_pose_skips_invalid_weak_poses(small_cache):
     """A source whose weak pose is a fallback contributes nothing: replacing that pose by garbage leaves the
     loss unchanged, and with no valid weak pose the photometric term is zero."""

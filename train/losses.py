@@ -1,5 +1,6 @@
 """The paper's losses (section III): image reconstruction, percentile mask, edge-aware smoothness, the
-epipolar (Pairwise-Matching) loss and the weak-pose prior (Prior-Weak-Pose).
+epipolar (Pairwise-Matching) loss and the weak-pose prior (Prior-Weak-Pose), with an optional term of the prior on
+the ratio of a snippet's two step lengths (``step_ratio_loss``, not in the paper).
 
 Images are in [0, 1]. Per-pixel image loss = (1 - alpha) |I - I~| + alpha (1 - SSIM(I, I~)) / 2, averaged over
 colour channels (SSIM on 3x3 windows, reflection padding, C1 = 0.01^2, C2 = 0.03^2). The percentile mask keeps,
@@ -100,3 +101,17 @@ def pose_prior_loss(
     per = w_r * r + w_t * (tp - tw).norm(dim=-1)
     v = valid.to(per.dtype)
     return (per * v).sum() / v.sum().clamp(min=1.0)
+
+
+def step_ratio_loss(T_pred: torch.Tensor, T_weak: torch.Tensor, valid: torch.Tensor, min_step: float = 0.05):
+    """|r(pred) - r(weak)| with r = (|t_0| - |t_1|) / (|t_0| + |t_1|), the normalised difference of a snippet's two
+    step lengths (its two target-to-source translations; scale-free, so the network's depth units and the weak
+    poses' metres compare), mean over the snippets whose two weak motions are valid and whose weak steps sum to
+    more than ``min_step`` (the weak poses' units: metres for stereo ones; a standing car's ratio is noise).
+    T_pred, T_weak (B, 2, 4, 4), valid (B, 2) bool."""
+    lp = T_pred[..., :3, 3].norm(dim=-1)
+    lw = T_weak[..., :3, 3].norm(dim=-1)
+    rp = (lp[:, 0] - lp[:, 1]) / (lp.sum(-1)).clamp(min=torch.finfo(lp.dtype).tiny)
+    rw = (lw[:, 0] - lw[:, 1]) / (lw.sum(-1)).clamp(min=torch.finfo(lw.dtype).tiny)
+    v = (valid.all(-1) & (lw.sum(-1) > min_step)).to(rp.dtype)
+    return ((rp - rw).abs() * v).sum() / v.sum().clamp(min=1.0)

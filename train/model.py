@@ -131,6 +131,11 @@ def batch_losses(model: DepthPoseModel, batch: dict, opts: Options) -> tuple[tor
             )
             for s in range(sources.shape[1])
         )
+        if opts.w_step_ratio > 0:
+            near = [sources.shape[1] // 2 - 1, sources.shape[1] // 2]  # the sources one frame before and after
+            prior = prior + opts.w_step_ratio * losses.step_ratio_loss(
+                T[:, near], batch["weak_pose"][:, near], batch["weak_valid"][:, near]
+            )
         total = total + opts.w_pose * prior
         terms["pose_prior"] = prior.detach()
     terms["total"] = total.detach()

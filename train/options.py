@@ -116,6 +116,12 @@ class Options:
     w_pose: float = opt(0.0, "w_p, weak-pose prior (set by the variant)")
     w_rot: float = opt(1.0, "w_r inside the pose prior (Euler angles, radians)")
     w_trans: float = opt(1.0, "w_t inside the pose prior (unit translations)")
+    w_step_ratio: float = opt(
+        0.0,
+        "inside the pose prior: the normalised difference of a snippet's two step lengths against the weak "
+        "poses' (scale-free, so it gives the speed profile the unit directions leave out; snippets whose weak "
+        "steps sum to 0.05 m or less are skipped); 0 = off (the paper)",
+    )
     pose_source: str = opt(
         "network", "network: the pose net; weak: the cached weak poses (Direct-Weak-Pose)", choices=["network", "weak"]
     )
