@@ -35,7 +35,8 @@ The stride augmentation takes, with its probability, the sources two frames from
 snippet's frames t - 2, t, t + 2 for three), where the sequence has them: the same scene at twice the speed,
 with the weak and ground-truth poses of those pairs and no matches (``match_valid`` false: matches are cached
 for adjacent frames only). A pose network trained on few drives otherwise learns each scene's speed rather
-than reading the step length from the images. The mount augmentation turns the camera of the whole snippet (target and sources) by one random yaw and pitch
+than reading the step length from the images.
+The mount augmentation turns the camera of the whole snippet (target and sources) by one random yaw and pitch
 dR, as if it were mounted at another angle: every image and both ends of every match move by K dR K^-1, every
 target-to-source pose T becomes D T D^-1 (D = dR as a 4 x 4), the ground-truth depth z becomes the turned
 camera's z of the same point, and the bands without content are marked in ``target_valid`` and
