@@ -242,8 +242,9 @@ def full_error_sources(traj: np.ndarray, gt: np.ndarray) -> dict:
     scored by the full protocol (Sim(3), median translation error, metres): ``rotation`` (its rotations),
     ``direction`` (its translation directions at the true step lengths), ``length`` (its step lengths along
     the true directions; along the camera's optical axis where the true step is zero); None where its positions
-    are collinear. A part whose median is near the trajectory's own carries its error. ``length_correlation``: the Pearson correlation of the
-    trajectory's step lengths with the true ones (scale-free; 1 where the speed profile is right)."""
+    are collinear. A part whose median is near the trajectory's own carries its error. ``length_correlation``:
+    the Pearson correlation of the trajectory's step lengths with the true ones (scale-free; 1 where the speed
+    profile is right)."""
     est_rel = np.linalg.inv(traj[:-1]) @ traj[1:]
     gt_rel = np.linalg.inv(gt[:-1]) @ gt[1:]
     t_est, t_gt = est_rel[:, :3, 3], gt_rel[:, :3, 3]
