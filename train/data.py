@@ -192,12 +192,15 @@ class SnippetDataset(torch.utils.data.Dataset):
         t = frames[mid]
         srcs = frames[:mid] + frames[mid + 1 :]
         rng = np.random.default_rng([self.seed, self.epoch, k])
-        strided = self.augment.stride > 0 and rng.random() < self.augment.stride
-        if strided and frames[0] - mid >= 0 and frames[-1] + mid < meta["frames"]:
+        strided = (
+            self.augment.stride > 0
+            and rng.random() < self.augment.stride
+            and frames[0] - mid >= 0
+            and frames[-1] + mid < meta["frames"]
+        )
+        if strided:
             frames = [t + 2 * (i - t) for i in frames]
             srcs = frames[:mid] + frames[mid + 1 :]
-        else:
-            strided = False
         imgs = f["images"][frames[0] : frames[-1] + 1].astype(np.float32) / 255.0  # the span: one read
         imgs = imgs[[i - frames[0] for i in frames]]
         if imgs.shape[-1] == 1:

@@ -189,6 +189,14 @@ def _project_so3(M):
     return U @ D @ Vt
 
 
+def chain_motions(rel: np.ndarray) -> np.ndarray:
+    """(N - 1, 4, 4) frame-to-frame motions (camera k+1 -> camera k) -> (N, 4, 4) camera-to-first-frame poses."""
+    out = np.tile(np.eye(4), (len(rel) + 1, 1, 1))
+    for k, r in enumerate(rel):
+        out[k + 1] = out[k] @ r
+    return out
+
+
 def chain_snippets(poses: np.ndarray, snippets: np.ndarray, n_frames: int) -> np.ndarray:
     """Full trajectory (n_frames, 4, 4) camera-to-world from snippet predictions by simple motion averaging.
 
@@ -201,7 +209,7 @@ def chain_snippets(poses: np.ndarray, snippets: np.ndarray, n_frames: int) -> np
         for a in range(len(idx) - 1):
             rel = np.linalg.inv(Ps[a]) @ Ps[a + 1]  # camera idx[a+1] -> camera idx[a]
             est.setdefault(int(idx[a]), []).append(rel)
-    out = np.tile(np.eye(4), (n_frames, 1, 1))
+    motions = np.tile(np.eye(4), (n_frames - 1, 1, 1))
     last = np.eye(4)
     for k in range(n_frames - 1):
         if k in est:
@@ -209,8 +217,8 @@ def chain_snippets(poses: np.ndarray, snippets: np.ndarray, n_frames: int) -> np
             last = np.eye(4)
             last[:3, :3] = _project_so3(rs[:, :3, :3].mean(0))
             last[:3, 3] = rs[:, :3, 3].mean(0)
-        out[k + 1] = out[k] @ last
-    return out
+        motions[k] = last
+    return chain_motions(motions)
 
 
 def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray) -> dict:
@@ -226,14 +234,6 @@ def full_trajectory(poses: np.ndarray, snippets: np.ndarray, gt_abs: np.ndarray)
         max=r["max"],
         scale=r["transform"]["scale"],
     ), traj
-
-
-def chain_motions(rel: np.ndarray) -> np.ndarray:
-    """(N - 1, 4, 4) frame-to-frame motions (camera k+1 -> camera k) -> (N, 4, 4) camera-to-first-frame poses."""
-    out = np.tile(np.eye(4), (len(rel) + 1, 1, 1))
-    for k, r in enumerate(rel):
-        out[k + 1] = out[k] @ r
-    return out
 
 
 def full_error_sources(traj: np.ndarray, gt: np.ndarray) -> dict:
