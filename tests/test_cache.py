@@ -153,6 +153,31 @@ def _photometric_error(item, s, pose):
     return (warped[0, :3] - item["target"]).abs().mean(0)[ok].mean().item(), ok.float().mean().item()
 
 
+def test_standstill_augmentation_gives_copies_of_the_target_at_no_motion(cache):
+    """Augment(standstill=1): every source is the target's image, the weak and ground-truth motions are the
+    identity, the weak ones invalid (the pose prior skips them), no match is valid, and the identity motion
+    reconstructs the target exactly where a step of 0.5 m forward does not; half the items at 0.5."""
+    root, _ = cache
+    plain = SnippetDataset([root / "train_cache.h5"], seed=3)
+    still = SnippetDataset([root / "train_cache.h5"], augment=Augment(standstill=1.0), seed=3)
+    forward = torch.eye(4)
+    forward[2, 3] = -0.5
+    for k in range(len(plain)):
+        a, b = plain[k], still[k]
+        assert torch.equal(a["target"], b["target"])
+        for j in range(b["sources"].shape[0]):
+            assert torch.equal(b["sources"][j], b["target"])
+            assert _photometric_error(b, j, torch.eye(4))[0] < 1e-6
+            assert _photometric_error(b, j, forward)[0] > 0.01
+        for key in ("weak_pose", "gt_pose"):
+            assert torch.equal(b[key], torch.eye(4).expand_as(b[key])), key
+        assert not b["weak_valid"].any() and a["weak_valid"].all()
+        assert not b["match_valid"].any() and a["match_valid"].any()
+    half = SnippetDataset([root / "train_cache.h5"], augment=Augment(standstill=0.5), seed=3)
+    copied = [k for k in range(len(plain)) if torch.equal(half[k]["sources"][0], half[k]["target"])]
+    assert 0 < len(copied) < len(plain)  # a draw per item
+
+
 def test_yaw_augmentation_is_a_consistent_turn_of_the_source_camera(cache):
     root, _ = cache
     plain = SnippetDataset([root / "train_cache.h5"], seed=5)

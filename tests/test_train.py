@@ -138,20 +138,70 @@ def test_each_variant_trains_and_its_loss_goes_down(small_cache, tmp_path, varia
 
 
 @pytest.mark.slow
-def test_resume_gives_the_same_weights(small_cache, tmp_path):
-    full = small_opts(small_cache, tmp_path / "full", max_steps=6)
+@pytest.mark.parametrize("ema_decay", [0.0, 0.9])
+def test_resume_gives_the_same_weights(small_cache, tmp_path, ema_decay):
+    full = small_opts(small_cache, tmp_path / "full", max_steps=6, ema_decay=ema_decay)
     train(full, log=lambda m: None)
-    part = small_opts(small_cache, tmp_path / "part", max_steps=3)
+    part = small_opts(small_cache, tmp_path / "part", max_steps=3, ema_decay=ema_decay)
     train(part, log=lambda m: None)  # "killed" after the checkpoint at step 3
-    (tmp_path / "part" / "weights.pt").unlink()
-    resumed = small_opts(small_cache, tmp_path / "part", max_steps=6)
+    names = ["weights.pt"] + (["weights_raw.pt"] if ema_decay else [])
+    for name in names:
+        (tmp_path / "part" / name).unlink()
+    resumed = small_opts(small_cache, tmp_path / "part", max_steps=6, ema_decay=ema_decay)
     train(resumed, log=lambda m: None)
-    a = torch.load(tmp_path / "full" / "weights.pt", weights_only=True)
-    b = torch.load(tmp_path / "part" / "weights.pt", weights_only=True)
+    for name in names:
+        a = torch.load(tmp_path / "full" / name, weights_only=True)
+        b = torch.load(tmp_path / "part" / name, weights_only=True)
+        for part in ("encoder", "decoder", "pose"):
+            assert set(a[part]) == set(b[part]) and a[part]
+            for k in a[part]:
+                torch.testing.assert_close(a[part][k], b[part][k], rtol=1e-5, atol=1e-6, msg=f"{name} {part}.{k}")
+
+
+def test_weight_average_follows_its_recursion():
+    """The average of a module's float state (a parameter and batch-norm statistics) against the recursion
+    a_t = d_t a_(t-1) + (1 - d_t) w_t, d_t = min(decay, (1 + t) / (10 + t)), computed in numpy; the integer
+    batch counter is copied, not averaged."""
+    from train.trainer import WeightAverage
+
+    rng = np.random.default_rng(3)
+    net = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.BatchNorm1d(4)).double()
+    average = WeightAverage(net, decay=0.6)
+    expect = {k: v.numpy().copy() for k, v in net.state_dict().items() if v.is_floating_point()}
+    for t in range(8):
+        with torch.no_grad():
+            for v in net.state_dict().values():
+                if v.is_floating_point():
+                    v.copy_(torch.from_numpy(rng.normal(size=tuple(v.shape))))
+            net[1].num_batches_tracked.fill_(10 + t)
+        average.update(net)
+        d = min(0.6, (1 + t) / (10 + t))
+        for k in expect:
+            expect[k] = d * expect[k] + (1 - d) * net.state_dict()[k].numpy()
+    for k, v in expect.items():
+        np.testing.assert_allclose(average.state[k].numpy(), v, rtol=1e-12, atol=1e-12, err_msg=k)
+    assert int(average.state["1.num_batches_tracked"]) == 17
+    own = average.swapped_into(net)
+    np.testing.assert_array_equal(net.state_dict()["0.weight"].numpy(), average.state["0.weight"].numpy())
+    net.load_state_dict(own)
+    assert not np.allclose(net.state_dict()["0.weight"].numpy(), average.state["0.weight"].numpy())
+
+
+@pytest.mark.slow
+def test_the_weight_average_leaves_the_training_as_it_is(small_cache, tmp_path):
+    """With ``ema_decay`` the last step's weights (weights_raw.pt) are those of a run without it, bit for bit,
+    and weights.pt holds other weights: the average."""
+    train(small_opts(small_cache, tmp_path / "plain", max_steps=4), log=lambda m: None)
+    train(small_opts(small_cache, tmp_path / "ema", max_steps=4, ema_decay=0.9), log=lambda m: None)
+    plain = torch.load(tmp_path / "plain" / "weights.pt", weights_only=True)
+    raw = torch.load(tmp_path / "ema" / "weights_raw.pt", weights_only=True)
+    average = torch.load(tmp_path / "ema" / "weights.pt", weights_only=True)
+    assert not (tmp_path / "plain" / "weights_raw.pt").exists()
     for part in ("encoder", "decoder", "pose"):
-        assert set(a[part]) == set(b[part]) and a[part]
-        for k in a[part]:
-            torch.testing.assert_close(a[part][k], b[part][k], rtol=1e-5, atol=1e-6, msg=f"{part}.{k}")
+        for k in plain[part]:
+            assert torch.equal(plain[part][k], raw[part][k]), f"{part}.{k}"
+    assert average["options"]["ema_decay"] == 0.9
+    assert any(not torch.equal(average["pose"][k], raw["pose"][k]) for k in raw["pose"])
 
 
 def test_nan_loss_stops_with_a_clear_message(small_cache, tmp_path, monkeypatch):

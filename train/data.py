@@ -36,6 +36,12 @@ snippet's frames t - 2, t, t + 2 for three), where the sequence has them: the sa
 with the weak and ground-truth poses of those pairs and no matches (``match_valid`` false: matches are cached
 for adjacent frames only). A pose network trained on few drives otherwise learns each scene's speed rather
 than reading the step length from the images.
+The standstill augmentation makes, with its probability, every source a copy of the target: a car standing
+still, with identity weak and ground-truth motions, the weak ones marked invalid (a standing car's weak pose
+gives no direction for the prior) and no matches. Standing still is rare in the cached snippets and belongs to
+a few scenes (KITTI's static_frames.txt drops such frames; a pair without a baseline fails the
+fundamental-matrix check), so a pose network learns the speed per scene and moves through a test drive's
+stops. The other augmentations then apply as to any snippet (the yaw augmentation turns the copies).
 The mount augmentation turns the camera of the whole snippet (target and sources) by one random yaw and pitch
 dR, as if it were mounted at another angle: every image and both ends of every match move by K dR K^-1, every
 target-to-source pose T becomes D T D^-1 (D = dR as a 4 x 4), the ground-truth depth z becomes the turned
@@ -69,6 +75,7 @@ class Augment:
     yaw_deg: float = 0.0  # each source turned by a further yaw drawn uniformly from [-yaw_deg, yaw_deg]
     mount_deg: float = 0.0  # the whole snippet's camera turned by a yaw and a pitch, each uniform in +-mount_deg
     stride: float = 0.0  # probability of sources two frames from the target instead of one
+    standstill: float = 0.0  # probability of sources that are copies of the target (no motion)
 
 
 def _through_homography(points, H):
@@ -201,12 +208,13 @@ class SnippetDataset(torch.utils.data.Dataset):
         if strided:
             frames = [t + 2 * (i - t) for i in frames]
             srcs = frames[:mid] + frames[mid + 1 :]
+        still = self.augment.standstill > 0 and rng.random() < self.augment.standstill
         imgs = f["images"][frames[0] : frames[-1] + 1].astype(np.float32) / 255.0  # the span: one read
         imgs = imgs[[i - frames[0] for i in frames]]
         if imgs.shape[-1] == 1:
             imgs = np.repeat(imgs, 3, -1)
         K = f["K"][()].astype(np.float64)
-        if strided:  # matches are cached for adjacent frames only: none for these pairs
+        if strided or still:  # matches are cached for adjacent frames only: none for these pairs
             matches = np.zeros((len(srcs), self.num_matches, 4), np.float32)
             valid = np.zeros((len(srcs), self.num_matches), bool)
         else:
@@ -220,6 +228,10 @@ class SnippetDataset(torch.utils.data.Dataset):
         if meta["has_poses"]:
             gt = f["gt_poses"][frames[0] : frames[-1] + 1]
             out["gt_pose"] = np.stack([np.linalg.inv(gt[s - frames[0]]) @ gt[t - frames[0]] for s in srcs])
+        if still:
+            imgs = np.repeat(imgs[mid : mid + 1], len(frames), 0)
+            out = {key: np.repeat(np.eye(4)[None], len(srcs), 0) for key in out if key != "weak_valid"}
+            out["weak_valid"] = np.zeros(len(srcs), bool)
         depth = f["gt_depth"][t].astype(np.float32)[None] if meta["has_depth"] else None
         imgs, K, matches, out, depth = self._augment(imgs, K, matches, out, depth, rng)
         valid_px = np.ones((len(frames), 1) + imgs.shape[1:3], np.float32)

@@ -77,6 +77,13 @@ class Options:
         "few sequences reads the step length from the images rather than learning it per scene; 0 = off "
         "(the paper)",
     )
+    standstill_augment: float = opt(
+        0.0,
+        "probability that a snippet's sources are copies of its target: a car standing still (identity weak and "
+        "ground-truth motions, the weak ones marked invalid, no matches) in any scene, where the cached "
+        "snippets stand still rarely and in few scenes, so the pose network learns that unchanged images mean "
+        "no motion rather than which scenes stand; 0 = off (the paper)",
+    )
     # model
     variant: str = opt("pairwise_matching", "one of " + ", ".join(VARIANTS), choices=list(VARIANTS))
     num_layers: int = opt(50, "ResNet depth of the depth encoder: 18 or 50 (paper: 50)", choices=[18, 34, 50])
@@ -134,6 +141,12 @@ class Options:
         "constant (the paper), or step: the learning rate x 0.1 for the last 20 % of max_steps",
         choices=["constant", "step"],
     )
+    ema_decay: float = opt(
+        0.0,
+        "decay of an exponential moving average of the weights (d_t = min(ema_decay, (1 + t) / (10 + t)) at "
+        "step t); weights.pt then holds the average and weights_raw.pt the last step's weights; 0 = off (the "
+        "paper)",
+    )
     beta1: float = opt(0.9, "Adam beta1")
     beta2: float = opt(0.999, "Adam beta2")
     max_steps: int = opt(200000, "optimizer steps to train")
@@ -185,6 +198,8 @@ class Options:
             raise ValueError("mask_percentile must be in (0, 1]")
         if not 0 <= self.stride_augment <= 1:
             raise ValueError(f"stride_augment must be a probability in [0, 1], got {self.stride_augment}")
+        if not 0 <= self.standstill_augment <= 1:
+            raise ValueError(f"standstill_augment must be a probability in [0, 1], got {self.standstill_augment}")
         if not 0 <= self.yaw_augment_deg < 45:
             raise ValueError(f"yaw_augment_deg must be in [0, 45) degrees, got {self.yaw_augment_deg}")
 

@@ -78,6 +78,44 @@ def learning_rate_at(base_lr: float, opts: Options, step: int) -> float:
     return base_lr
 
 
+class WeightAverage:
+    """Exponential moving average of a model's floating-point state (parameters and batch-norm statistics);
+    integer buffers are copied. The decay at update t (0-based) is min(decay, (1 + t) / (10 + t)), so the
+    first steps' random weights do not linger in a short run."""
+
+    def __init__(self, model: torch.nn.Module, decay: float):
+        self.decay = decay
+        self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        self.updates = 0
+
+    def update(self, model: torch.nn.Module) -> None:
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        current = model.state_dict()
+        floats = [k for k, v in self.state.items() if v.is_floating_point()]
+        with torch.no_grad():
+            torch._foreach_lerp_([self.state[k] for k in floats], [current[k].detach() for k in floats], 1.0 - d)
+            for k, v in self.state.items():
+                if not v.is_floating_point():
+                    v.copy_(current[k])
+        self.updates += 1
+
+    def state_dict(self) -> dict:
+        return dict(state=self.state, updates=self.updates)
+
+    def load_state_dict(self, ck: dict) -> None:
+        if set(ck["state"]) != set(self.state):
+            raise KeyError(f"the weight average has {sorted(set(ck['state']) ^ set(self.state))} unlike the model")
+        for k, v in ck["state"].items():
+            self.state[k].copy_(v)
+        self.updates = int(ck["updates"])
+
+    def swapped_into(self, model: torch.nn.Module) -> dict:
+        """Load the average into ``model``; returns the model's own state to restore with load_state_dict."""
+        own = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        model.load_state_dict(self.state)
+        return own
+
+
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -229,6 +267,7 @@ class Trainer:
             yaw_deg=opts.yaw_augment_deg,
             mount_deg=opts.mount_augment_deg,
             stride=opts.stride_augment,
+            standstill=opts.standstill_augment,
         )
         self.ds = SnippetDataset(opts.train_caches, opts.num_matches, aug, opts.seed)
         if len(self.ds) < opts.batch_size * ctx.world:
@@ -248,6 +287,7 @@ class Trainer:
         self.optim = torch.optim.Adam(
             parameter_groups(self.model, opts), lr=opts.learning_rate, betas=(opts.beta1, opts.beta2), fused=True
         )
+        self.average = WeightAverage(self.model, opts.ema_decay) if opts.ema_decay > 0 else None
         self.step = 0
         self.log_rows: list[dict] = []
         self.val_rows: list[dict] = []
@@ -280,6 +320,8 @@ class Trainer:
                 try:
                     self.model.load_state_dict(ck["model"])
                     self.optim.load_state_dict(ck["optimizer"])
+                    if self.average is not None:
+                        self.average.load_state_dict(ck["average"])
                 except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
                     raise refuse_networks(ck_path, "checkpoint", err) from None
                 self.step = int(ck["step"])
@@ -318,6 +360,8 @@ class Trainer:
         for group in self.optim.param_groups:
             group["lr"] = learning_rate_at(group["base_lr"], opts, self.step)
         self.optim.step()
+        if self.average is not None:
+            self.average.update(self.model)
         self.step += 1
         return terms, finite
 
@@ -356,6 +400,7 @@ class Trainer:
             dict(
                 model=self.model.state_dict(),
                 optimizer=self.optim.state_dict(),
+                average=None if self.average is None else self.average.state_dict(),
                 step=self.step,
                 variant=opts.variant,
                 num_layers=opts.num_layers,
@@ -371,10 +416,10 @@ class Trainer:
         _write_csv(self.val_path, self.val_rows)
         distributed.barrier(self.ctx)
 
-    def save_weights(self) -> None:
-        """weights.pt: the networks, the options and where they were trained (rank 0)."""
+    def weights(self) -> dict:
+        """The networks as weights.pt holds them, with the options and where they were trained."""
         model, device = self.model, self.device
-        weights = dict(
+        return dict(
             encoder=model.encoder.state_dict(),
             decoder=model.decoder.state_dict(),
             pose=None if model.pose is None else model.pose.state_dict(),
@@ -386,10 +431,20 @@ class Trainer:
             image_size=(self.ds.meta[0]["size"][1], self.ds.meta[0]["size"][0]),  # (width, height) of the caches
             device_name=torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu",
         )
+
+    def save_weights(self) -> None:
+        """weights.pt: the networks (the weight average where ``ema_decay`` is set, the last step's weights then
+        in weights_raw.pt), the options and where they were trained (rank 0)."""
         if self.ctx.main:  # the loop checkpointed the last step (or the run resumed at max_steps from that checkpoint)
             _write_csv(self.log_path, self.log_rows)
             _write_csv(self.val_path, self.val_rows)
-            save_atomic(weights, self.out / "weights.pt")
+            if self.average is None:
+                save_atomic(self.weights(), self.out / "weights.pt")
+            else:
+                save_atomic(self.weights(), self.out / "weights_raw.pt")
+                own = self.average.swapped_into(self.model)
+                save_atomic(self.weights(), self.out / "weights.pt")
+                self.model.load_state_dict(own)
         distributed.barrier(self.ctx)
 
     def _board(self):
