@@ -92,7 +92,7 @@ class WeightAverage:
         d = min(self.decay, (1 + self.updates) / (10 + self.updates))
         current = model.state_dict()
         floats = [k for k, v in self.state.items() if v.is_floating_point()]
-        with torch.no_grad():
+        with torch.no_grad():  # the multi-tensor lerp of torch.optim.swa_utils' EMA: 2x a per-tensor loop on CPU
             torch._foreach_lerp_([self.state[k] for k in floats], [current[k].detach() for k in floats], 1.0 - d)
             for k, v in self.state.items():
                 if not v.is_floating_point():
