@@ -460,17 +460,19 @@ def test_mono_manifest_renders_the_same_synthetic_frames():
     assert mono["weak_pose_source"] == "mono" and "stereo_camera" not in mono
 
 
-def test_eight_drive_manifest_adds_training_drives_to_the_default_frames():
-    """The eight-drive manifest renders into the default's folder with its generator settings (00-07 reused, never
-    re-rendered with others), adds only training drives, and keeps the default's validation and test drives."""
+@pytest.mark.parametrize("name, added_drives", [("synthetic_8_drives", 4), ("synthetic_16_drives", 12)])
+def test_more_drives_manifests_add_training_drives_to_the_default_frames(name, added_drives):
+    """The eight- and sixteen-drive manifests render into the default's folder with its generator settings (00-07
+    reused, never re-rendered with others), add only training drives, and keep the default's validation and test
+    drives."""
     default = load_manifest(REPO / "data_manifest.yaml")["datasets"]["synthetic"]
-    eight = load_manifest(REPO / "workflow" / "manifests" / "synthetic_8_drives.yaml")["datasets"]["synthetic_8_drives"]
-    assert eight["root"] == default["root"] and eight["synthetic"] == default["synthetic"]
-    assert eight["cache"] == default["cache"] and eight["stereo_camera"] == default["stereo_camera"]
-    added = [s for s in eight["sequences"] if s not in default["sequences"]]
-    assert eight["sequences"][: len(default["sequences"])] == default["sequences"] and len(added) == 4
-    assert eight["splits"]["train"] == default["splits"]["train"] + added
-    assert {k: eight["splits"][k] for k in ("val", "test")} == {k: default["splits"][k] for k in ("val", "test")}
+    more = load_manifest(REPO / "workflow" / "manifests" / f"{name}.yaml")["datasets"][name]
+    assert more["root"] == default["root"] and more["synthetic"] == default["synthetic"]
+    assert more["cache"] == default["cache"] and more["stereo_camera"] == default["stereo_camera"]
+    added = [s for s in more["sequences"] if s not in default["sequences"]]
+    assert more["sequences"][: len(default["sequences"])] == default["sequences"] and len(added) == added_drives
+    assert more["splits"]["train"] == default["splits"]["train"] + added
+    assert {k: more["splits"][k] for k in ("val", "test")} == {k: default["splits"][k] for k in ("val", "test")}
 
 
 def test_constant_forward_motion_is_exact_on_a_straight_drive_and_not_on_a_turn():

@@ -2,8 +2,8 @@
 # sequences 08-11 join 00-03 in the train split; validation (04, 05) and test (06, 07) are the default's. Each
 # sequence's generator seed comes from its name, so 00-07 are the default's frames, reused, never rendered again
 # (the root and the synthetic block are data_manifest.yaml's, exactly: tests/test_report.py checks it).
-# On validation 04 + 05 this is the setting closest to half the mean-odometry floor (5000 steps, docs/results.md,
-# "How many drives"); it is beyond `all`'s CPU budget (4 more drives to preprocess, 2.5x the steps):
+# On validation 04 + 05 it reaches 0.53x the mean-odometry floor at 5000 steps (synthetic_16_drives.yaml: 0.47x;
+# docs/results.md, "How many drives"); it is beyond `all`'s CPU budget (4 more drives to preprocess, 2.5x the steps):
 #   snakemake --cores 2 all --config manifest=workflow/manifests/synthetic_8_drives.yaml --configfile STEPS.yaml
 # with STEPS.yaml holding `train: {options: {max_steps: 5000}}`. Results land in results/synthetic_8_drives/.
 datasets:
