@@ -793,6 +793,9 @@ def test_setting_values_checked_after_merging_are_one_line(tmp_path, capsys):
     assert o.learning_rate == 1e-4 and isinstance(o.init_depth, float)
     with pytest.raises(ValueError, match="learning_rate must be a finite number"):
         Options.from_dict(dict(Options().to_dict(), learning_rate=float("inf")))
+    for name, value in (("ema_decay", 1.0), ("standstill_augment", 1.5), ("stride_augment", -0.1)):
+        with pytest.raises(ValueError, match=f"{name} must be"):
+            Options.from_dict(dict(Options().to_dict(), **{name: value}))
 
 
 @pytest.mark.parametrize(

@@ -200,6 +200,8 @@ class Options:
             raise ValueError(f"stride_augment must be a probability in [0, 1], got {self.stride_augment}")
         if not 0 <= self.standstill_augment <= 1:
             raise ValueError(f"standstill_augment must be a probability in [0, 1], got {self.standstill_augment}")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"ema_decay must be 0 (off) or in (0, 1), got {self.ema_decay}")
         if not 0 <= self.yaw_augment_deg < 45:
             raise ValueError(f"yaw_augment_deg must be in [0, 45) degrees, got {self.yaw_augment_deg}")
 
