@@ -86,17 +86,18 @@ class WeightAverage:
     def __init__(self, model: torch.nn.Module, decay: float):
         self.decay = decay
         self.state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        self.float_keys = [k for k, v in self.state.items() if v.is_floating_point()]
+        self.floats = [self.state[k] for k in self.float_keys]
+        self.counters = [k for k, v in self.state.items() if not v.is_floating_point()]
         self.updates = 0
 
     def update(self, model: torch.nn.Module) -> None:
         d = min(self.decay, (1 + self.updates) / (10 + self.updates))
         current = model.state_dict()
-        floats = [k for k, v in self.state.items() if v.is_floating_point()]
         with torch.no_grad():  # the multi-tensor lerp of torch.optim.swa_utils' EMA: 2x a per-tensor loop on CPU
-            torch._foreach_lerp_([self.state[k] for k in floats], [current[k].detach() for k in floats], 1.0 - d)
-            for k, v in self.state.items():
-                if not v.is_floating_point():
-                    v.copy_(current[k])
+            torch._foreach_lerp_(self.floats, [current[k] for k in self.float_keys], 1.0 - d)
+            for k in self.counters:
+                self.state[k].copy_(current[k])
         self.updates += 1
 
     def state_dict(self) -> dict:
