@@ -300,6 +300,12 @@ def main(argv=None):
         default=Path("data_manifest.yaml"),
         help="manifest whose splits no scored cache may be a test of",
     )
+    p.add_argument(
+        "--mirror",
+        action="store_true",
+        help="score each sequence also mirrored left to right (its turns the other way; infer.predict's mirror): "
+        "the mean is then over both",
+    )
     p.add_argument("--plot-only", action="store_true", help="redraw curve.png from --out's curve.json, no training")
     p.add_argument(
         "--score-only",
@@ -341,7 +347,8 @@ def main(argv=None):
 
     print(" ".join(f"{h:>{w}}" for h, w in COLUMNS), flush=True)
     for name, gt in zip(scored, gts):
-        const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt)
+        # a constant depth where the cache has ground-truth depth (KITTI odometry has none)
+        const = evaluate_predictions(dict(depth=np.ones_like(gt["gt_depth"])), gt) if "gt_depth" in gt else {}
         const["snippet_ate"] = snippet_ate(constant_forward_snippets(gt["snippets"]), gt["gt_poses"], gt["snippets"])
         show(row("constant", name, 0, 0.0, const))
         # SfMLearner's mean-odometry floor over every window (the report's row): the floor the pose must beat
@@ -362,12 +369,13 @@ def main(argv=None):
     def score(model, name, steps, seconds):
         stage = []
         for label, cache, gt in zip(scored, a.score_caches, gts):
-            pred = predict(model, cache)
-            metrics = evaluate_predictions(pred, gt)
-            parts = rotation_stats(pred, gt["gt_poses"]) | error_sources(pred, gt["gt_poses"])
-            parts |= direction_stats(pred, gt["gt_poses"])
-            stage.append(row(name, label, steps, seconds, metrics, parts))
-            show(stage[-1])
+            for mirror in (False, True) if a.mirror else (False,):
+                pred = predict(model, cache, mirror=mirror)
+                metrics = evaluate_predictions(pred, gt)
+                parts = rotation_stats(pred, gt["gt_poses"]) | error_sources(pred, gt["gt_poses"])
+                parts |= direction_stats(pred, gt["gt_poses"])
+                stage.append(row(name, label + (" mirrored" if mirror else ""), steps, seconds, metrics, parts))
+                show(stage[-1])
         if len(stage) > 1:
             show(mean_row(stage))
 

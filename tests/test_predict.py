@@ -53,6 +53,68 @@ def test_predict_depth_writes_kitti_png_npy_and_picture_at_the_image_size(traine
     np.testing.assert_allclose(small, 1.0 / ref, rtol=0.02)
 
 
+def test_mirrored_prediction_is_the_networks_on_the_mirrored_images_mapped_back(trained, tmp_path):
+    """``predict(mirror=True)`` on a copy of the cache whose images are flipped left to right feeds the networks
+    the original images: its depth is the original's flipped back and each motion T comes back as S T S."""
+    import shutil
+
+    import h5py
+
+    weights, _, cache = trained
+    model = load_model(weights)
+    copy = tmp_path / "mirrored.h5"
+    shutil.copy(cache, copy)
+    with h5py.File(copy, "r+") as f:
+        f["images"][...] = f["images"][()][:, :, ::-1]  # (N, H, W, C): the width axis
+    plain, mirrored = predict(model, cache), predict(model, copy, mirror=True)
+    S = np.diag([-1.0, 1.0, 1.0, 1.0])
+    assert np.abs(plain["window_poses"][..., 0, 1:3]).max() > 1e-4  # motions a mirror changes
+    np.testing.assert_allclose(mirrored["window_poses"], S @ plain["window_poses"] @ S, atol=1e-6)
+    np.testing.assert_allclose(mirrored["poses"], S @ plain["poses"] @ S, atol=1e-6)
+    np.testing.assert_array_equal(mirrored["depth"], plain["depth"][:, :, ::-1])
+    assert not np.array_equal(plain["depth"], plain["depth"][:, :, ::-1])
+
+
+def test_the_learning_curve_scores_a_sequence_and_its_mirror_without_ground_truth_depth(
+    trained, tmp_path, odometry_root
+):
+    """``--score-only --mirror`` on a validation cache without ``gt_depth`` (KITTI odometry has none): a row for
+    the sequence, one for its mirror (``predict(mirror=True)``'s snippet ATE), and their mean."""
+    import json
+    import shutil
+
+    import h5py
+    import yaml
+    from helpers import odom_entry
+
+    from train.evaluation.evaluate import evaluate_predictions, load_cache_arrays
+
+    weights, _, cache = trained
+    copy = tmp_path / "nodepth.h5"
+    shutil.copy(cache, copy)
+    with h5py.File(copy, "r+") as f:
+        del f["gt_depth"]
+    man = tmp_path / "m.yaml"  # the cache's dataset s, sequence 00, as a validation sequence
+    man.write_text(yaml.safe_dump({"datasets": {"s": odom_entry(odometry_root, splits={"val": ["00"]})}}))
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    shutil.copy(weights, run_dir / "weights.pt")
+    argv = ["--out", run_dir, "--score-only", "--mirror", "--score-caches", copy, "--manifest", man]
+    r = subprocess.run(
+        [sys.executable, REPO / "bench" / "learning_curve.py", *map(str, argv)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = {x["scored"]: x for x in json.loads((run_dir / "score.json").read_text())["rows"] if x["name"] == "trained"}
+    assert set(rows) == {"s/00", "s/00 mirrored", "mean"}
+    gt = load_cache_arrays(copy)
+    model = load_model(weights)
+    want = [evaluate_predictions(predict(model, copy, mirror=m), gt)["snippet_ate_all"]["mean"] for m in (0, 1)]
+    assert want[0] != want[1]
+    np.testing.assert_allclose([rows["s/00"]["ate_all"], rows["s/00 mirrored"]["ate_all"]], want, rtol=1e-6)
+    np.testing.assert_allclose(rows["mean"]["ate_all"], np.mean(want), rtol=1e-6)
+    assert rows["s/00"]["abs_rel"] is None
+
+
 def test_predict_poses_chains_the_pose_network_like_the_evaluation(trained, tmp_path):
     weights, frames, cache = trained
     r = run("predict_poses", weights, frames, "--out", tmp_path / "t.txt", "--device", "cpu")

@@ -39,18 +39,31 @@ def window_poses(model: DepthPoseModel, images: torch.Tensor, windows: np.ndarra
     return torch.cat(poses).numpy()
 
 
+# S = diag(-1, 1, 1, 1): the mirror of the camera's x axis; a motion T of a mirrored sequence is S T S unmirrored
+MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
+
+
 @torch.no_grad()
-def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
+def predict(model: DepthPoseModel, cache, batch: int = 8, mirror: bool = False) -> dict:
     """Depth of every frame; with a pose network, the motions of the cache's snippets (``poses``) and of every
     window of as many consecutive frames (``windows``, ``window_poses``: the test windows the cache dropped, an
-    unverified pair or a static frame, are scored too)."""
+    unverified pair or a static frame, are scored too).
+
+    ``mirror``: the networks see every image flipped left to right, the sequence a mirrored world would give
+    (its turns the other way); depth is flipped back and every motion T mapped back by S T S, so the outputs
+    compare with the cache's own ground truth. A network that reads the turns from the images scores the same
+    both ways; one that learned which way its training scenes turn does not."""
     with open_cache(cache, "train_cache") as f:
         images = torch.from_numpy(f["images"][()]).float().div(255.0).permute(0, 3, 1, 2)
         if images.shape[1] == 1:
             images = images.expand(-1, 3, -1, -1)
         snippets = f["snippets"][()]
         frame_ids = np.array(h5io.read_strings(f["frame_ids"]), dtype=str)  # UTF-8 in the cache
+    if mirror:
+        images = images.flip(-1)
     depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
+    if mirror:
+        depth = depth.flip(-1)
     out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None:
         L = model.num_sources + 1
@@ -58,6 +71,8 @@ def predict(model: DepthPoseModel, cache, batch: int = 8) -> dict:
         if len(windows):
             out["windows"] = windows
             out["window_poses"] = window_poses(model, images, windows, batch)
+            if mirror:
+                out["window_poses"] = (MIRROR @ out["window_poses"] @ MIRROR).astype(np.float32)
         if len(snippets):  # the cache's snippets are some of these windows: window k starts at frame k
             if not np.array_equal(windows[snippets[:, 0]], snippets):
                 raise DataError(cache, "snippets that are not windows of consecutive frames")
