@@ -413,9 +413,9 @@ def test_the_inference_commands_need_neither_snakemake_nor_pycolmap():
         _assert_prints_help(name, target, prelude="sys.modules.update(snakemake=None, pycolmap=None); ")
 
 
-def test_the_shipped_gpu_config_merges_into_a_valid_config():
-    """workflow/gpu.yaml (the README's GPU commands), merged into workflow/config.yaml by Snakemake's own
-    ``update_config`` (as a --configfile is), passes the config schema and names a setting file that exists."""
+def _merged_config(name: str) -> tuple[dict, dict]:
+    """(workflow/config.yaml, it with workflow/NAME merged in by Snakemake's own ``update_config``, as a
+    --configfile is), the merge checked against the config schema."""
     import copy
 
     import jsonschema
@@ -423,10 +423,29 @@ def test_the_shipped_gpu_config_merges_into_a_valid_config():
     from snakemake.utils import update_config
 
     cfg = yaml.safe_load((REPO / "workflow" / "config.yaml").read_text())
-    gpu = yaml.safe_load((REPO / "workflow" / "gpu.yaml").read_text())
     full = copy.deepcopy(cfg)
-    update_config(full, gpu)  # how Snakemake merges a --configfile
+    update_config(full, yaml.safe_load((REPO / "workflow" / name).read_text()))
     schema = yaml.safe_load((REPO / "preprocess" / "schemas" / "config.schema.yaml").read_text())
     jsonschema.validate(full, schema)
+    return cfg, full
+
+
+def test_the_shipped_gpu_config_merges_into_a_valid_config():
+    """workflow/gpu.yaml (the README's GPU commands) passes the config schema merged into config.yaml and names
+    a setting file that exists."""
+    cfg, full = _merged_config("gpu.yaml")
     assert full["train"]["gpu"] is True and (REPO / full["train"]["setting"]).is_file()
     assert full["train"]["variants"] == cfg["train"]["variants"]  # the rest of train kept
+
+
+def test_the_shipped_held_out_kitti_config_names_its_manifest_and_valid_options():
+    """workflow/kitti07_held_out.yaml: the held-out manifest, and training options the trainer accepts on top of
+    the setting file (flips on), the rest of config.yaml kept."""
+    from train.options import Options, parse_options
+
+    cfg, full = _merged_config("kitti07_held_out.yaml")
+    assert (REPO / full["manifest"]).is_file() and full["manifest"].endswith("kitti07_held_out.yaml")
+    assert full["train"]["setting"] == cfg["train"]["setting"] and full["train"]["options"]["flip"] is True
+    opts = parse_options(["--config", str(REPO / full["train"]["setting"])])
+    merged = Options.from_dict({**opts.to_dict(), **full["train"]["options"]})  # raises on an unknown option
+    assert opts.flip is False and merged.flip is True and merged.w_rot == opts.w_rot

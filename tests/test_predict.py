@@ -75,6 +75,28 @@ def test_mirrored_prediction_is_the_networks_on_the_mirrored_images_mapped_back(
     assert not np.array_equal(plain["depth"], plain["depth"][:, :, ::-1])
 
 
+@pytest.mark.parametrize("cx", [103.5, 101.7, 106.2])
+def test_the_mirror_puts_each_point_at_twice_the_principal_point_minus_its_x(cx):
+    """``mirror_through_camera``: a bright point at x (sub-pixel, a Gaussian blob) lands at 2 c_x - x, and twice
+    mirrored the image comes back away from the shifted-in band: the mirrored world seen through the same K."""
+    from train.evaluation.infer import mirror_through_camera
+
+    h, w = 16, 208
+    xs = np.arange(w, dtype=np.float64)
+    rng = np.random.default_rng(0)
+    for x0 in rng.uniform(20, w - 20, 5):
+        img = np.exp(-0.5 * ((xs - x0) / 1.5) ** 2)[None, :, None].repeat(h, 0)[None].astype(np.float32)
+        row = mirror_through_camera(img, cx)[0, 8, :, 0].astype(np.float64)
+        assert abs((row * xs).sum() / row.sum() - (2 * cx - x0)) < 0.02
+    phase = rng.uniform(0, 2 * np.pi, (2, 1, 1, 3))  # smooth images: a bilinear shift keeps them
+    img = (0.5 + 0.5 * np.sin(xs[None, None, :, None] / 9.0 + phase)).repeat(h, 1).astype(np.float32)
+    back = mirror_through_camera(mirror_through_camera(img, cx), cx)
+    band = int(np.ceil(abs(2 * cx - (w - 1)))) + 1
+    np.testing.assert_allclose(back[:, :, band:-band], img[:, :, band:-band], atol=0.01 if band > 1 else 0)
+    if band == 1:  # c_x at the centre: the exact flip
+        np.testing.assert_array_equal(mirror_through_camera(img, cx), img[:, :, ::-1])
+
+
 def test_the_learning_curve_scores_a_sequence_and_its_mirror_without_ground_truth_depth(
     trained, tmp_path, odometry_root
 ):

@@ -43,27 +43,47 @@ def window_poses(model: DepthPoseModel, images: torch.Tensor, windows: np.ndarra
 MIRROR = np.diag([-1.0, 1.0, 1.0, 1.0])
 
 
+def mirror_through_camera(images: np.ndarray, cx: float) -> np.ndarray:
+    """Images (N, H, W, C) of the world mirrored left to right (X -> -X in the camera), seen through the same
+    camera: pixel x -> 2 c_x - x (centres at integers), ``cx`` the principal point's x in pixels. An exact flip
+    where c_x is the image's centre; else the flip and a bilinear shift by 2 c_x - (W - 1) pixels, whose band
+    repeats the edge. Its own inverse, but for that band."""
+    import cv2
+
+    h, w, c = images.shape[1:]
+    out = np.ascontiguousarray(images[:, :, ::-1])
+    d = 2.0 * cx - (w - 1)
+    if abs(d) < 1e-6:
+        return out
+    A = np.array([[1.0, 0.0, d], [0.0, 1.0, 0.0]])
+    flags = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.stack([cv2.warpAffine(im, A, (w, h), **flags).reshape(h, w, c) for im in out])
+
+
 @torch.no_grad()
 def predict(model: DepthPoseModel, cache, batch: int = 8, mirror: bool = False) -> dict:
     """Depth of every frame; with a pose network, the motions of the cache's snippets (``poses``) and of every
     window of as many consecutive frames (``windows``, ``window_poses``: the test windows the cache dropped, an
     unverified pair or a static frame, are scored too).
 
-    ``mirror``: the networks see every image flipped left to right, the sequence a mirrored world would give
-    (its turns the other way); depth is flipped back and every motion T mapped back by S T S, so the outputs
-    compare with the cache's own ground truth. A network that reads the turns from the images scores the same
-    both ways; one that learned which way its training scenes turn does not."""
+    ``mirror``: the networks see every image mirrored left to right through the cache's own K
+    (``mirror_through_camera``), the sequence a mirrored world would give (its turns the other way); depth is
+    mapped back the same way and every motion T by S T S, so the outputs compare with the cache's own ground
+    truth. A network that reads the turns from the images scores
+    the same both ways; one that learned which way its training scenes turn does not."""
     with open_cache(cache, "train_cache") as f:
         images = torch.from_numpy(f["images"][()]).float().div(255.0).permute(0, 3, 1, 2)
         if images.shape[1] == 1:
             images = images.expand(-1, 3, -1, -1)
         snippets = f["snippets"][()]
         frame_ids = np.array(h5io.read_strings(f["frame_ids"]), dtype=str)  # UTF-8 in the cache
+        K = f["K"][()].astype(np.float64)
     if mirror:
-        images = images.flip(-1)
+        hwc = mirror_through_camera(images.permute(0, 2, 3, 1).numpy(), K[0, 2])
+        images = torch.from_numpy(hwc).permute(0, 3, 1, 2)
     depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
-    if mirror:
-        depth = depth.flip(-1)
+    if mirror:  # x -> 2 c_x - x is its own inverse
+        depth = torch.from_numpy(mirror_through_camera(depth[..., None].numpy(), K[0, 2])[..., 0])
     out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None:
         L = model.num_sources + 1
