@@ -69,8 +69,8 @@ def predict(model: DepthPoseModel, cache, batch: int = 8, mirror: bool = False) 
     ``mirror``: the networks see every image mirrored left to right through the cache's own K
     (``mirror_through_camera``), the sequence a mirrored world would give (its turns the other way); depth is
     mapped back the same way and every motion T by S T S, so the outputs compare with the cache's own ground
-    truth. A network that reads the turns from the images scores
-    the same both ways; one that learned which way its training scenes turn does not."""
+    truth. A network that reads the turns from the images scores the same both ways; one that learned which way
+    its training scenes turn does not."""
     with open_cache(cache, "train_cache") as f:
         images = torch.from_numpy(f["images"][()]).float().div(255.0).permute(0, 3, 1, 2)
         if images.shape[1] == 1:
