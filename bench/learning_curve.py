@@ -304,7 +304,8 @@ def main(argv=None):
         "--mirror",
         action="store_true",
         help="score each sequence also mirrored left to right (its turns the other way; infer.predict's mirror): "
-        "the mean is then over both",
+        "the mean is then over both. Fair only for a camera that looks along the direction of travel (a mount "
+        "angle is mirrored too)",
     )
     p.add_argument("--plot-only", action="store_true", help="redraw curve.png from --out's curve.json, no training")
     p.add_argument(
