@@ -72,18 +72,18 @@ def predict(model: DepthPoseModel, cache, batch: int = 8, mirror: bool = False) 
     truth. A network that reads the turns from the images scores the same both ways; one that learned which way
     its training scenes turn does not."""
     with open_cache(cache, "train_cache") as f:
-        images = torch.from_numpy(f["images"][()]).float().div(255.0).permute(0, 3, 1, 2)
-        if images.shape[1] == 1:
-            images = images.expand(-1, 3, -1, -1)
+        hwc = f["images"][()].astype(np.float32) / 255.0
         snippets = f["snippets"][()]
         frame_ids = np.array(h5io.read_strings(f["frame_ids"]), dtype=str)  # UTF-8 in the cache
-        K = f["K"][()].astype(np.float64)
+        cx = float(f["K"][0, 2])
     if mirror:
-        hwc = mirror_through_camera(images.permute(0, 2, 3, 1).numpy(), K[0, 2])
-        images = torch.from_numpy(hwc).permute(0, 3, 1, 2)
+        hwc = mirror_through_camera(hwc, cx)
+    images = torch.from_numpy(hwc).permute(0, 3, 1, 2)
+    if images.shape[1] == 1:
+        images = images.expand(-1, 3, -1, -1)
     depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
     if mirror:  # x -> 2 c_x - x is its own inverse
-        depth = torch.from_numpy(mirror_through_camera(depth[..., None].numpy(), K[0, 2])[..., 0])
+        depth = torch.from_numpy(mirror_through_camera(depth[..., None].numpy(), cx)[..., 0])
     out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None:
         L = model.num_sources + 1
