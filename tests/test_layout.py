@@ -449,3 +449,21 @@ def test_the_shipped_held_out_kitti_config_names_its_manifest_and_valid_options(
     opts = parse_options(["--config", str(REPO / full["train"]["setting"])])
     merged = Options.from_dict({**opts.to_dict(), **full["train"]["options"]})  # raises on an unknown option
     assert opts.flip is False and merged.flip is True and merged.w_rot == opts.w_rot
+
+
+def test_the_held_out_kitti_run_starts_from_the_run_the_sixteen_drive_config_trains():
+    """workflow/kitti07_held_out.yaml's init_weights is the weights.pt that workflow/synthetic_16_drives.yaml's
+    default run writes (its dataset's one entry, the default variant), trained with 5000 steps."""
+    import yaml
+
+    from train.options import Options
+
+    _, kitti = _merged_config("kitti07_held_out.yaml")
+    _, drives = _merged_config("synthetic_16_drives.yaml")
+    manifest = yaml.safe_load((REPO / drives["manifest"]).read_text())
+    (dataset,) = manifest["datasets"]
+    assert len(manifest["datasets"][dataset]["splits"]["train"]) == 16
+    run = f"results/train/{dataset}/{drives['train']['default_variant']}/weights.pt"
+    assert kitti["train"]["options"]["init_weights"] == run
+    assert drives["train"]["options"] == {"max_steps": 5000}
+    Options.from_dict({**Options().to_dict(), **kitti["train"]["options"]})

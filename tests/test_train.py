@@ -7,6 +7,7 @@ import torch
 import yaml
 from helpers import REPO, call_cli, small_opts, synthetic_pipeline
 
+from preprocess.utils.errors import DataError
 from train import losses
 from train.data import SnippetDataset
 from train.geometry import (
@@ -839,3 +840,59 @@ def test_image_loss_reads_only_target_pixels_with_content(small_cache):
         band[..., : band.shape[-1] // 4] = 0
         banded = terms_to_floats(batch_losses(model, dict(batch, target_valid=band), opts)[1])
         assert banded["photometric"] != base["photometric"] and banded["smoothness"] == base["smoothness"]
+
+
+def test_a_run_starts_from_the_networks_of_init_weights_and_refuses_other_networks(small_cache, tmp_path):
+    from train import distributed
+    from train.trainer import Trainer
+
+    train(small_opts(small_cache, tmp_path / "a", max_steps=2, variant="prior_weak_pose"), log=lambda m: None)
+    start = tmp_path / "a" / "weights.pt"
+    saved = torch.load(start, weights_only=True)
+    ctx, cpu = distributed.Context(), torch.device("cpu")
+    said = []
+    opts = small_opts(small_cache, tmp_path / "b", variant="prior_weak_pose", seed=5, init_weights=str(start))
+    model = Trainer(opts, tmp_path / "b", cpu, ctx, said.append).model
+    for part in ("encoder", "decoder", "pose"):
+        ours = getattr(model, part).state_dict()
+        assert set(ours) == set(saved[part])
+        for k, v in saved[part].items():
+            assert torch.equal(ours[k], v), f"{part}.{k}"
+    assert any("initialised from" in m and "2 steps" in m for m in said), said
+    # the same seed without it: other weights, so the comparison above could fail
+    fresh = Trainer(opts.__class__.from_dict({**opts.to_dict(), "init_weights": ""}), tmp_path / "c", cpu, ctx, print)
+    fresh_pose = fresh.model.pose.state_dict()
+    assert sum(not torch.equal(v, saved["pose"][k]) for k, v in fresh_pose.items() if v.is_floating_point()) > 10
+    # a run whose networks differ: no pose network (Direct-Weak-Pose), or ResNet-34
+    for kw, words in [
+        (dict(variant="direct_weak_pose"), "pose network"),
+        (dict(num_layers=34), "ResNet-18 encoder, this run.s is ResNet-34"),
+    ]:
+        bad = small_opts(small_cache, tmp_path / "d", **{"variant": "prior_weak_pose", **kw}, init_weights=str(start))
+        with pytest.raises(DataError, match=words) as err:
+            Trainer(bad, tmp_path / "d", cpu, ctx, print)
+        assert str(start) in str(err.value) and "init_weights" in str(err.value)
+
+
+def test_a_checkpoint_started_from_other_init_weights_is_set_aside(small_cache, tmp_path):
+    for name, seed in (("a", 1), ("b", 2)):
+        train(small_opts(small_cache, tmp_path / name, max_steps=1, seed=seed), log=lambda m: None)
+    run = tmp_path / "run"
+    train(
+        small_opts(small_cache, run, max_steps=2, checkpoint_every=1, init_weights=str(tmp_path / "a" / "weights.pt")),
+        log=lambda m: None,
+    )
+    said = []
+    train(
+        small_opts(small_cache, run, max_steps=2, checkpoint_every=1, init_weights=str(tmp_path / "a" / "weights.pt")),
+        log=said.append,
+    )
+    assert any("resumed" in m for m in said), said
+    # the same path holding other weights is another start
+    (tmp_path / "b" / "weights.pt").replace(tmp_path / "a" / "weights.pt")
+    said = []
+    train(
+        small_opts(small_cache, run, max_steps=2, checkpoint_every=1, init_weights=str(tmp_path / "a" / "weights.pt")),
+        log=said.append,
+    )
+    assert any("training data" in m and "from scratch" in m for m in said), said

@@ -133,6 +133,28 @@ def test_training_options_of_the_config_rerun_training_only(workdir, tmp_path):
     assert code != 0 and "unknown training options ['max_step']" in out, out[-2000:]
 
 
+def test_a_run_started_from_init_weights_depends_on_them(workdir, tmp_path):
+    """``train.options.init_weights`` (workflow/kitti07_held_out.yaml's start from an embedded run) is an input of
+    the training job: missing, the job is refused naming the file; replaced, the run is trained again."""
+    start = workdir / "pretrained" / "weights.pt"
+    over = tmp_path / "over.yaml"
+    over.write_text(f"train:\n  options: {{init_weights: {start.relative_to(workdir)}}}\n")
+    target = f"results/train/tiny/{RUN}@seed=3/weights.pt"
+    code, out = snakemake(workdir, "-n", target, *TINY, str(over))
+    assert code != 0 and "Missing input files for rule train" in out and "pretrained/weights.pt" in out, out[-2000:]
+    start.parent.mkdir()
+    shutil.copy(workdir / "results" / "train" / "tiny" / RUN / "weights.pt", start)
+    code, out = snakemake(workdir, "--cores", "2", target, *TINY, str(over))
+    assert code == 0, out[-3000:]
+    log = (workdir / "logs" / "train" / "tiny" / f"{RUN}@seed=3.log").read_text()
+    assert "networks initialised from pretrained/weights.pt" in log, log[-2000:]
+    code, out = snakemake(workdir, "-n", target, *TINY, str(over))
+    assert code == 0 and "Nothing to be done" in out, out[-2000:]
+    shutil.copy(workdir / "results" / "train" / "tiny" / f"{RUN}@seed=3" / "weights.pt", start)
+    code, out = snakemake(workdir, "-n", target, *TINY, str(over))
+    assert code == 0 and planned(out).get("train") == 1, out[-2000:]
+
+
 @pytest.mark.parametrize(
     "edited, expected",
     [

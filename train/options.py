@@ -102,6 +102,12 @@ class Options:
         "value, in (0, 1); the scale-free losses give the level no gradient, and left free it can drift to "
         "the sigmoid's bound, where the depth is flat and stops learning (0 = free, the original code's)",
     )
+    init_weights: str = opt(
+        "",
+        "weights.pt of an earlier run to start the networks from (the same variant's networks, ResNet depth and "
+        "snippet length; the optimizer starts fresh): fine-tuning a model trained elsewhere on a new drive's "
+        "frames; '' = random initialisation (the paper)",
+    )
     init_depth: float = opt(
         0.0,
         "initial depth of the decoder everywhere, metres (0 = default initialisation; "

@@ -12,6 +12,7 @@ training continues to the same weights.
 from __future__ import annotations
 
 import csv
+import hashlib
 import os
 import sys
 import time
@@ -172,8 +173,6 @@ class EpochDataset(torch.utils.data.Dataset):
 
 def data_fingerprint(paths) -> str:
     """Identity of the training data: each cache's settings, code version, snippet count and size."""
-    import hashlib
-
     import h5py
 
     h = hashlib.sha256()
@@ -280,6 +279,11 @@ class Trainer:
         model = DepthPoseModel(opts, self.num_sources)
         if ctx.world > 1:
             model = distributed.convert_batchnorm(model, device)
+        if opts.init_weights:
+            self.init = init_networks(model, opts.init_weights, self.num_sources)
+            log(f"networks initialised from {opts.init_weights} ({self.init['steps']} steps of its own training)")
+        else:
+            self.init = None
         self.model = model.to(device)
         self.model.precision = resolve_precision(opts.precision, device)
         log(f"networks run in {self.model.precision} on {device}")
@@ -292,7 +296,8 @@ class Trainer:
         self.step = 0
         self.log_rows: list[dict] = []
         self.val_rows: list[dict] = []
-        self.fingerprint = data_fingerprint(opts.train_caches)
+        # the initial weights are data of this run: a checkpoint started from other ones is not resumed
+        self.fingerprint = data_fingerprint(opts.train_caches) + ("" if self.init is None else self.init["sha256"])
         self.code = code_fingerprint()
         self.ck_path = out / CHECKPOINT
         self.log_path, self.val_path = out / "log.csv", out / "val.csv"
@@ -528,6 +533,40 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         w.writeheader()
         for r in rows:
             w.writerow(r)
+
+
+def init_networks(model: DepthPoseModel, weights_path, num_sources: int) -> dict:
+    """Load the networks of ``weights_path`` (a weights.pt, read with ``weights_only``) into ``model``: they must
+    be the same networks (variant's pose network, ResNet depth, number of sources); the image size may differ.
+    Returns the file's sha256 (16 hex digits) and its training steps; anything else is a DataError naming the
+    file."""
+    w = load_weights_file(weights_path, "weights")
+    try:
+        theirs = w.get("num_sources", 2)
+        if theirs != num_sources:
+            raise ValueError(f"{theirs} source frames, this run has {num_sources}")
+        layers = w["options"].get("num_layers")
+        if layers != model.opts.num_layers:
+            raise ValueError(f"a ResNet-{layers} encoder, this run's is ResNet-{model.opts.num_layers}")
+        pose = w.get("pose")
+        if (pose is None) != (model.pose is None):
+            raise ValueError(
+                f"a pose network {'missing' if pose is None else 'present'}, this run's variant is {model.opts.variant}"
+            )
+        model.encoder.load_state_dict(w["encoder"])
+        model.decoder.load_state_dict(w["decoder"])
+        if pose is not None:
+            model.pose.load_state_dict(pose)
+        steps = int(w.get("steps", 0))
+    except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
+        text = " ".join(line.strip() for line in str(err).splitlines() if line.strip()) or type(err).__name__
+        text = text if len(text) <= 200 else text[:197] + "..."
+        raise DataError(weights_path, f"init_weights: its networks do not fit this run's ({text})") from None
+    h = hashlib.sha256()
+    with open(weights_path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return dict(sha256=h.hexdigest()[:16], steps=steps)
 
 
 def load_model(weights_path, device="cpu") -> DepthPoseModel:

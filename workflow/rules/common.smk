@@ -192,7 +192,13 @@ def trainable(dataset):
 
 
 def train_inputs(wildcards):
-    return dict(train=split_caches(wildcards.dataset, "train"), val=split_caches(wildcards.dataset, "val"))
+    """The caches of a run's train and val splits, and the weights it starts from (``init_weights``), so that a
+    run is redone when they change."""
+    inputs = dict(train=split_caches(wildcards.dataset, "train"), val=split_caches(wildcards.dataset, "val"))
+    init = run_options(wildcards).get("init_weights")
+    if init:
+        inputs["init"] = init
+    return inputs
 
 
 def val_arg(wildcards, input):
@@ -268,12 +274,17 @@ def run_flags(wildcards):
     """The trainer's flags of a run: its variant, then ``train.options`` of the config (on top of the setting
     file), then ``ablation.options`` for the ablation's runs, then the run's own ``@key=value`` settings, which
     win."""
-    variant, override = parse_run(wildcards.run)
+    variant = parse_run(wildcards.run)[0]
+    return ["--variant", variant] + [word for k, v in run_options(wildcards).items() for word in option_flag(k, v)]
+
+
+def run_options(wildcards):
+    """The training options of a run on top of the setting file, in run_flags' order of precedence."""
     options = dict(config["train"].get("options", {}))
     if wildcards.tree != "train":
         options.update(config["ablation"].get("options", {}))
-    options.update(override)
-    return ["--variant", variant] + [word for k, v in options.items() for word in option_flag(k, v)]
+    options.update(parse_run(wildcards.run)[1])
+    return options
 
 
 DEFAULT_SEED = Options().seed  # the seed of a run named without @seed=N
