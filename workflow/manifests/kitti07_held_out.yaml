@@ -2,7 +2,8 @@
 # weak poses), held out in time: the networks train on frames 0-119 and are tested on frames 120-159, never the
 # other way and never on a frame they trained on (the manifest check refuses overlapping segments).
 #   snakemake --cores 2 all --configfile workflow/kitti07_held_out.yaml
-# (this manifest with the training options chosen for it on kitti07_choice.yaml, inside frames 0-119)
+# (this manifest with the training options chosen for it on kitti07_choice.yaml, inside frames 0-119; the network
+# it starts from is trained first, as that file says)
 # The report scores the test segment beside its floors (mean odometry, zero motion, a straight line).
 datasets:
   kitti07_time:

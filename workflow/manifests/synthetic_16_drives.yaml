@@ -5,8 +5,8 @@
 # block against data_manifest.yaml's). On validation 04 + 05, at 5000 steps, it is the first setting under half
 # the mean-odometry floor (0.47x over three seeds; test, scored once after that: 0.43x / 0.43x; docs/results.md,
 # "How many steps"); it is beyond `all`'s CPU budget (12 more drives to preprocess, 2.5x the steps):
-#   snakemake --cores 2 all --config manifest=workflow/manifests/synthetic_16_drives.yaml --configfile STEPS.yaml
-# with STEPS.yaml holding `train: {options: {max_steps: 5000}}`. Results land in results/synthetic_16_drives/.
+#   snakemake --cores 2 all --configfile workflow/synthetic_16_drives.yaml
+# (that file: this manifest and `train: {options: {max_steps: 5000}}`). Results land in results/synthetic_16_drives/.
 datasets:
   synthetic_16_drives:
     format: synthetic
