@@ -135,13 +135,19 @@ def test_training_options_of_the_config_rerun_training_only(workdir, tmp_path):
 
 def test_a_run_started_from_init_weights_depends_on_them(workdir, tmp_path):
     """``train.options.init_weights`` (workflow/kitti07_held_out.yaml's start from an embedded run) is an input of
-    the training job: missing, the job is refused naming the file; replaced, the run is trained again."""
+    the training job: missing and made by no run of the manifest, the config is refused naming the file; missing
+    and the weights of a run of the manifest, that run is trained first; replaced, the run is trained again."""
     start = workdir / "pretrained" / "weights.pt"
     over = tmp_path / "over.yaml"
     over.write_text(f"train:\n  options: {{init_weights: {start.relative_to(workdir)}}}\n")
     target = f"results/train/tiny/{RUN}@seed=3/weights.pt"
     code, out = snakemake(workdir, "-n", target, *TINY, str(over))
-    assert code != 0 and "Missing input files for rule train" in out and "pretrained/weights.pt" in out, out[-2000:]
+    assert code != 0 and "init_weights: pretrained/weights.pt not found, and no dataset of" in out, out[-2000:]
+    made_here = tmp_path / "made_here.yaml"
+    made_here.write_text(f"train:\n  options: {{init_weights: results/train/tiny/{RUN}@seed=4/weights.pt}}\n")
+    code, out = snakemake(workdir, "-n", "-p", target, *TINY, str(made_here))
+    # the start's own run from scratch, then the target's from it
+    assert code == 0 and planned(out).get("train") == 2 and out.count("--init-weights") == 1, out[-3000:]
     start.parent.mkdir()
     shutil.copy(workdir / "results" / "train" / "tiny" / RUN / "weights.pt", start)
     code, out = snakemake(workdir, "--cores", "2", target, *TINY, str(over))

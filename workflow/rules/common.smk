@@ -262,6 +262,14 @@ for _where, _options in (
     _bad_options = sorted(set(_options) - _OPTION_NAMES)
     if _bad_options:
         raise WorkflowError(f"config {_where}: unknown training options {_bad_options} (see train/options.py)")
+    # a start from another run's networks: a file that exists, or the weights of a run of this manifest's datasets
+    _init = _options.get("init_weights")
+    _made_by = re.fullmatch(r"results/(?:ablation/)?train/([^/]+)/[^/]+/weights\.pt", str(_init or ""))
+    if isinstance(_init, str) and _init and not Path(_init).is_file() and not (_made_by and _made_by.group(1) in MANIFEST["datasets"]):
+        raise WorkflowError(
+            f"config {_where}.init_weights: {_init} not found, and no dataset of {config['manifest']} trains it: "
+            "train that run first (workflow/kitti07_held_out.yaml gives the command for its start)"
+        )
 
 
 def train_threads(wildcards):
@@ -279,11 +287,16 @@ def run_flags(wildcards):
 
 
 def run_options(wildcards):
-    """The training options of a run on top of the setting file, in run_flags' order of precedence."""
+    """The training options of a run on top of the setting file, in run_flags' order of precedence. The run whose
+    weights ``init_weights`` names starts from scratch: a start cannot be the run itself (one manifest can so train
+    drive A, then drive B from A's networks)."""
     options = dict(config["train"].get("options", {}))
     if wildcards.tree != "train":
         options.update(config["ablation"].get("options", {}))
     options.update(parse_run(wildcards.run)[1])
+    own = f"results/{wildcards.tree}/{wildcards.dataset}/{wildcards.run}/weights.pt"
+    if options.get("init_weights") and os.path.normpath(str(options["init_weights"])) == own:
+        del options["init_weights"]
     return options
 
 
