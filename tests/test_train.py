@@ -877,22 +877,14 @@ def test_a_run_starts_from_the_networks_of_init_weights_and_refuses_other_networ
 def test_a_checkpoint_started_from_other_init_weights_is_set_aside(small_cache, tmp_path):
     for name, seed in (("a", 1), ("b", 2)):
         train(small_opts(small_cache, tmp_path / name, max_steps=1, seed=seed), log=lambda m: None)
-    run = tmp_path / "run"
-    train(
-        small_opts(small_cache, run, max_steps=2, checkpoint_every=1, init_weights=str(tmp_path / "a" / "weights.pt")),
-        log=lambda m: None,
-    )
+    start = tmp_path / "a" / "weights.pt"
+    opts = small_opts(small_cache, tmp_path / "run", max_steps=2, checkpoint_every=1, init_weights=str(start))
+    train(opts, log=lambda m: None)
     said = []
-    train(
-        small_opts(small_cache, run, max_steps=2, checkpoint_every=1, init_weights=str(tmp_path / "a" / "weights.pt")),
-        log=said.append,
-    )
+    train(opts, log=said.append)
     assert any("resumed" in m for m in said), said
     # the same path holding other weights is another start
-    (tmp_path / "b" / "weights.pt").replace(tmp_path / "a" / "weights.pt")
+    (tmp_path / "b" / "weights.pt").replace(start)
     said = []
-    train(
-        small_opts(small_cache, run, max_steps=2, checkpoint_every=1, init_weights=str(tmp_path / "a" / "weights.pt")),
-        log=said.append,
-    )
+    train(opts, log=said.append)
     assert any("training data" in m and "from scratch" in m for m in said), said

@@ -30,7 +30,7 @@ from . import distributed
 from .data import Augment, SnippetDataset
 from .model import DepthPoseModel, batch_losses, terms_to_floats
 from .options import Options, dump, parse_options
-from .weights_io import load_weights_file, refuse_networks, save_weights_file
+from .weights_io import load_weights_file, one_line, refuse_networks, save_weights_file
 
 CHECKPOINT = "checkpoint.pt"
 # A smoothness term under this is a flat disparity: every pixel at the sigmoid's bound (the collapse of
@@ -535,6 +535,18 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
             w.writerow(r)
 
 
+def load_networks(model: DepthPoseModel, w: dict) -> None:
+    """The encoder, decoder and pose network of a weights.pt's dict ``w`` into ``model`` (strict); a pose network
+    present in one and not the other, or a tensor that does not fit, raises."""
+    pose = w.get("pose")
+    if (pose is None) != (model.pose is None):
+        raise ValueError(f"a pose network {'missing' if pose is None else 'present'} for variant {model.opts.variant}")
+    model.encoder.load_state_dict(w["encoder"])
+    model.decoder.load_state_dict(w["decoder"])
+    if pose is not None:
+        model.pose.load_state_dict(pose)
+
+
 def init_networks(model: DepthPoseModel, weights_path, num_sources: int) -> dict:
     """Load the networks of ``weights_path`` (a weights.pt, read with ``weights_only``) into ``model``: they must
     be the same networks (variant's pose network, ResNet depth, number of sources); the image size may differ.
@@ -548,20 +560,10 @@ def init_networks(model: DepthPoseModel, weights_path, num_sources: int) -> dict
         layers = w["options"].get("num_layers")
         if layers != model.opts.num_layers:
             raise ValueError(f"a ResNet-{layers} encoder, this run's is ResNet-{model.opts.num_layers}")
-        pose = w.get("pose")
-        if (pose is None) != (model.pose is None):
-            raise ValueError(
-                f"a pose network {'missing' if pose is None else 'present'}, this run's variant is {model.opts.variant}"
-            )
-        model.encoder.load_state_dict(w["encoder"])
-        model.decoder.load_state_dict(w["decoder"])
-        if pose is not None:
-            model.pose.load_state_dict(pose)
+        load_networks(model, w)
         steps = int(w.get("steps", 0))
     except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
-        text = " ".join(line.strip() for line in str(err).splitlines() if line.strip()) or type(err).__name__
-        text = text if len(text) <= 200 else text[:197] + "..."
-        raise DataError(weights_path, f"init_weights: its networks do not fit this run's ({text})") from None
+        raise DataError(weights_path, f"init_weights: its networks do not fit this run's ({one_line(err)})") from None
     h = hashlib.sha256()
     with open(weights_path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -580,13 +582,7 @@ def load_model(weights_path, device="cpu") -> DepthPoseModel:
         if isinstance(num_sources, bool) or not isinstance(num_sources, int) or num_sources < 1:
             raise ValueError(f"num_sources {num_sources!r}")
         model = DepthPoseModel(opts, num_sources)
-        model.encoder.load_state_dict(w["encoder"])
-        model.decoder.load_state_dict(w["decoder"])
-        pose = w.get("pose")
-        if (pose is None) != (model.pose is None):
-            raise ValueError(f"a pose network {'missing' if pose is None else 'present'} for variant {opts.variant}")
-        if pose is not None:
-            model.pose.load_state_dict(pose)
+        load_networks(model, w)
         size = w.get("image_size")  # (width, height) of the training caches; absent in older weights
         if size is not None and not (
             isinstance(size, (list, tuple)) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)

@@ -102,8 +102,14 @@ def load_weights_file(path, expect: str = "weights", map_location="cpu") -> dict
     return obj
 
 
+def one_line(err: Exception) -> str:
+    """An exception's message on one line of at most 200 characters (a state-dict mismatch lists every key)."""
+    text = " ".join(line.strip() for line in str(err).splitlines() if line.strip()) or type(err).__name__
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
 def refuse_networks(path, expect: str, err: Exception) -> DataError:
     """The DataError for a file whose options or networks do not load into the model they describe."""
-    text = " ".join(line.strip() for line in str(err).splitlines() if line.strip()) or type(err).__name__
-    text = text if len(text) <= 200 else text[:197] + "..."
-    return DataError(path, f"not a {KINDS[expect]} of this project (its networks or options do not load: {text})")
+    return DataError(
+        path, f"not a {KINDS[expect]} of this project (its networks or options do not load: {one_line(err)})"
+    )

@@ -81,10 +81,10 @@ def predict(model: DepthPoseModel, cache, batch: int = 8, mirror: bool = False) 
     images = torch.from_numpy(hwc).permute(0, 3, 1, 2)
     if images.shape[1] == 1:
         images = images.expand(-1, 3, -1, -1)
-    depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0]
+    depth = torch.cat([model.depth(images[k : k + batch])[1] for k in range(0, len(images), batch)])[:, 0].numpy()
     if mirror:  # x -> 2 c_x - x is its own inverse
-        depth = torch.from_numpy(mirror_through_camera(depth[..., None].numpy(), cx)[..., 0])
-    out = dict(depth=depth.numpy().astype(np.float16), snippets=snippets, frame_ids=frame_ids)
+        depth = mirror_through_camera(depth[..., None], cx)[..., 0]
+    out = dict(depth=depth.astype(np.float16), snippets=snippets, frame_ids=frame_ids)
     if model.pose is not None:
         L = model.num_sources + 1
         windows = np.array(h5io.snippet_windows(len(images), L), np.int32).reshape(-1, L)

@@ -264,12 +264,13 @@ for _where, _options in (
         raise WorkflowError(f"config {_where}: unknown training options {_bad_options} (see train/options.py)")
     # a start from another run's networks: a file that exists, or the weights of a run of this manifest's datasets
     _init = _options.get("init_weights")
-    _made_by = re.fullmatch(r"results/(?:ablation/)?train/([^/]+)/[^/]+/weights\.pt", str(_init or ""))
-    if isinstance(_init, str) and _init and not Path(_init).is_file() and not (_made_by and _made_by.group(1) in MANIFEST["datasets"]):
-        raise WorkflowError(
-            f"config {_where}.init_weights: {_init} not found, and no dataset of {config['manifest']} trains it: "
-            "train that run first (workflow/kitti07_held_out.yaml gives the command for its start)"
-        )
+    if isinstance(_init, str) and _init and not Path(_init).is_file():
+        _made_by = re.fullmatch(r"results/(?:ablation/)?train/([^/]+)/[^/]+/weights\.pt", _init)
+        if not (_made_by and _made_by.group(1) in MANIFEST["datasets"]):
+            raise WorkflowError(
+                f"config {_where}.init_weights: {_init} not found, and no dataset of {config['manifest']} trains "
+                "it: train that run first (workflow/kitti07_held_out.yaml gives the command for its start)"
+            )
 
 
 def train_threads(wildcards):
