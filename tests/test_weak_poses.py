@@ -540,7 +540,10 @@ def test_the_depth_cap_has_one_home(synth):
 
     root, man = synth
     args = (man, "s", "00", root / "features.h5", root / "matches.h5", root / "cap.h5", root / "cap.txt")
-    near = weak_poses.main(dict(source="stereo", max_depth=8.0), *args, stereo_h5=root / "features_stereo.h5")
+    # the few points within 8 m give poses the Sampson guard refuses (most pairs): the cap is tested, not them
+    near = weak_poses.main(
+        dict(source="stereo", max_depth=8.0, guard_sampson_ratio=1e6), *args, stereo_h5=root / "features_stereo.h5"
+    )
     far = weak_poses.main(dict(source="stereo"), *args, stereo_h5=root / "features_stereo.h5")
     assert np.sum(near["result"]["points"]) < 0.8 * np.sum(far["result"]["points"])
     seq = load_sequence(yaml.safe_load(man.read_text())["datasets"]["s"], "s", "00")
@@ -553,3 +556,63 @@ def test_the_depth_cap_has_one_home(synth):
         assert len(X) > 10 and np.all(X[:, 2] < 8.0)
     with pytest.raises(Exception, match="max_depth"):
         weak_poses.main(dict(source="stereo", stereo=dict(max_depth=8.0)), *args, stereo_h5=root / "features_stereo.h5")
+
+
+def _two_views(rng, X, R, t, noise_px):
+    """Pixels of the points X (camera i, metres) in cameras i and j (X_j = R X_i + t), with Gaussian noise."""
+    xa = X @ K.T
+    xb = (X @ R.T + t) @ K.T
+    return (
+        xa[:, :2] / xa[:, 2:] + rng.normal(0, noise_px, (len(X), 2)),
+        xb[:, :2] / xb[:, 2:] + rng.normal(0, noise_px, (len(X), 2)),
+    )
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_sampson_guard_keeps_the_true_pose_and_refuses_a_wrong_one(seed):
+    """On a random scene (0.3 px noise, F from OpenCV's 8-point on the noisy matches) the true pose explains the
+    matches within the guard's limit; a pose 0.5 deg off in rotation or 10 deg off in direction does not (the
+    direction of a forward motion is weakly held by 2D matches: 5 deg stays within the limit); a camera that did
+    not move counts as consistent."""
+    from preprocess.vo.relative_poses import DEFAULT_CONF, epipolar_consistency
+
+    rng = np.random.default_rng(seed)
+    n = 400
+    X = np.c_[rng.uniform(-15, 15, n), rng.uniform(-2, 3, n), rng.uniform(4, 60, n)]
+    R, t = rotation(rng, 3.0), np.array([0.05, -0.01, 1.0])
+    xa, xb = _two_views(rng, X, R, t, 0.3)
+    F, _ = cv2.findFundamentalMat(xa, xb, cv2.FM_8POINT)
+
+    def refused(T):
+        pose_px, f_px = epipolar_consistency(T, F, xa, xb, K)
+        return pose_px > DEFAULT_CONF["guard_sampson_ratio"] * f_px + DEFAULT_CONF["guard_sampson_px"]
+
+    assert not refused(two_view.to_matrix(R, t))
+    axis = rng.normal(size=3)
+    off = cv2.Rodrigues(np.radians(0.5) * axis / np.linalg.norm(axis))[0]  # exactly 0.5 deg
+    assert refused(two_view.to_matrix(off @ R, t))
+    turn = two_view.to_matrix(cv2.Rodrigues(np.array([0.0, np.radians(10.0), 0.0]))[0], [0, 0, 0])[:3, :3]
+    assert refused(two_view.to_matrix(R, turn @ t))
+    assert epipolar_consistency(two_view.to_matrix(R, [0, 0, 0]), F, xa, xb, K)[0] == 0.0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_on_a_plane_fs_direction_is_off_but_the_true_pose_passes_the_guard(seed):
+    """Matches on one slanted wall (a plane: F is not unique) moving 0.6 m forward in a 2 deg turn: the
+    decomposition of OpenCV's 8-point RANSAC F is more than 15 deg off the true direction (the F guard that
+    refused such stereo poses), and the true pose passes the Sampson guard."""
+    from preprocess.vo.relative_poses import DEFAULT_CONF, epipolar_consistency
+
+    rng = np.random.default_rng(seed)
+    n = 300
+    u, v = rng.uniform(-6, 6, n), rng.uniform(-2, 2, n)
+    X = np.c_[u, v, 8.0 + 0.6 * u]
+    R = cv2.Rodrigues(np.array([0.0, np.radians(2.0), 0.0]))[0]
+    t = np.array([0.02, 0.0, 0.6])
+    xa, xb = _two_views(rng, X, R, t, 0.2)
+    F, inl = cv2.findFundamentalMat(xa, xb, cv2.FM_RANSAC, 1.0, 0.999)
+    inl = inl.ravel().astype(bool)
+    _, t_f = two_view.pose_from_essential(two_view.essential_from_fundamental(F, K), xa[inl], xb[inl], K)
+    assert two_view.angle_between_deg(t_f, t) > 15.0
+    pose_px, f_px = epipolar_consistency(two_view.to_matrix(R, t), F, xa[inl], xb[inl], K)
+    assert pose_px <= DEFAULT_CONF["guard_sampson_ratio"] * f_px + DEFAULT_CONF["guard_sampson_px"]

@@ -13,9 +13,10 @@ Sources:
   direction from the verified F (E = K^T F K), the length from EPnP on the points triangulated in the previous
   pair, so that the trajectory keeps the scale of its first pair (``|t| = 1``).
 
-Every PnP pose is checked against the rotation recovered from F (``guard_rotation_deg``). A pair that fails
-(too few points or inliers, guard) is retried as (i, i + 2) with the two motions split evenly (a black or
-duplicated frame), else it takes the previous motion (constant velocity); pairs whose F says "no camera
+A stereo / depth PnP pose must explain the pair's verified matches about as well as their F does (median
+Sampson distance, ``guard_sampson_ratio``, ``guard_sampson_px``); the mono chaining's must be within
+``guard_rotation_deg`` of F's rotation. A pair that fails (too few points or inliers, guard) is retried as
+(i, i + 2) with the two motions split evenly (a black or duplicated frame), else it takes the previous motion (constant velocity); pairs whose F says "no camera
 motion" get the identity. Every fallback is counted and logged; no pose is ever NaN.
 
 Poses: ``T_j_i`` maps points from camera i to camera j (X_j = R X_i + t, metres; target-to-source for a
@@ -46,8 +47,13 @@ DEFAULT_CONF = dict(
     refine_lm=True,
     min_points=30,
     min_inliers=20,
+    # mono: PnP against the decomposition of F (degrees)
     guard_rotation_deg=2.0,
     guard_translation_deg=15.0,
+    # stereo / depth: a PnP pose is refused where its median Sampson distance on the pair's verified inliers
+    # exceeds guard_sampson_ratio x F's + guard_sampson_px (epipolar_consistency)
+    guard_sampson_ratio=2.0,
+    guard_sampson_px=0.05,
     max_depth=80.0,
     triangulation_max_error=2.0,
     min_parallax_deg=0.2,
@@ -144,25 +150,29 @@ class WeakPoseEstimator:
         return R, t, fa, fb, m
 
     def metric_pair(self, i: int, j: int) -> dict:
-        """stereo / depth: EPnP from the 3D points of frame i to the matched keypoints of frame j."""
+        """stereo / depth: EPnP from the 3D points of frame i to the matched keypoints of frame j, kept where the
+        pose explains the pair's verified 2D matches (``epipolar_consistency``)."""
         p = self.pair(i, j)
         if not p["verified"]:
             return unverified_result(p)
-        R_f, t_f, fa, fb, m = self._f_rotation(p, i, j)
+        fa = self.keypoints(self.seq.frame_ids[i])
+        fb = self.keypoints(self.seq.frame_ids[j])
+        m = p["matches"][p["inliers"]]
         X, idx = self.points3d(i, m[:, 0])
         lookup = np.full(len(fa), -1)
         lookup[idx] = np.arange(len(idx))
         sel = lookup[m[:, 0]] >= 0
         res = solve_pnp(X[lookup[m[sel, 0]]], fb[m[sel, 1]], self.K, self.conf)
         if res["ok"]:
-            dev, dev_t = deviation_from_f(res["T"], R_f, t_f)
-            if dev > self.conf["guard_rotation_deg"]:
-                res.update(ok=False, reason=f"PnP rotation {dev:.2f} deg from the F rotation (guard)")
-            elif (
-                dev_t > self.conf["guard_translation_deg"]
-                and median_parallax_deg(fa, fb, m, R_f, self.K) >= self.conf["guard_min_parallax_deg"]
-            ):
-                res.update(ok=False, reason=f"PnP translation {dev_t:.1f} deg from the F direction (guard)")
+            xa, xb = fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64)
+            pose_px, f_px = epipolar_consistency(res["T"], p["F"], xa, xb, self.K)
+            limit = self.conf["guard_sampson_ratio"] * f_px + self.conf["guard_sampson_px"]
+            if pose_px > limit:
+                res.update(
+                    ok=False,
+                    reason=f"PnP pose leaves the matches {pose_px:.3f} px from their epipolar lines, F {f_px:.3f} px "
+                    "(guard)",
+                )
         return res
 
     def mono_pair(self, i: int, j: int) -> dict:
@@ -220,6 +230,23 @@ def unverified_result(p: dict) -> dict:
         points=0,
         inliers=0,
     )
+
+
+def epipolar_consistency(T: np.ndarray, F: np.ndarray, x_i: np.ndarray, x_j: np.ndarray, K: np.ndarray):
+    """(pose, F): the median Sampson distances in pixels of the matches x_i <-> x_j (N, 2 pixels) under the
+    fundamental matrix of the pose T (4, 4; X_j = R X_i + t, translation normalised) and under the pair's F.
+
+    A metric PnP pose that is right explains the verified matches about as well as their F does; a wrong one
+    (bad 3D points) leaves them off its epipolar lines. The decomposition of F is not the reference: on a
+    dominant plane or a short forward baseline many poses fit the matches and F's rotation can be degrees off
+    while the PnP pose is exact. A pose without translation (a standing camera) has no epipolar geometry: it
+    counts as consistent (0 px)."""
+    f_px = float(np.median(two_view.sampson_distance(F, x_i, x_j)))
+    t = T[:3, 3]
+    if np.linalg.norm(t) < 1e-9:
+        return 0.0, f_px
+    F_pose = two_view.fundamental_from_pose(T[:3, :3], t / np.linalg.norm(t), K)
+    return float(np.median(two_view.sampson_distance(F_pose, x_i, x_j))), f_px
 
 
 def deviation_from_f(T: np.ndarray, R_f: np.ndarray, t_f: np.ndarray) -> tuple[float, float]:
