@@ -16,8 +16,9 @@ Sources:
 A stereo / depth PnP pose must explain the pair's verified matches about as well as their F does (median
 Sampson distance, ``guard_sampson_ratio``, ``guard_sampson_px``); the mono chaining's must be within
 ``guard_rotation_deg`` of F's rotation. A pair that fails (too few points or inliers, guard) is retried as
-(i, i + 2) with the two motions split evenly (a black or duplicated frame), else it takes the previous motion (constant velocity); pairs whose F says "no camera
-motion" get the identity. Every fallback is counted and logged; no pose is ever NaN.
+(i, i + 2) with the two motions split evenly (a black or duplicated frame), else it takes the previous
+motion (constant velocity); pairs whose F says "no camera motion" get the identity. Every fallback is
+counted and logged; no pose is ever NaN.
 
 Poses: ``T_j_i`` maps points from camera i to camera j (X_j = R X_i + t, metres; target-to-source for a
 target i); absolute poses are camera-to-world with the first frame as the world.
