@@ -658,6 +658,27 @@ def test_checkpoint_of_other_training_code_is_set_aside(small_cache, tmp_path, m
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["code"] == "edited"
 
 
+def test_a_checkpoint_of_a_cache_rebuilt_with_other_weak_poses_is_set_aside(small_cache, tmp_path):
+    """A cache rebuilt with other weak poses keeps its size, settings and code version (the weak-pose stage's
+    code is not build_cache's); the trainer must still see other data and not resume the old checkpoint."""
+    import shutil
+
+    import h5py
+
+    cache = tmp_path / "cache.h5"
+    shutil.copy(small_cache, cache)
+    run = tmp_path / "run"
+    train(small_opts(cache, run, max_steps=2, checkpoint_every=1), log=lambda m: None)
+    size = cache.stat().st_size
+    with h5py.File(cache, "r+") as f:
+        f["weak_absolute"][3, 0, 3] += 0.01  # one weak position, 1 cm
+    assert cache.stat().st_size == size
+    said = []
+    train(small_opts(cache, run, max_steps=2, checkpoint_every=1), log=said.append)
+    assert any("training data" in m and "from scratch" in m for m in said), said
+    assert (run / "checkpoint.pt.stale").exists()
+
+
 def test_paper_setting_parses_to_the_defaults_and_trains_two_steps(small_cache, tmp_path):
     """train/configs/paper_kitti.yaml is the paper's setting (the Options defaults) and runs: two steps of
     ResNet-50 on the CPU (at the small cache's 64 x 208)."""

@@ -172,14 +172,30 @@ class EpochDataset(torch.utils.data.Dataset):
 
 
 def data_fingerprint(paths) -> str:
-    """Identity of the training data: each cache's settings, code version, snippet count and size."""
+    """Identity of the training data: every dataset's name, dtype, shape and bytes and every attribute of each
+    cache, in sorted order. The contents, not the file sizes: a cache rebuilt with other weak poses or images
+    keeps its size (fixed-size arrays), and a checkpoint trained on it must not be resumed."""
     import h5py
 
     h = hashlib.sha256()
+
+    def add(name, obj):
+        h.update(f"{name}|{sorted((k, str(v)) for k, v in obj.attrs.items())}".encode())
+        if isinstance(obj, h5py.Dataset):
+            h.update(f"{obj.dtype}|{obj.shape}".encode())
+            if obj.dtype.kind == "O":  # variable-length strings: their values, not the pointers
+                h.update(repr(obj[()].tolist() if obj.shape else obj[()]).encode())
+            elif obj.shape and obj.shape[0] > 0:
+                step = max(1, (64 << 20) // max(1, obj[:1].nbytes))  # about 64 MB at a time
+                for a in range(0, obj.shape[0], step):
+                    h.update(np.ascontiguousarray(obj[a : a + step]).tobytes())
+            else:
+                h.update(np.asarray(obj[()]).tobytes())
+
     for p in paths:
         with h5py.File(p, "r") as f:
-            h.update(f"{f.attrs.get('settings')}|{f.attrs.get('code_version')}|{f.attrs.get('num_snippets')}".encode())
-        h.update(str(Path(p).stat().st_size).encode())
+            add("/", f)
+            f.visititems(add)
     return h.hexdigest()[:16]
 
 
