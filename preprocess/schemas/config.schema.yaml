@@ -59,7 +59,7 @@ properties:
       guard_rotation_deg: {type: number, exclusiveMinimum: 0, description: "mono: max PnP rotation deviation from the F rotation"}
       guard_sampson_ratio: {type: number, exclusiveMinimum: 0, description: "stereo / depth: a PnP pose whose median Sampson distance on the pair's inliers exceeds this factor of F's (plus guard_sampson_px) fails the guard"}
       guard_sampson_px: {type: number, minimum: 0, description: "stereo / depth: pixels added to the Sampson guard's limit (noise-free matches)"}
-      guard_translation_deg: {type: number, exclusiveMinimum: 0, description: "max PnP translation-direction deviation from F"}
+      guard_translation_deg: {type: number, exclusiveMinimum: 0, description: "mono: max PnP translation-direction deviation from F"}
       guard_step_ratio: {type: number, exclusiveMinimum: 1, description: "mono: a PnP step longer or shorter than this factor of the recent steps fails the guard"}
       guard_min_parallax_deg: {type: number, minimum: 0, description: "the translation guard acts on pairs with at least this median rotation-free parallax"}
       max_depth: {type: number, exclusiveMinimum: 0, description: 3D points farther than this (metres) are not used}

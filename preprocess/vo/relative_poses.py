@@ -141,10 +141,12 @@ class WeakPoseEstimator:
         X = (np.c_[kp, np.ones(len(idx))] @ np.linalg.inv(self.K).T) * z[:, None]
         return X, idx
 
+    def _inliers(self, p, i, j):
+        """The keypoints of frames i and j (pixels) and the verified inliers of their pair p (keypoint indices)."""
+        return self.keypoints(self.seq.frame_ids[i]), self.keypoints(self.seq.frame_ids[j]), p["matches"][p["inliers"]]
+
     def _f_rotation(self, p, i, j):
-        fa = self.keypoints(self.seq.frame_ids[i])
-        fb = self.keypoints(self.seq.frame_ids[j])
-        m = p["matches"][p["inliers"]]
+        fa, fb, m = self._inliers(p, i, j)
         E = two_view.essential_from_fundamental(p["F"], self.K)
         vote = m[:: max(1, len(m) // CHEIRALITY_POINTS)]  # which of E's four poses: a vote, not a fit
         R, t = two_view.pose_from_essential(E, fa[vote[:, 0]], fb[vote[:, 1]], self.K)
@@ -156,9 +158,7 @@ class WeakPoseEstimator:
         p = self.pair(i, j)
         if not p["verified"]:
             return unverified_result(p)
-        fa = self.keypoints(self.seq.frame_ids[i])
-        fb = self.keypoints(self.seq.frame_ids[j])
-        m = p["matches"][p["inliers"]]
+        fa, fb, m = self._inliers(p, i, j)
         X, idx = self.points3d(i, m[:, 0])
         lookup = np.full(len(fa), -1)
         lookup[idx] = np.arange(len(idx))
