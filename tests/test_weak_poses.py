@@ -574,7 +574,7 @@ def test_the_sampson_guard_keeps_the_true_pose_and_refuses_a_wrong_one(seed):
     matches within the guard's limit; a pose 0.5 deg off in rotation or 10 deg off in direction does not (the
     direction of a forward motion is weakly held by 2D matches: 5 deg stays within the limit); a camera that did
     not move counts as consistent."""
-    from preprocess.vo.relative_poses import DEFAULT_CONF, epipolar_consistency
+    from preprocess.vo.relative_poses import DEFAULT_CONF, epipolar_consistency, sampson_limit_px
 
     rng = np.random.default_rng(seed)
     n = 400
@@ -585,13 +585,13 @@ def test_the_sampson_guard_keeps_the_true_pose_and_refuses_a_wrong_one(seed):
 
     def refused(T):
         pose_px, f_px = epipolar_consistency(T, F, xa, xb, K)
-        return pose_px > DEFAULT_CONF["guard_sampson_ratio"] * f_px + DEFAULT_CONF["guard_sampson_px"]
+        return pose_px > sampson_limit_px(f_px, DEFAULT_CONF)
 
     assert not refused(two_view.to_matrix(R, t))
     axis = rng.normal(size=3)
     off = cv2.Rodrigues(np.radians(0.5) * axis / np.linalg.norm(axis))[0]  # exactly 0.5 deg
     assert refused(two_view.to_matrix(off @ R, t))
-    turn = two_view.to_matrix(cv2.Rodrigues(np.array([0.0, np.radians(10.0), 0.0]))[0], [0, 0, 0])[:3, :3]
+    turn = cv2.Rodrigues(np.array([0.0, np.radians(10.0), 0.0]))[0]
     assert refused(two_view.to_matrix(R, turn @ t))
     assert epipolar_consistency(two_view.to_matrix(R, [0, 0, 0]), F, xa, xb, K)[0] == 0.0
 
@@ -601,7 +601,7 @@ def test_on_a_plane_fs_direction_is_off_but_the_true_pose_passes_the_guard(seed)
     """Matches on one slanted wall (a plane: F is not unique) moving 0.6 m forward in a 2 deg turn: the
     decomposition of OpenCV's 8-point RANSAC F is more than 15 deg off the true direction (the F guard that
     refused such stereo poses), and the true pose passes the Sampson guard."""
-    from preprocess.vo.relative_poses import DEFAULT_CONF, epipolar_consistency
+    from preprocess.vo.relative_poses import DEFAULT_CONF, epipolar_consistency, sampson_limit_px
 
     rng = np.random.default_rng(seed)
     n = 300
@@ -615,4 +615,4 @@ def test_on_a_plane_fs_direction_is_off_but_the_true_pose_passes_the_guard(seed)
     _, t_f = two_view.pose_from_essential(two_view.essential_from_fundamental(F, K), xa[inl], xb[inl], K)
     assert two_view.angle_between_deg(t_f, t) > 15.0
     pose_px, f_px = epipolar_consistency(two_view.to_matrix(R, t), F, xa[inl], xb[inl], K)
-    assert pose_px <= DEFAULT_CONF["guard_sampson_ratio"] * f_px + DEFAULT_CONF["guard_sampson_px"]
+    assert pose_px <= sampson_limit_px(f_px, DEFAULT_CONF)

@@ -167,8 +167,7 @@ class WeakPoseEstimator:
         if res["ok"]:
             xa, xb = fa[m[:, 0]].astype(np.float64), fb[m[:, 1]].astype(np.float64)
             pose_px, f_px = epipolar_consistency(res["T"], p["F"], xa, xb, self.K)
-            limit = self.conf["guard_sampson_ratio"] * f_px + self.conf["guard_sampson_px"]
-            if pose_px > limit:
+            if pose_px > sampson_limit_px(f_px, self.conf):
                 res.update(
                     ok=False,
                     reason=f"PnP pose leaves the matches {pose_px:.3f} px from their epipolar lines, F {f_px:.3f} px "
@@ -248,6 +247,11 @@ def epipolar_consistency(T: np.ndarray, F: np.ndarray, x_i: np.ndarray, x_j: np.
         return 0.0, f_px
     F_pose = two_view.fundamental_from_pose(T[:3, :3], t / np.linalg.norm(t), K)
     return float(np.median(two_view.sampson_distance(F_pose, x_i, x_j))), f_px
+
+
+def sampson_limit_px(f_px: float, conf: dict) -> float:
+    """The Sampson guard's limit in pixels on a PnP pose's median Sampson distance, given F's (``f_px``)."""
+    return conf["guard_sampson_ratio"] * f_px + conf["guard_sampson_px"]
 
 
 def deviation_from_f(T: np.ndarray, R_f: np.ndarray, t_f: np.ndarray) -> tuple[float, float]:
