@@ -14,7 +14,7 @@ import torch
 from helpers import REPO, call_cli, small_opts, train_tiny_run
 
 from train.trainer import load_model, train
-from train.weights_io import load_weights_file, plain_problem, save_weights_file
+from train.weights_io import load_weights_file, plain_problem, read_weights_file, save_weights_file
 
 WEIGHTS_CLIS = ["infer", "predict_depth", "predict_poses", "evaluate_depth_split", "report"]
 
@@ -165,6 +165,24 @@ def test_what_the_trainer_saves_loads_with_weights_only(run):
     model = load_model(run["dir"] / "weights.pt")
     assert model.image_size == (208, 64) and model.num_sources == 2 and model.pose is not None
     assert load_weights_file(run["dir"] / "checkpoint.pt", "checkpoint")["step"] == 2
+
+
+def test_the_digest_names_the_bytes_that_were_loaded(run, tmp_path):
+    import hashlib
+
+    from train.model import DepthPoseModel
+    from train.options import Options
+    from train.trainer import init_networks
+
+    path = tmp_path / "weights.pt"
+    shutil.copy(run["dir"] / "weights.pt", path)
+    w, digest = read_weights_file(path)
+    assert digest == hashlib.sha256(path.read_bytes()).hexdigest() and "encoder" in w
+    model = DepthPoseModel(Options.from_dict(w["options"]))
+    assert init_networks(model, path, 2) == dict(sha256=digest[:16], steps=2)
+    # other weights at the same path: another digest
+    save_weights_file({**w, "steps": 3}, path)
+    assert init_networks(model, path, 2)["sha256"] != digest[:16]
 
 
 def test_the_report_reads_a_real_run(run):

@@ -30,7 +30,7 @@ from . import distributed
 from .data import Augment, SnippetDataset
 from .model import DepthPoseModel, batch_losses, terms_to_floats
 from .options import Options, dump, parse_options
-from .weights_io import load_weights_file, one_line, refuse_networks, save_weights_file
+from .weights_io import load_weights_file, one_line, read_weights_file, refuse_networks, save_weights_file
 
 CHECKPOINT = "checkpoint.pt"
 # A smoothness term under this is a flat disparity: every pixel at the sigmoid's bound (the collapse of
@@ -568,7 +568,7 @@ def init_networks(model: DepthPoseModel, weights_path, num_sources: int) -> dict
     be the same networks (variant's pose network, ResNet depth, number of sources); the image size may differ.
     Returns the file's sha256 (16 hex digits) and its training steps; anything else is a DataError naming the
     file."""
-    w = load_weights_file(weights_path, "weights")
+    w, sha256 = read_weights_file(weights_path, "weights")
     try:
         theirs = w.get("num_sources", 2)
         if theirs != num_sources:
@@ -580,11 +580,7 @@ def init_networks(model: DepthPoseModel, weights_path, num_sources: int) -> dict
         steps = int(w.get("steps", 0))
     except (RuntimeError, ValueError, TypeError, KeyError, AttributeError) as err:
         raise DataError(weights_path, f"init_weights: its networks do not fit this run's ({one_line(err)})") from None
-    h = hashlib.sha256()
-    with open(weights_path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return dict(sha256=h.hexdigest()[:16], steps=steps)
+    return dict(sha256=sha256[:16], steps=steps)
 
 
 def load_model(weights_path, device="cpu") -> DepthPoseModel:

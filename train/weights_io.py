@@ -8,6 +8,8 @@ pickled code and classes, then checks the keys. A file that is not one of the pr
 
 from __future__ import annotations
 
+import hashlib
+import io
 import pickle
 import re
 import warnings
@@ -68,6 +70,12 @@ def load_weights_file(path, expect: str = "weights", map_location="cpu") -> dict
     """The dict of a weights.pt (``expect="weights"``: keys encoder, decoder, options) or of a checkpoint.pt
     (``"checkpoint"``: model, optimizer, step, options), loaded with ``weights_only=True``; anything else is a
     DataError naming the file and what it is."""
+    return read_weights_file(path, expect, map_location)[0]
+
+
+def read_weights_file(path, expect: str = "weights", map_location="cpu") -> tuple[dict, str]:
+    """``load_weights_file``'s dict and the sha256 (hex) of the bytes it was loaded from: the file is read once,
+    so the digest names exactly what was loaded even if the file is replaced meanwhile."""
     path = Path(path)
     kind = KINDS[expect]
 
@@ -78,10 +86,11 @@ def load_weights_file(path, expect: str = "weights", map_location="cpu") -> dict
         raise refuse("a folder")
     if not path.is_file():
         raise DataError(path, f"{kind} not found")
+    data = path.read_bytes()
     try:
         with warnings.catch_warnings():  # torch warns about pickle protocols of foreign files
             warnings.simplefilter("ignore")
-            obj = torch.load(path, map_location=map_location, weights_only=True)
+            obj = torch.load(io.BytesIO(data), map_location=map_location, weights_only=True)
     except OSError:
         raise
     except Exception as err:  # UnpicklingError, EOFError, KeyError, RuntimeError (zip), ...: not ours
@@ -99,7 +108,7 @@ def load_weights_file(path, expect: str = "weights", map_location="cpu") -> dict
         raise refuse(f"options of type {type(obj['options']).__name__}, not a dict")
     if expect == "checkpoint" and (isinstance(obj["step"], bool) or not isinstance(obj["step"], int)):
         raise refuse(f"step {obj['step']!r} is not an integer")
-    return obj
+    return obj, hashlib.sha256(data).hexdigest()
 
 
 def one_line(err: Exception) -> str:
