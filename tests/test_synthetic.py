@@ -361,3 +361,54 @@ def test_the_scale_benchmark_renders_the_default_dataset_at_its_lengths(tmp_path
     wide = load_manifest(tmp_path / "wide.yaml")["datasets"]["scale"]["synthetic"]
     assert wide == dict(default, num_frames=300, width=1242, height=382)
     assert tool.render_size(320) == (320, 98) and tool.render_size(None) == (default["width"], default["height"])
+
+
+def test_fbm_skips_octaves_without_weight_and_stays_the_same_to_the_bit():
+    """``fbm`` evaluates an octave's noise only where its weight is not 0; the result equals the sum over every
+    octave at every pixel (written out here) bit for bit, on footprints from millimetres to metres."""
+    rng = np.random.default_rng(3)
+    n = 20000
+    u, v = rng.uniform(-50, 50, n), rng.uniform(-20, 20, n)
+    footprint = 10 ** rng.uniform(-3.5, 0.5, n)  # metres per pixel
+    seed = rng.integers(0, 1000, n)
+    for base, octaves, persistence in ((0.4, 10, 0.9), (1.5, 5, 0.55), (7.0, 3, 0.55)):
+        total, norm, norm2 = np.zeros(n), np.zeros(n), np.zeros(n)
+        amp, freq, weighted = 1.0, base, []
+        for k in range(octaves):
+            w = amp * np.clip(2.0 - 4.0 * freq * footprint, 0.0, 1.0)
+            total += w * synthetic_render.value_noise(u * freq + 17.3 * k, v * freq - 9.1 * k, seed + 101 * k)
+            norm, norm2 = norm + w, norm2 + w * w
+            weighted.append((w > 0).mean())
+            amp, freq = amp * persistence, freq * 2.0
+        reference = 0.5 + (total - 0.5 * norm) / np.sqrt(np.maximum(norm2, 1e-12))
+        value, weight = synthetic_render.fbm(u, v, seed, footprint, base, octaves, persistence)
+        np.testing.assert_array_equal(value, reference)
+        np.testing.assert_array_equal(weight, norm)
+        assert min(weighted) < 0.5 < max(weighted)  # some octaves reach only part of the pixels
+
+
+def test_spots_evaluate_only_the_discs_that_show_and_sum_the_same_to_the_bit():
+    """``spots`` computes a disc's position, sign and edge only where it is present and not faded out; the
+    texture's sum of three spot layers equals that of the full formula (written out here) bit for bit."""
+    rng = np.random.default_rng(4)
+    n = 20000
+    u, v = rng.uniform(-50, 50, n), rng.uniform(-20, 20, n)
+    footprint = 10 ** rng.uniform(-3.5, 0.5, n)
+    seed = rng.integers(0, 1000, n)
+    h = synthetic_render._hash
+
+    def full(freq, seed):
+        cu, cv = np.floor(u * freq), np.floor(v * freq)
+        iu, iv = cu.astype(np.int64), cv.astype(np.int64)
+        radius = 0.12 + 0.22 * h(iu, iv, seed + 1)
+        cx, cy = radius + (1 - 2 * radius) * h(iu, iv, seed + 2), radius + (1 - 2 * radius) * h(iu, iv, seed + 3)
+        sign = np.where(h(iu, iv, seed + 4) < 0.5, -1.0, 1.0) * (0.5 + 0.5 * h(iu, iv, seed + 5))
+        edge = np.maximum(footprint * freq, 1e-3)
+        disc = np.clip((radius - np.hypot(u * freq - cu - cx, v * freq - cv - cy)) / edge + 0.5, 0.0, 1.0)
+        return (h(iu, iv, seed) < 0.5) * sign * disc * np.clip(radius / edge - 1.0, 0.0, 1.0)
+
+    layers = list(enumerate((1.2, 3.1, 7.7)))
+    for s in (seed, 17):  # a seed per pixel, or one for all
+        ours = sum(synthetic_render.spots(u, v, s + 31 * k, footprint, fq) for k, fq in layers)
+        np.testing.assert_array_equal(ours, sum(full(fq, s + 31 * k) for k, fq in layers))
+        assert 0.05 < (synthetic_render.spots(u, v, s, footprint, 7.7) != 0).mean() < 0.5

@@ -16,8 +16,12 @@ SUN = np.array([0.45, -0.8, 0.35]) / np.linalg.norm([0.45, -0.8, 0.35])  # towar
 # --------------------------------------------------------------------------------------------- texturing
 def _hash(ix, iy, seed):
     """Integer lattice hash -> float in [0, 1). ix, iy int64 arrays, seed int64 array or int."""
-    x = ix.astype(np.int64) * 374761393 + iy.astype(np.int64) * 668265263 + np.asarray(seed, np.int64) * 1442695041
-    x = (x & 0xFFFFFFFF).astype(np.uint32)
+    x = (
+        ix.astype(np.int64, copy=False) * 374761393
+        + iy.astype(np.int64, copy=False) * 668265263
+        + np.asarray(seed, np.int64) * 1442695041
+    )
+    x = x.astype(np.uint32)  # the low 32 bits (an integer cast wraps)
     x ^= x >> np.uint32(15)
     x *= np.uint32(0x2C1B3C6D)
     x ^= x >> np.uint32(12)
@@ -41,10 +45,17 @@ def fbm(u, v, seed, footprint, base_freq, octaves, persistence=0.55):
     total = np.zeros_like(u)
     norm = np.zeros_like(u)
     norm2 = np.zeros_like(u)
+    seed = np.broadcast_to(np.asarray(seed, np.int64), np.shape(u))
     amp, freq = 1.0, base_freq
     for k in range(octaves):
         w = amp * np.clip(2.0 - 4.0 * freq * footprint, 0.0, 1.0)  # full below 0.25 cycles/px, gone at 0.5
-        total += w * value_noise(u * freq + 17.3 * k, v * freq - 9.1 * k, seed + 101 * k)
+        # the noise only where the octave has weight: a weight of 0 adds exactly 0, so the sum is the same to
+        # the bit, and the high octaves reach only the few pixels whose footprint is small enough
+        on = w > 0
+        if on.all():
+            total += w * value_noise(u * freq + 17.3 * k, v * freq - 9.1 * k, seed + 101 * k)
+        elif on.any():
+            total[on] += w[on] * value_noise(u[on] * freq + 17.3 * k, v[on] * freq - 9.1 * k, seed[on] + 101 * k)
         norm += w
         norm2 += w * w
         amp *= persistence
@@ -61,14 +72,20 @@ def spots(u, v, seed, footprint, freq, density=0.5):
     iu, iv = cu.astype(np.int64), cv.astype(np.int64)
     present = _hash(iu, iv, seed) < density
     radius = 0.12 + 0.22 * _hash(iu, iv, seed + 1)  # in cells
-    cx = radius + (1 - 2 * radius) * _hash(iu, iv, seed + 2)
-    cy = radius + (1 - 2 * radius) * _hash(iu, iv, seed + 3)
-    sign = np.where(_hash(iu, iv, seed + 4) < 0.5, -1.0, 1.0) * (0.5 + 0.5 * _hash(iu, iv, seed + 5))
-    dist = np.hypot(u * freq - cu - cx, v * freq - cv - cy)
     edge = np.maximum(footprint * freq, 1e-3)  # a pixel, in cells
-    disc = np.clip((radius - dist) / edge + 0.5, 0.0, 1.0)
     fade = np.clip(radius / edge - 1.0, 0.0, 1.0)  # gone when the radius is under a pixel
-    return present * sign * disc * fade
+    out = np.zeros(np.shape(u))
+    on = present & (fade > 0)  # elsewhere the spot is 0: its disc is absent or faded out
+    if on.any():
+        iu, iv, cu, cv, radius = iu[on], iv[on], cu[on], cv[on], radius[on]
+        s = np.broadcast_to(np.asarray(seed, np.int64), np.shape(u))[on]
+        cx = radius + (1 - 2 * radius) * _hash(iu, iv, s + 2)
+        cy = radius + (1 - 2 * radius) * _hash(iu, iv, s + 3)
+        sign = np.where(_hash(iu, iv, s + 4) < 0.5, -1.0, 1.0) * (0.5 + 0.5 * _hash(iu, iv, s + 5))
+        dist = np.hypot(u[on] * freq - cu - cx, v[on] * freq - cv - cy)
+        disc = np.clip((radius - dist) / edge[on] + 0.5, 0.0, 1.0)
+        out[on] = sign * disc * fade[on]
+    return out
 
 
 def soft_step(x, edge, width):
@@ -215,7 +232,7 @@ def render(
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1 + 1, width), min(y1 + 1, height)
         if x0 >= x1 or y0 >= y1:
             continue
-        n = np.cross(a, b)
+        n = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])  # a x b
         d = rays[y0:y1, x0:x1]
         denom = d @ n
         with np.errstate(divide="ignore", invalid="ignore"):
