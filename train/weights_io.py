@@ -70,12 +70,18 @@ def load_weights_file(path, expect: str = "weights", map_location="cpu") -> dict
     """The dict of a weights.pt (``expect="weights"``: keys encoder, decoder, options) or of a checkpoint.pt
     (``"checkpoint"``: model, optimizer, step, options), loaded with ``weights_only=True``; anything else is a
     DataError naming the file and what it is."""
-    return read_weights_file(path, expect, map_location)[0]
+    return _read(path, expect, map_location)[0]
 
 
 def read_weights_file(path, expect: str = "weights", map_location="cpu") -> tuple[dict, str]:
     """``load_weights_file``'s dict and the sha256 (hex) of the bytes it was loaded from: the file is read once,
     so the digest names exactly what was loaded even if the file is replaced meanwhile."""
+    obj, data = _read(path, expect, map_location)
+    return obj, hashlib.sha256(data).hexdigest()
+
+
+def _read(path, expect: str, map_location) -> tuple[dict, bytes]:
+    """The checked dict of a weights or checkpoint file and the bytes it was loaded from."""
     path = Path(path)
     kind = KINDS[expect]
 
@@ -108,7 +114,7 @@ def read_weights_file(path, expect: str = "weights", map_location="cpu") -> tupl
         raise refuse(f"options of type {type(obj['options']).__name__}, not a dict")
     if expect == "checkpoint" and (isinstance(obj["step"], bool) or not isinstance(obj["step"], int)):
         raise refuse(f"step {obj['step']!r} is not an integer")
-    return obj, hashlib.sha256(data).hexdigest()
+    return obj, data
 
 
 def one_line(err: Exception) -> str:
