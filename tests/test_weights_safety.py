@@ -168,6 +168,7 @@ def test_what_the_trainer_saves_loads_with_weights_only(run):
 
 
 def test_the_digest_names_the_bytes_that_were_loaded(run, tmp_path):
+    """init_weights enters the data fingerprint as the sha256 of the bytes its networks were loaded from."""
     import hashlib
 
     from train.model import DepthPoseModel
